@@ -1,0 +1,138 @@
+"""Cutting episodes into the predictor's (k past samples -> N future positions) windows.
+
+Windows are indexed by sample, as the paper's 8 ms loop is; the small timing jitter of
+real logs is left in the data (the velocity channel carries the true rate of motion).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from phri_intent.data.episode import Episode, EpisodeError
+from phri_intent.data.layout import FeatureLayout, Windows
+
+
+def episode_features(ep: Episode) -> np.ndarray:
+    """Per-sample input features of a whole episode.
+
+    Returns:
+        (T, 4*dof) float64: [x, xd, u_h, x_ref_r] side by side.
+    """
+    return np.concatenate([ep.x, ep.xd, ep.u_h, ep.x_ref_r], axis=1)
+
+
+def make_windows(
+    episodes: Sequence[Episode],
+    layout: FeatureLayout,
+    *,
+    stride: int = 1,
+    start: int | None = None,
+) -> Windows:
+    """Cut every episode into windows.
+
+    A window ending at sample T holds samples T-k+1..T as input and the measured positions
+    T+1..T+N as target, so an episode of L samples gives ``L - k - N + 1`` windows at
+    stride 1.
+
+    Args:
+        episodes: Episodes, all of ``layout.dof`` DoF. Their inputs must be finite.
+        layout: Window length k, horizon N and dof.
+        stride: Step between consecutive window ends (samples); >= 1.
+        start: First window end T (default k - 1, the first full window).
+
+    Returns:
+        The windows of all episodes, in episode order; ``Windows.episode`` indexes
+        ``episodes``.
+
+    Raises:
+        EpisodeError: An episode has the wrong dof, is shorter than k + N samples, or has
+            non-finite inputs; the message names the episode and field.
+    """
+    if stride < 1:
+        raise ValueError(f"stride must be >= 1, got {stride}")
+    k, n, d = layout.window, layout.horizon, layout.dof
+    first = k - 1 if start is None else start
+    if first < k - 1:
+        raise ValueError(f"start must be >= k - 1 = {k - 1}, got {first}")
+    feats, targets, refs, intents, ep_idx, steps = [], [], [], [], [], []
+    for i, ep in enumerate(episodes):
+        if ep.dof != d:
+            raise EpisodeError(
+                f"episode {ep.meta.episode_id!r}: has {ep.dof} DoF, the layout expects {d}"
+            )
+        if len(ep) < k + n:
+            raise EpisodeError(
+                f"episode {ep.meta.episode_id!r}"
+                + (f" ({ep.meta.path})" if ep.meta.path else "")
+                + f": {len(ep)} samples, shorter than k + N = {k + n}"
+            )
+        ep.check_finite()
+        ends = np.arange(first, len(ep) - n, stride)
+        if ends.size == 0:
+            continue
+        f = episode_features(ep)
+        # (W, k) sample indices of each window's inputs; (W, N) of its future.
+        past = ends[:, None] + np.arange(-k + 1, 1)[None, :]
+        fut = ends[:, None] + np.arange(1, n + 1)[None, :]
+        feats.append(f[past].astype(np.float32))  # (W, k, 4*dof)
+        targets.append(ep.x[fut])  # (W, N, dof)
+        refs.append(ep.x_ref_r[fut])
+        intents.append(ep.x_ref_h[fut])
+        ep_idx.append(np.full(ends.size, i, dtype=np.int64))
+        steps.append(ends.astype(np.int64))
+    if not feats:
+        empty = np.zeros((0, n, d))
+        return Windows(
+            features=np.zeros((0, k, 4 * d), dtype=np.float32),
+            target=empty,
+            ref_future=empty,
+            intent_future=empty,
+            episode=np.zeros(0, dtype=np.int64),
+            step=np.zeros(0, dtype=np.int64),
+            layout=layout,
+        )
+    return Windows(
+        features=np.concatenate(feats),
+        target=np.concatenate(targets),
+        ref_future=np.concatenate(refs),
+        intent_future=np.concatenate(intents),
+        episode=np.concatenate(ep_idx),
+        step=np.concatenate(steps),
+        layout=layout,
+    )
+
+
+def split_by_episode(
+    n_episodes: int,
+    *,
+    val_fraction: float = 0.2,
+    test_fraction: float = 0.0,
+    seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split episode indices into train / validation / test, never splitting an episode.
+
+    Each non-empty fraction gets at least one episode when there are enough episodes; the
+    training set always keeps at least one.
+
+    Returns:
+        Three sorted integer arrays of episode indices (train, val, test), disjoint.
+    """
+    if n_episodes < 1:
+        raise ValueError("cannot split zero episodes")
+    for name, v in (("val_fraction", val_fraction), ("test_fraction", test_fraction)):
+        if not 0.0 <= v < 1.0:
+            raise ValueError(f"{name} must be in [0, 1), got {v}")
+    order = np.random.default_rng(seed).permutation(n_episodes)
+    n_test = int(round(test_fraction * n_episodes))
+    n_val = int(round(val_fraction * n_episodes))
+    if test_fraction > 0 and n_test == 0 and n_episodes >= 3:
+        n_test = 1
+    if val_fraction > 0 and n_val == 0 and n_episodes - n_test >= 2:
+        n_val = 1
+    n_val = min(n_val, max(0, n_episodes - n_test - 1))
+    test = np.sort(order[:n_test])
+    val = np.sort(order[n_test : n_test + n_val])
+    train = np.sort(order[n_test + n_val :])
+    return train, val, test
