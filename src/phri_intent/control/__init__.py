@@ -1,1 +1,87 @@
-"""control subpackage."""
+"""Assistive controllers behind one interface: LQ-CGT (the paper's), IMP and MG (comparisons).
+
+Use :func:`make_controller` to build one by name::
+
+    from phri_intent.control import make_controller
+    ctrl = make_controller("cgt", dof=2)
+    u_r = ctrl.effort(z, x_ref_r, xd_ref_r, x_ref_h)
+"""
+
+from __future__ import annotations
+
+from phri_intent import DT
+from phri_intent.control.base import Controller
+from phri_intent.control.cgt import CGTConfig, CGTController, solve_lqr
+from phri_intent.control.impedance import IMPConfig, IMPController, MGController
+from phri_intent.robot import ImpedanceParams, ImpedanceRobot
+
+#: Registered controller names.
+CONTROLLERS: tuple[str, ...] = ("cgt", "imp", "mg")
+
+#: Config class each controller accepts (None: it takes none).
+CONFIG_TYPES: dict[str, type | None] = {"cgt": CGTConfig, "imp": IMPConfig, "mg": None}
+
+__all__ = [
+    "CONFIG_TYPES",
+    "CONTROLLERS",
+    "CGTConfig",
+    "CGTController",
+    "Controller",
+    "IMPConfig",
+    "IMPController",
+    "MGController",
+    "check_controller_name",
+    "make_controller",
+    "solve_lqr",
+]
+
+
+def check_controller_name(name: str) -> str:
+    """Return ``name`` if it is a registered controller, else raise ValueError listing them."""
+    if name not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(CONTROLLERS)}")
+    return name
+
+
+def make_controller(
+    name: str,
+    dof: int = 2,
+    *,
+    config: CGTConfig | IMPConfig | None = None,
+    impedance: ImpedanceParams | None = None,
+    dt: float = DT,
+) -> Controller:
+    """Build a registered controller with its impedance model.
+
+    Args:
+        name: ``cgt``, ``imp`` or ``mg``.
+        dof: Cartesian degrees of freedom (2 in the paper's x-y experiments, 6 for full poses).
+        config: The controller's own config (:class:`CGTConfig` for ``cgt``,
+            :class:`IMPConfig` for ``imp``; ``mg`` takes none); None for the paper's values.
+        impedance: Base inertia and damping (K must be zero for ``imp`` and ``mg``); None for
+            :meth:`ImpedanceParams.paper` at ``dof``.
+        dt: Control period (s).
+
+    Returns:
+        The controller; its ``robot`` is the impedance model the simulator must run.
+
+    Raises:
+        ValueError: Unknown name, a config of the wrong type or dof, or an impedance whose dof
+            differs from ``dof``.
+    """
+    check_controller_name(name)
+    params = ImpedanceParams.paper(dof) if impedance is None else impedance
+    if params.dof != dof:
+        raise ValueError(f"impedance has {params.dof} DoF, but dof={dof} was asked for")
+    expected = CONFIG_TYPES[name]
+    if config is not None and (expected is None or not isinstance(config, expected)):
+        allowed = "no config" if expected is None else f"a {expected.__name__} or None"
+        raise ValueError(f"controller {name!r} takes {allowed}, got a {type(config).__name__}")
+    robot = ImpedanceRobot.from_params(params, dt)
+    if name == "cgt":
+        assert config is None or isinstance(config, CGTConfig)
+        return CGTController(robot, config)
+    if name == "imp":
+        assert config is None or isinstance(config, IMPConfig)
+        return IMPController(robot, config)
+    return MGController(robot)
