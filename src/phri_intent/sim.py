@@ -200,36 +200,99 @@ def simulate(
     Raises:
         ValueError: The predictor does not fit the configuration, or returns the wrong shape.
     """
+    return _run([config], predictor, progress)
+
+
+def _loop_key(c: SimConfig) -> tuple[object, ...]:
+    """What episodes must share to run in one vectorised loop."""
+    return (
+        c.controller,
+        c.obj,
+        c.dof,
+        c.dt,
+        c.window,
+        c.horizon,
+        c.reference_index,
+        id(c.controller_config),
+        id(c.impedance),
+    )
+
+
+def simulate_many(
+    configs: Sequence[SimConfig],
+    predictor: Predictor | None = None,
+    *,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[Episode]:
+    """Simulate several configurations (e.g. one per trajectory or subject) at once.
+
+    Configurations that share the controller, object and loop settings run in ONE
+    vectorised loop, so the predictor is called once per step for all of them; each
+    episode is the same as :func:`simulate` of its own configuration would give.
+
+    Args:
+        configs: The batches to simulate.
+        predictor: As in :func:`simulate`.
+        progress: Called with (steps done, total steps) of the loop running.
+
+    Returns:
+        All episodes, in the order of ``configs`` and, inside one, of its batch.
+    """
+    groups: dict[tuple[object, ...], list[int]] = {}
+    for n, c in enumerate(configs):
+        groups.setdefault(_loop_key(c), []).append(n)
+    by_config: dict[int, list[Episode]] = {}
+    for members in groups.values():
+        eps = _run([configs[n] for n in members], predictor, progress)
+        pos = 0
+        for n in members:
+            by_config[n] = eps[pos : pos + configs[n].episodes]
+            pos += configs[n].episodes
+    return [ep for n in range(len(configs)) for ep in by_config[n]]
+
+
+def _run(
+    configs: Sequence[SimConfig],
+    predictor: Predictor | None,
+    progress: Callable[[int, int], None] | None,
+) -> list[Episode]:
+    """One vectorised loop over every episode of ``configs`` (which share :func:`_loop_key`)."""
+    config = configs[0]
     ctrl = config.make_controller()
     robot = ctrl.robot
     use_pred = predictor is not None and ctrl.uses_human_reference
     if predictor is not None:
-        check_predictor(config, predictor)
+        for c in configs:
+            check_predictor(c, predictor)
     pred_name = predictor.name if use_pred and predictor is not None else "none"
-    B, d, k, N = config.episodes, config.dof, config.window, config.horizon
+    d, k, N = config.dof, config.window, config.horizon
     j = config.reference_index
     dt = robot.dt
 
-    rngs = episode_rngs(config.seed, B)
+    # One entry per episode: (its config, its index in that config's batch, rngs).
+    members: list[tuple[SimConfig, int, np.random.Generator, np.random.Generator]] = []
+    for c in configs:
+        for b, (r_task, r_op) in enumerate(episode_rngs(c.seed, c.episodes)):
+            members.append((c, b, r_task, r_op))
+    B = len(members)
     task_list = [
-        tasks.make_task(config.trajectory, r_task, dof=d, dt=dt, obstacle=config.obstacle)
-        for r_task, _ in rngs
+        tasks.make_task(c.trajectory, r_task, dof=d, dt=dt, obstacle=c.obstacle)
+        for c, _, r_task, _ in members
     ]
-    subject = (
-        operator_model.get_subject(config.subject)
-        if isinstance(config.subject, str)
-        else config.subject
-    )
+    subjects = [
+        operator_model.get_subject(c.subject) if isinstance(c.subject, str) else c.subject
+        for c, _, _, _ in members
+    ]
     # A subject slower than the reference needs longer than the task to arrive and rest.
     lengths = [
-        max(len(t), int(np.ceil(operator_model.required_duration(subject, t) / dt - 1e-6)) + 1)
-        for t in task_list
+        max(len(t), int(np.ceil(operator_model.required_duration(s, t) / dt - 1e-6)) + 1)
+        for s, t in zip(subjects, task_list, strict=True)
     ]
     T = max(lengths)
     padded = [tasks.pad_task(t, T) for t in task_list]
     obj = None if config.obj is None else operator_model.get_object(config.obj)
     ops = operator_model.OperatorBatch.create(
-        [subject] * B, padded, [r_op for _, r_op in rngs], obj
+        subjects, padded, [r_op for _, _, _, r_op in members], obj
     )
 
     # References as (T, B, d): each step reads one contiguous (B, d) block.
@@ -287,29 +350,26 @@ def simulate(
 
     x_ref_h = np.asarray(ops.x_ref_h)
     episodes = []
-    for b, n in enumerate(lengths):
+    for m, ((c, b, _, _), n) in enumerate(zip(members, lengths, strict=True)):
         meta = EpisodeMeta(
-            episode_id=(
-                f"{config.trajectory}-{config.subject_name}-{config.controller}"
-                f"-s{config.seed}-{b:03d}"
-            ),
-            subject=config.subject_name,
-            trajectory=config.trajectory,
-            controller=config.controller,
-            seed=config.seed,
+            episode_id=f"{c.trajectory}-{c.subject_name}-{c.controller}-s{c.seed}-{b:03d}",
+            subject=c.subject_name,
+            trajectory=c.trajectory,
+            controller=c.controller,
+            seed=c.seed,
             source="sim",
-            obj=config.obj,
+            obj=c.obj,
             predictor=pred_name,
         )
         episodes.append(
             Episode(
                 t=np.arange(n) * dt,
-                x=rec_x[:n, b].copy(),
-                xd=rec_xd[:n, b].copy(),
-                u_h=rec_uh[:n, b].copy(),
-                u_r=rec_ur[:n, b].copy(),
-                x_ref_r=padded[b].x_ref_r[:n].copy(),
-                x_ref_h=x_ref_h[b, :n].copy(),
+                x=rec_x[:n, m].copy(),
+                xd=rec_xd[:n, m].copy(),
+                u_h=rec_uh[:n, m].copy(),
+                u_r=rec_ur[:n, m].copy(),
+                x_ref_r=padded[m].x_ref_r[:n].copy(),
+                x_ref_h=x_ref_h[m, :n].copy(),
                 meta=meta,
             )
         )
@@ -336,27 +396,3 @@ def _reference_and_velocity(
     if j + 1 < n:
         return pred[:, j], (pred[:, j + 1] - before) / (2.0 * dt)
     return pred[:, j], (pred[:, j] - before) / dt
-
-
-def simulate_many(
-    configs: Sequence[SimConfig],
-    predictor: Predictor | None = None,
-    *,
-    progress: Callable[[int, int], None] | None = None,
-) -> list[Episode]:
-    """Simulate several configurations (e.g. one per trajectory) with the same predictor.
-
-    Args:
-        configs: The batches to simulate, in order.
-        predictor: As in :func:`simulate`.
-        progress: Called with (batches done, batches total) after each batch.
-
-    Returns:
-        All episodes, batch after batch.
-    """
-    out: list[Episode] = []
-    for n, cfg in enumerate(configs):
-        out.extend(simulate(cfg, predictor))
-        if progress is not None:
-            progress(n + 1, len(configs))
-    return out

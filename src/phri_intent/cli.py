@@ -1,0 +1,451 @@
+"""The ``phri-intent`` command: a thin argparse front end over the library.
+
+Every command parses its arguments, builds configs, calls one library function and prints
+where it wrote what. Errors of the user's making (bad names, bad files) are printed as one
+line and exit with status 2; nothing half-written is left behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+HORIZONS = (5, 10, 20, 50)
+
+
+class CLIError(Exception):
+    """A user error: printed without a traceback, exit status 2."""
+
+
+def _set_threads(n: int | None) -> None:
+    import torch
+
+    if n is not None:
+        if n < 1:
+            raise CLIError(f"--threads must be >= 1, got {n}")
+        torch.set_num_threads(n)
+
+
+def _load(paths: Sequence[str], *, min_length: int | None = None) -> list[Any]:
+    from phri_intent.data.io import load_with_report
+
+    report = load_with_report(list(paths), min_length=min_length, on_short="skip")
+    for s in report.skipped:
+        print(f"skipped {s}", file=sys.stderr)
+    if not report.episodes:
+        raise CLIError(f"no usable episodes in {', '.join(paths)}")
+    return list(report.episodes)
+
+
+def _progress_bar(desc: str) -> tuple[Callable[[int, int], None], Callable[[], None]]:
+    from tqdm import tqdm
+
+    bar = tqdm(total=0, desc=desc, unit="step", file=sys.stderr, leave=False)
+
+    def update(done: int, total: int) -> None:
+        if bar.total != total:
+            bar.reset(total=total)
+        bar.n = done
+        bar.refresh()
+
+    return update, bar.close
+
+
+# ---------------------------------------------------------------- simulate
+def cmd_simulate(a: argparse.Namespace) -> None:
+    """Simulate episodes and write them as a dataset."""
+    from phri_intent.data.storage import save_dataset
+    from phri_intent.sim import SimConfig, simulate
+
+    _set_threads(a.threads)
+    cfg = SimConfig(
+        trajectory=a.trajectory,
+        subject=a.subject,
+        controller=a.controller,
+        obj=a.object,
+        episodes=a.episodes,
+        seed=a.seed,
+    )
+    predictor = None
+    if a.model:
+        from phri_intent.predict.checkpoint import load_predictor
+
+        predictor = load_predictor(a.model)
+    out = Path(a.out)
+    if out.exists() and any(out.iterdir()) and not a.force:
+        raise CLIError(f"{out} exists and is not empty; pass --force to replace it")
+    update, close = _progress_bar(f"simulate {a.trajectory}/{a.subject}/{a.controller}")
+    t0 = time.perf_counter()
+    try:
+        episodes = simulate(cfg, predictor, progress=update)
+    finally:
+        close()
+    wall = time.perf_counter() - t0
+    path = save_dataset(
+        episodes,
+        out,
+        overwrite=a.force,
+        extra_meta={"simulate": {k: v for k, v in vars(a).items() if k != "func"}},
+    )
+    sim_s = sum(ep.duration for ep in episodes)
+    print(
+        f"wrote {len(episodes)} episodes ({sim_s:.0f} s of robot time, simulated in "
+        f"{wall:.1f} s) to {path}"
+    )
+
+
+# ---------------------------------------------------------------- train
+def _train_configs(a: argparse.Namespace) -> tuple[Any, Any]:
+    from phri_intent.predict.train import load_preset
+
+    model_config, train_config = load_preset(a.config or a.preset)
+    changes: dict[str, Any] = {}
+    if a.epochs is not None:
+        changes["epochs"] = a.epochs
+    if a.stride is not None:
+        changes["stride"] = a.stride
+    if a.seed is not None:
+        changes["seed"] = a.seed
+    if changes:
+        train_config = replace(train_config, **changes)
+    return model_config, train_config
+
+
+def cmd_train(a: argparse.Namespace) -> None:
+    """Train a predictor on datasets, CSV logs or bags."""
+    from phri_intent.data.layout import FeatureLayout
+    from phri_intent.data.windows import split_by_episode
+    from phri_intent.predict.checkpoint import save_checkpoint
+
+    _set_threads(a.threads)
+    layout = FeatureLayout()
+    episodes = _load(a.data, min_length=layout.window + layout.horizon)
+    tr, va, _ = split_by_episode(len(episodes), val_fraction=a.val_fraction, seed=a.split_seed)
+    train_eps = [episodes[i] for i in tr]
+    val_eps = [episodes[i] for i in va] if len(va) else train_eps
+    if not len(va):
+        print("warning: a single episode: validating on the training episode", file=sys.stderr)
+    model_config, train_config = _train_configs(a)
+    init = None
+    if a.from_model:
+        from phri_intent.predict.checkpoint import load_predictor
+
+        init = load_predictor(a.from_model)
+    if a.mode == "streaming":
+        from phri_intent.predict.streaming import StreamingConfig, train_streaming
+
+        result = train_streaming(
+            train_eps,
+            val_eps,
+            config=StreamingConfig.from_model_config(model_config),
+            train_config=train_config,
+            layout=layout,
+            init=init,
+            progress=True,
+        )
+    else:
+        from phri_intent.predict.train import train_model
+
+        result = train_model(
+            train_eps,
+            val_eps,
+            model_config=model_config,
+            train_config=train_config,
+            layout=layout,
+            init=init,
+            progress=True,
+        )
+    path = save_checkpoint(a.out, result.predictor)
+    best = result.history[result.best_epoch]
+    print(
+        f"trained on {len(train_eps)} episodes, validated on {len(val_eps)}; best epoch "
+        f"{result.best_epoch + 1}/{len(result.history)} (val e_RMS {best.val_e_rms_mm:.2f} mm) "
+        f"in {result.wall_s:.0f} s; wrote {path}"
+    )
+
+
+# ---------------------------------------------------------------- evaluate / predict
+def _predictor(a: argparse.Namespace) -> Any:
+    if a.model:
+        from phri_intent.predict.checkpoint import load_predictor
+
+        return load_predictor(a.model)
+    from phri_intent.data.layout import FeatureLayout
+    from phri_intent.predict.baselines import make_baseline
+
+    return make_baseline(a.baseline, FeatureLayout())
+
+
+def cmd_evaluate(a: argparse.Namespace) -> None:
+    """Score a model or a baseline (e_RMS, e_MAX per horizon)."""
+    from phri_intent.predict.evaluate import evaluate
+
+    _set_threads(a.threads)
+    predictor = _predictor(a)
+    episodes = _load(a.data, min_length=predictor.layout.window + predictor.layout.horizon)
+    result = evaluate(predictor, episodes, horizons=HORIZONS, stride=a.stride)
+    d = result.to_json_dict()
+    if a.json:
+        print(json.dumps(d))
+        return
+    print(f"{d['predictor']}: {d['n_trials']} trials, {d['n_windows']} windows")
+    print(f"{'H':>4} {'e_RMS (mm)':>18} {'e_MAX (mm)':>11}")
+    for h, v in d["horizons"].items():
+        print(f"{h:>4} {v['e_rms_mm']:>9.3f} ± {v['e_rms_std_mm']:<6.3f} {v['e_max_mm']:>11.3f}")
+
+
+def cmd_predict(a: argparse.Namespace) -> None:
+    """Write the forecasts of a model or baseline for plots."""
+    from phri_intent.data.windows import make_windows
+
+    _set_threads(a.threads)
+    predictor = _predictor(a)
+    lay = predictor.layout
+    episodes = _load(a.data, min_length=lay.window + lay.horizon)
+    arrays: dict[str, np.ndarray] = {}
+    for i, ep in enumerate(episodes):
+        w = make_windows([ep], lay, stride=a.stride)
+        arrays[f"ep{i}_t"] = ep.t[w.step]
+        arrays[f"ep{i}_step"] = w.step
+        arrays[f"ep{i}_pred"] = predictor.predict(w.features, w.ref_future)
+        arrays[f"ep{i}_x"] = ep.x
+    arrays["episode_ids"] = np.array([ep.meta.episode_id for ep in episodes])
+    out = Path(a.out)
+    if out.suffix != ".npz":
+        raise CLIError(f"--out must end in .npz, got {out}")
+    tmp = out.with_name(out.stem + ".tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    tmp.replace(out)
+    print(
+        f"wrote forecasts of {len(episodes)} episodes to {out} (per episode i: epi_t (W,), "
+        f"epi_step (W,), epi_pred (W, {lay.horizon}, {lay.dof}) m, epi_x (T, {lay.dof}) m)"
+    )
+
+
+# ---------------------------------------------------------------- finetune
+def cmd_finetune(a: argparse.Namespace) -> None:
+    """Transfer learning: freeze the LSTM, fine-tune the FC layers."""
+    from phri_intent.data.windows import split_by_episode
+    from phri_intent.predict.checkpoint import load_predictor, save_checkpoint
+    from phri_intent.predict.train import load_preset
+    from phri_intent.predict.transfer import finetune
+
+    _set_threads(a.threads)
+    base = load_predictor(a.model)
+    lay = base.layout
+    episodes = _load(a.data, min_length=lay.window + lay.horizon)
+    tr, va, _ = split_by_episode(len(episodes), val_fraction=a.val_fraction, seed=a.split_seed)
+    train_eps = [episodes[i] for i in tr]
+    val_eps = [episodes[i] for i in va] if len(va) else train_eps
+    _, train_config = load_preset(a.preset)
+    changes: dict[str, Any] = {"epochs": a.epochs}
+    if a.stride is not None:
+        changes["stride"] = a.stride
+    train_config = replace(train_config, **changes)
+    result = finetune(base, train_eps, val_eps, train_config=train_config, progress=True)
+    path = save_checkpoint(a.out, result.predictor)
+    best = result.history[result.best_epoch]
+    print(
+        f"fine-tuned the FC layers on {len(train_eps)} episodes in {result.wall_s:.0f} s "
+        f"(val e_RMS {best.val_e_rms_mm:.2f} mm); wrote {path}"
+    )
+
+
+# ---------------------------------------------------------------- iterate / reproduce
+def _stage_printer(stage: str, message: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {stage:<11} {message}", file=sys.stderr, flush=True)
+
+
+def _experiment_config(a: argparse.Namespace) -> Any:
+    from phri_intent.experiment.config import experiment_preset, with_overrides
+
+    return with_overrides(
+        experiment_preset(a.preset),
+        seed=a.seed,
+        threads=a.threads,
+        max_iterations=getattr(a, "max_iterations", None),
+        min_iterations=getattr(a, "min_iterations", None),
+        tol_mm=getattr(a, "tol", None),
+    )
+
+
+def cmd_iterate(a: argparse.Namespace) -> None:
+    """Algorithm 1: iterative training with the model in the loop."""
+    from phri_intent.experiment.iterate import run_iterations
+    from phri_intent.predict.checkpoint import save_checkpoint
+
+    if a.max_iterations is not None and a.max_iterations < 1:
+        raise CLIError(f"--max-iterations must be >= 1, got {a.max_iterations}")
+    if a.tol is not None and not a.tol > 0:
+        raise CLIError(f"--tol must be positive, got {a.tol}")
+    cfg = _experiment_config(a)
+    if a.min_iterations is None:
+        cfg = replace(cfg, min_iterations=min(cfg.min_iterations, cfg.max_iterations))
+    out = Path(a.out)
+    if out.exists() and any(out.iterdir()) and not a.force:
+        raise CLIError(f"{out} exists and is not empty; pass --force to write into it")
+    out.mkdir(parents=True, exist_ok=True)
+    _set_threads(cfg.threads)
+    records = run_iterations(cfg, on_stage=_stage_printer)
+    summary = []
+    for r in records:
+        save_checkpoint(out / f"{r.model}.pt", r.predictor)
+        summary.append({"model": r.model, "scores": r.scores, "train_wall_s": r.train_wall_s})
+    (out / "iterations.json").write_text(json.dumps(summary, indent=2))
+    for r in records:
+        e = r.scores["horizons"]
+        print(f"{r.model}: e_RMS " + ", ".join(f"H{h} {e[h]['e_rms_mm']:.2f}" for h in e) + " mm")
+    print(f"wrote {len(records)} models and iterations.json to {out}")
+
+
+def cmd_reproduce(a: argparse.Namespace) -> None:
+    """Run the paper's experiments end to end and write the report."""
+    from phri_intent.experiment.reproduce import run_reproduce
+    from phri_intent.report.render import write_report
+
+    cfg = _experiment_config(a)
+    out = Path(a.out)
+    results = run_reproduce(out, cfg, force=a.force, on_stage=_stage_printer)
+    md, html = write_report(results, out)
+    n_hold = sum(c["holds"] for c in results["claims"])
+    print(f"{n_hold} of {len(results['claims'])} claims hold:")
+    for c in results["claims"]:
+        print(f"  [{'x' if c['holds'] else ' '}] {c['text']}  ({c['evidence']})")
+    print(f"wrote {out / 'results.json'}, {md} and {html} in {results['wall_s'] / 60:.1f} min")
+
+
+# ---------------------------------------------------------------- parser
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every subcommand."""
+    p = argparse.ArgumentParser(
+        prog="phri-intent",
+        description="Human motion-intention prediction and assistive game-theoretic control "
+        "for physical human-robot interaction.",
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def threads(sp: argparse.ArgumentParser, default: int | None = None) -> None:
+        sp.add_argument("--threads", type=int, default=default, help="torch threads")
+
+    s = sub.add_parser("simulate", help="simulate a person co-manipulating the robot")
+    s.add_argument("--trajectory", required=True, help="linear, curved, sine or eval")
+    s.add_argument("--subject", default="base", help="simulated subject name (see docs)")
+    s.add_argument("--controller", default="cgt", help="cgt, imp or mg")
+    s.add_argument("--object", default=None, help="co-carried object (panel)")
+    s.add_argument("--episodes", type=int, default=10)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--model", default=None, help="predictor checkpoint in the loop (CGT)")
+    s.add_argument("--out", required=True, help="dataset folder to write")
+    s.add_argument("--force", action="store_true", help="replace an existing dataset")
+    threads(s)
+    s.set_defaults(func=cmd_simulate)
+
+    def data_args(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument(
+            "--data",
+            nargs="+",
+            required=True,
+            help="datasets, CSV trial folders or ROS bags (format detected)",
+        )
+
+    t = sub.add_parser("train", help="train the LSTM+FC predictor")
+    data_args(t)
+    t.add_argument("--out", required=True, help="checkpoint file to write (.pt)")
+    t.add_argument("--preset", default="quick", help="paper or quick")
+    t.add_argument(
+        "--config", default=None, help="TOML with [model] and [train] (e.g. from tune --best)"
+    )
+    t.add_argument("--epochs", type=int, default=None)
+    t.add_argument("--stride", type=int, default=None, help="window stride (samples)")
+    t.add_argument("--seed", type=int, default=None)
+    t.add_argument("--from", dest="from_model", default=None, help="continue from this checkpoint")
+    t.add_argument("--mode", choices=("window", "streaming"), default="window")
+    t.add_argument("--val-fraction", type=float, default=0.2, help="episodes kept for validation")
+    t.add_argument("--split-seed", type=int, default=0)
+    threads(t)
+    t.set_defaults(func=cmd_train)
+
+    commands = (("evaluate", "score a model or a baseline"), ("predict", "write forecasts"))
+    for name, helptext in commands:
+        e = sub.add_parser(name, help=helptext)
+        g = e.add_mutually_exclusive_group(required=True)
+        g.add_argument("--model", default=None)
+        g.add_argument("--baseline", choices=("hold", "constant-velocity", "nominal"))
+        data_args(e)
+        e.add_argument("--stride", type=int, default=1, help="window stride (samples)")
+        threads(e)
+        if name == "evaluate":
+            e.add_argument("--json", action="store_true", help="print one JSON object")
+            e.set_defaults(func=cmd_evaluate)
+        else:
+            e.add_argument("--out", required=True, help="forecasts file (.npz)")
+            e.set_defaults(func=cmd_predict)
+
+    f = sub.add_parser("finetune", help="transfer learning: freeze the LSTM, fine-tune the FC")
+    f.add_argument("--model", required=True)
+    data_args(f)
+    f.add_argument("--out", required=True)
+    f.add_argument("--epochs", type=int, default=10)
+    f.add_argument("--preset", default="quick", help="training preset for the optimiser settings")
+    f.add_argument("--stride", type=int, default=None)
+    f.add_argument("--val-fraction", type=float, default=0.2)
+    f.add_argument("--split-seed", type=int, default=0)
+    threads(f)
+    f.set_defaults(func=cmd_finetune)
+
+    it = sub.add_parser("iterate", help="Algorithm 1: iterative training, model in the loop")
+    it.add_argument("--out", required=True)
+    it.add_argument("--preset", default="quick", help="quick or paper")
+    it.add_argument("--max-iterations", type=int, default=None)
+    it.add_argument("--min-iterations", type=int, default=None)
+    it.add_argument("--tol", type=float, default=None, help="stop tolerance on e_RMS (mm)")
+    it.add_argument("--seed", type=int, default=None)
+    it.add_argument("--force", action="store_true")
+    threads(it)
+    it.set_defaults(func=cmd_iterate)
+
+    r = sub.add_parser("reproduce", help="the paper's experiments end to end, with a report")
+    r.add_argument("--preset", default="quick", help="quick (~15 min here) or paper")
+    r.add_argument("--out", default="runs/reproduce")
+    r.add_argument("--seed", type=int, default=None)
+    r.add_argument("--force", action="store_true", help="replace an earlier run in --out")
+    threads(r)
+    r.set_defaults(func=cmd_reproduce)
+
+    _add_runtime_commands(sub)
+    return p
+
+
+def _add_runtime_commands(sub: Any) -> None:
+    """Commands of the real-time and tuning modules (export, serve, tune)."""
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``phri-intent`` console script."""
+    parser = build_parser()
+    a = parser.parse_args(argv)
+    try:
+        a.func(a)
+    except CLIError as e:
+        print(f"phri-intent {a.command}: error: {e}", file=sys.stderr)
+        return 2
+    except (ValueError, FileNotFoundError, KeyError) as e:
+        msg = e.args[0] if isinstance(e, KeyError) and e.args else e
+        print(f"phri-intent {a.command}: error: {msg}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"phri-intent {a.command}: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,174 @@
+"""Algorithm 1: iterative training with the model in the loop (paper II-C).
+
+D_0 is recorded with no model (the CGT takes the nominal reference as the human's) and
+trains M_0. Then D_k is recorded with M_{k-1} in the loop (the CGT takes the 20th
+predicted point as the human reference, so the robot assists and the person's forces
+change) and M_k is trained on it starting from M_{k-1}'s weights. M_k is scored on test
+repetitions recorded with M_k itself in the loop, which is the data it will meet in use.
+The loop stops when |e_RMS^{k} - e_RMS^{k-1}| < tol (after ``min_iterations``) or at
+``max_iterations``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from phri_intent.data.episode import Episode
+from phri_intent.data.layout import FeatureLayout
+from phri_intent.experiment.collect import Collection, collect
+from phri_intent.experiment.config import HORIZONS, ExperimentConfig
+from phri_intent.predict.base import Predictor
+from phri_intent.predict.baselines import make_baseline
+from phri_intent.predict.evaluate import evaluate
+from phri_intent.predict.model import LSTMPredictor
+from phri_intent.predict.train import load_preset, train_model
+
+#: Callback for progress: (stage, message). Library code never prints.
+StageCallback = Callable[[str, str], None]
+
+BASELINES: tuple[str, ...] = ("hold", "constant-velocity", "nominal")
+
+
+def _noop(stage: str, message: str) -> None:
+    del stage, message
+
+
+@dataclass
+class IterationRecord:
+    """One model M_k of the iterations.
+
+    Attributes:
+        model: ``"M0"``, ``"M1"``, ...
+        predictor: The trained model.
+        train_wall_s: Training wall time (s).
+        collect_robot_s: Robot time of the data it was trained on (s).
+        scores: ``evaluate(...).to_json_dict()`` of the model on its own closed-loop test set.
+        baselines: The same for each baseline on that test set.
+        test: The test episodes (recorded with this model in the loop).
+        history: Per-epoch training statistics (as dicts).
+    """
+
+    model: str
+    predictor: LSTMPredictor
+    train_wall_s: float
+    collect_robot_s: float
+    scores: dict[str, Any]
+    baselines: dict[str, dict[str, Any]]
+    test: list[Episode]
+    history: list[dict[str, float]] = field(default_factory=list)
+
+    def e_rms(self, horizon: int) -> float:
+        """Mean e_RMS (mm) at ``horizon`` on the closed-loop test set."""
+        return float(self.scores["horizons"][str(horizon)]["e_rms_mm"])
+
+
+def score(predictor: Predictor, episodes: list[Episode]) -> dict[str, Any]:
+    """Evaluate ``predictor`` on ``episodes`` at the paper's horizons (JSON-able dict)."""
+    return evaluate(predictor, episodes, horizons=HORIZONS).to_json_dict()
+
+
+def score_baselines(episodes: list[Episode], layout: FeatureLayout) -> dict[str, dict[str, Any]]:
+    """Score every baseline predictor on ``episodes``."""
+    return {name: score(make_baseline(name, layout), episodes) for name in BASELINES}
+
+
+def _history_dicts(result: Any) -> list[dict[str, float]]:
+    out = []
+    for h in result.history:
+        out.append({k: float(v) for k, v in vars(h).items() if isinstance(v, int | float)})
+    return out
+
+
+def run_iterations(
+    config: ExperimentConfig,
+    *,
+    on_stage: StageCallback = _noop,
+    layout: FeatureLayout | None = None,
+) -> list[IterationRecord]:
+    """Run Algorithm 1 on the base subject over the training trajectories.
+
+    Args:
+        config: Experiment configuration.
+        on_stage: Progress callback.
+        layout: Feature layout (default: the paper's k=125, N=50, 2 DoF).
+
+    Returns:
+        One record per trained model M_0..M_K.
+    """
+    layout = layout or FeatureLayout()
+    model_config, train_config = load_preset(config.preset)
+    if config.epochs is not None:
+        train_config = replace(train_config, epochs=config.epochs)
+    train_config = replace(train_config, stride=config.window_stride)
+    records: list[IterationRecord] = []
+    predictor: LSTMPredictor | None = None
+    data: Collection | None = None
+    for k in range(config.max_iterations):
+        name = f"M{k}"
+        in_loop = "no model" if predictor is None else f"M{k - 1}"
+        on_stage("iterate", f"recording D{k} with {in_loop} in the loop")
+        if data is None:
+            data = collect(
+                trajectories=config.trajectories,
+                subject=config.base_subject,
+                controller="cgt",
+                n_train=config.episodes_per_trajectory,
+                n_val=config.val_episodes_per_trajectory,
+                n_test=0,
+                seed=config.seed * 100 + k,
+                predictor=predictor,
+            )
+        on_stage("iterate", f"training {name} on D{k} ({len(data.train)} episodes)")
+        t0 = time.perf_counter()
+        result = train_model(
+            data.train,
+            data.val,
+            model_config=model_config,
+            train_config=train_config,
+            layout=layout,
+            init=predictor,  # M_k starts from M_{k-1}'s weights (paper II-C)
+        )
+        wall = time.perf_counter() - t0
+        model = result.predictor
+        on_stage("iterate", f"recording {name}'s closed-loop data (next D and its test set)")
+        # The data recorded with M_k in the loop both scores M_k (its test split) and
+        # trains M_{k+1} (its train/val splits): that is D_{k+1} of Algorithm 1.
+        nxt = collect(
+            trajectories=config.trajectories,
+            subject=config.base_subject,
+            controller="cgt",
+            n_train=config.episodes_per_trajectory if k + 1 < config.max_iterations else 0,
+            n_val=config.val_episodes_per_trajectory if k + 1 < config.max_iterations else 0,
+            n_test=config.test_episodes_per_trajectory,
+            seed=config.seed * 100 + k + 1,
+            predictor=model,
+        )
+        rec = IterationRecord(
+            model=name,
+            predictor=model,
+            train_wall_s=wall,
+            collect_robot_s=data.robot_time_s,
+            scores=score(model, nxt.test),
+            baselines=score_baselines(nxt.test, layout),
+            test=nxt.test,
+            history=_history_dicts(result),
+        )
+        records.append(rec)
+        on_stage(
+            "iterate",
+            f"{name}: e_RMS H{config.stop_horizon} = {rec.e_rms(config.stop_horizon):.2f} mm "
+            f"(train {wall:.0f} s)",
+        )
+        predictor = model
+        data = nxt
+        if len(records) >= max(2, config.min_iterations):
+            delta = abs(
+                records[-1].e_rms(config.stop_horizon) - records[-2].e_rms(config.stop_horizon)
+            )
+            if delta < config.tol_mm:
+                on_stage("iterate", f"stop: |delta e_RMS| = {delta:.3f} mm < tol {config.tol_mm}")
+                break
+    return records

@@ -1,0 +1,181 @@
+"""Transfer learning (paper II-D, III-C) and the controller comparison (III-D).
+
+Case I: a trajectory not used in training; Case II: new subjects, each with their own
+fine-tuned model; Case III: the base subject co-carrying the panel. In every case a small
+dataset D_TL is recorded with the iterated model M_K in the loop, M_TL is obtained by
+freezing the LSTM and fine-tuning the FC layers, and both M_K and M_TL are scored on the
+same held-out repetitions (recorded with M_K in the loop), so the comparison is paired.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+from phri_intent.data.episode import Episode
+from phri_intent.experiment.collect import Collection, collect, split_by_subject
+from phri_intent.experiment.config import ExperimentConfig
+from phri_intent.experiment.iterate import StageCallback, _noop, score, score_baselines
+from phri_intent.metrics import f_rms
+from phri_intent.predict.base import Predictor
+from phri_intent.predict.model import LSTMPredictor
+from phri_intent.predict.train import load_preset
+from phri_intent.predict.transfer import finetune
+
+
+@dataclass
+class TransferRecord:
+    """One transfer: before/after scores and costs.
+
+    Attributes:
+        case: ``"case_I"``, ``"case_II"`` or ``"case_III"``.
+        label: Who/what was transferred to (subject name, trajectory, object).
+        before: Scores of M_K on the held-out repetitions.
+        after: Scores of M_TL on the same repetitions.
+        baselines: Baseline scores on the same repetitions.
+        collect_robot_s: Robot time of D_TL (train + validation) (s).
+        train_wall_s: Fine-tuning wall time (s).
+        predictor: M_TL.
+        test: The held-out repetitions.
+    """
+
+    case: str
+    label: str
+    before: dict[str, Any]
+    after: dict[str, Any]
+    baselines: dict[str, dict[str, Any]]
+    collect_robot_s: float
+    train_wall_s: float
+    predictor: LSTMPredictor
+    test: list[Episode]
+
+
+def record_transfer_data(
+    base: Predictor,
+    config: ExperimentConfig,
+    *,
+    subjects: Sequence[str],
+    trajectories: Sequence[str],
+    obj: str | None,
+    seed: int,
+) -> dict[str, Collection]:
+    """Record D_TL (train, validation, held-out test) with ``base`` in the loop.
+
+    Several subjects are recorded in one vectorised loop and returned apart.
+    """
+    pooled = collect(
+        trajectories=trajectories,
+        subject=list(subjects),
+        controller="cgt",
+        n_train=config.transfer_episodes_per_trajectory,
+        n_val=1,
+        n_test=config.transfer_test_episodes_per_trajectory,
+        seed=seed,
+        predictor=base,
+        obj=obj,
+    )
+    return split_by_subject(pooled, subjects)
+
+
+def transfer(
+    base: LSTMPredictor,
+    data: Collection,
+    config: ExperimentConfig,
+    *,
+    case: str,
+    label: str,
+    on_stage: StageCallback = _noop,
+) -> TransferRecord:
+    """Fine-tune the FC layers of ``base`` on ``data`` (D_TL), score before and after."""
+    _, train_config = load_preset(config.preset)
+    train_config = replace(train_config, epochs=config.transfer_epochs, stride=config.window_stride)
+    on_stage(case, f"{label}: fine-tuning the FC layers ({len(data.train)} episodes)")
+    t0 = time.perf_counter()
+    result = finetune(base, data.train, data.val, train_config=train_config)
+    wall = time.perf_counter() - t0
+    rec = TransferRecord(
+        case=case,
+        label=label,
+        before=score(base, data.test),
+        after=score(result.predictor, data.test),
+        baselines=score_baselines(data.test, base.layout),
+        collect_robot_s=data.robot_time_s,
+        train_wall_s=wall,
+        predictor=result.predictor,
+        test=data.test,
+    )
+    on_stage(
+        case,
+        f"{label}: e_RMS H50 {rec.before['horizons']['50']['e_rms_mm']:.2f} -> "
+        f"{rec.after['horizons']['50']['e_rms_mm']:.2f} mm",
+    )
+    return rec
+
+
+@dataclass
+class ControllerComparison:
+    """Force RMS (eq. 15) per trial for MG, IMP and CGT with the fine-tuned model.
+
+    Attributes:
+        f_rms_n: Controller name -> per-trial f_RMS (N), trials in the same order.
+        p_values: Welch t-test p-value per pair (``cgt_tl_vs_mg``, ``cgt_tl_vs_imp``,
+            ``mg_vs_imp``).
+        p_values_paired: Paired t-test p-values (the trials share seeds across controllers).
+        subject: Subject of the comparison.
+        episodes: Controller name -> the episodes.
+    """
+
+    f_rms_n: dict[str, list[float]]
+    p_values: dict[str, float]
+    p_values_paired: dict[str, float]
+    subject: str
+    episodes: dict[str, list[Episode]]
+
+
+def compare_controllers(
+    predictor_tl: Predictor,
+    config: ExperimentConfig,
+    *,
+    subject: str,
+    seed: int,
+    on_stage: StageCallback = _noop,
+) -> ControllerComparison:
+    """Run MG, IMP and CGT (+M_TL) on the same subject, trajectories and seeds."""
+    runs: dict[str, list[Episode]] = {}
+    for key, controller, predictor in (
+        ("mg", "mg", None),
+        ("imp", "imp", None),
+        ("cgt_tl", "cgt", predictor_tl),
+    ):
+        on_stage(
+            "controllers", f"{key}: {config.controller_trials_per_trajectory} trials per trajectory"
+        )
+        data = collect(
+            trajectories=config.trajectories,
+            subject=subject,
+            controller=controller,
+            n_train=config.controller_trials_per_trajectory,
+            n_val=0,
+            n_test=0,
+            seed=seed,  # the same seed for every controller: same obstacles and noise
+            predictor=predictor,
+        )
+        runs[key] = data.train
+    f = {k: [float(f_rms(ep.u_h, ep.t)) for ep in eps] for k, eps in runs.items()}
+    pairs = (("cgt_tl", "mg"), ("cgt_tl", "imp"), ("mg", "imp"))
+    p = {
+        f"{a}_vs_{b}": float(stats.ttest_ind(f[a], f[b], equal_var=False).pvalue) for a, b in pairs
+    }
+    pp = {f"{a}_vs_{b}": float(stats.ttest_rel(f[a], f[b]).pvalue) for a, b in pairs}
+    on_stage(
+        "controllers",
+        "f_RMS mean: " + ", ".join(f"{k} {np.mean(v):.2f} N" for k, v in f.items()),
+    )
+    return ControllerComparison(
+        f_rms_n=f, p_values=p, p_values_paired=pp, subject=subject, episodes=runs
+    )

@@ -1,0 +1,224 @@
+"""Tables of the reproduction report, built from ``results.json`` alone.
+
+A table is a header plus rows of strings, rendered to Markdown or HTML by
+:mod:`phri_intent.report.render`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+HORIZON_KEYS: tuple[str, ...] = ("5", "10", "20", "50")
+BASELINE_LABELS = {"hold": "hold", "constant-velocity": "const. vel.", "nominal": "nominal"}
+
+
+@dataclass(frozen=True)
+class Table:
+    """A titled table of strings."""
+
+    title: str
+    header: list[str]
+    rows: list[list[str]]
+    note: str = ""
+
+
+def _pm(mean: float, std: float | None) -> str:
+    return f"{mean:.2f}" if std is None else f"{mean:.2f} ± {std:.2f}"
+
+
+def table_i(results: dict[str, Any]) -> Table:
+    """Table I: e_MAX per model M_k and horizon, ours beside the paper's, with baselines."""
+    its = results["iterations"]
+    paper = results["paper"]["table_I_e_max_mm"]
+    header = ["H"] + [f"{it['model']} (ours)" for it in its]
+    header += [f"{m} (paper)" for m in paper]
+    header += [f"{BASELINE_LABELS[b]} (last test set)" for b in BASELINE_LABELS]
+    rows = []
+    for h in HORIZON_KEYS:
+        row = [f"H{h}"]
+        for it in its:
+            std = it.get("e_max_std_mm", {}).get(h)
+            row.append(_pm(it["e_max_mm"][h], std))
+        row += [f"{paper[m][h]:.1f}" for m in paper]
+        row += [f"{its[-1]['baselines'][b]['e_max_mm'][h]:.2f}" for b in BASELINE_LABELS]
+        rows.append(row)
+    return Table(
+        "Table I: e_MAX (mm) per model M_k and horizon",
+        header,
+        rows,
+        "Each model is scored on test repetitions recorded with that model in the loop.",
+    )
+
+
+def table_e_rms(results: dict[str, Any]) -> Table:
+    """e_RMS per model and horizon (the numbers behind Fig. 5), with the baselines."""
+    its = results["iterations"]
+    header = ["H"] + [it["model"] for it in its]
+    header += [f"{BASELINE_LABELS[b]} (per model's test set)" for b in BASELINE_LABELS]
+    rows = []
+    for h in HORIZON_KEYS:
+        row = [f"H{h}"] + [_pm(it["e_rms_mm"][h], it["e_rms_std_mm"][h]) for it in its]
+        for b in BASELINE_LABELS:
+            row.append(" / ".join(f"{it['baselines'][b]['e_rms_mm'][h]:.2f}" for it in its))
+        rows.append(row)
+    note = "Mean ± std across test trials."
+    if all("intent_e_rms_mm" in it for it in its):
+        rows.append(
+            ["vs intention H50"] + [f"{it['intent_e_rms_mm']['50']:.2f}" for it in its] + [""] * 3
+        )
+        note += (
+            " The last row scores the same forecasts against the simulated person's hidden "
+            "desired path x_ref,h, which only a simulation knows."
+        )
+    return Table("e_RMS (mm) per model and horizon (Fig. 5)", header, rows, note)
+
+
+def table_ii(results: dict[str, Any]) -> Table:
+    """Table II: Case I before and after transfer, ours beside the paper's."""
+    c = results["transfer"]["case_I"]
+    p = results["paper"]["table_II"]
+    header = [
+        "H",
+        "M_K e_RMS",
+        "M_K e_MAX",
+        "M_TL e_RMS",
+        "M_TL e_MAX",
+        "paper M_3 e_RMS",
+        "paper M_3 e_MAX",
+        "paper M_TL e_RMS",
+        "paper M_TL e_MAX",
+    ] + [f"{BASELINE_LABELS[b]} e_RMS" for b in BASELINE_LABELS]
+    rows = []
+    for h in HORIZON_KEYS:
+        rows.append(
+            [
+                f"H{h}",
+                _pm(c["before"]["e_rms_mm"][h], c["before"]["e_rms_std_mm"][h]),
+                f"{c['before']['e_max_mm'][h]:.2f}",
+                _pm(c["after"]["e_rms_mm"][h], c["after"]["e_rms_std_mm"][h]),
+                f"{c['after']['e_max_mm'][h]:.2f}",
+                f"{p['before']['e_rms_mm'][h]:.2f}",
+                f"{p['before']['e_max_mm'][h]:.2f}",
+                f"{p['after']['e_rms_mm'][h]:.2f}",
+                f"{p['after']['e_max_mm'][h]:.2f}",
+            ]
+            + [f"{c['baselines'][b]['e_rms_mm'][h]:.2f}" for b in BASELINE_LABELS]
+        )
+    return Table("Table II: transfer Case I (new trajectory), mm", header, rows)
+
+
+def table_transfer_cases(results: dict[str, Any]) -> Table:
+    """Cases II and III: e_RMS at H50 before/after transfer per subject and for the panel."""
+    header = [
+        "case",
+        "who / what",
+        "M_K e_RMS H50",
+        "M_TL e_RMS H50",
+        "M_K e_MAX H50",
+        "M_TL e_MAX H50",
+        "const. vel. e_RMS H50",
+    ]
+    rows = []
+    c2 = results["transfer"]["case_II"]
+    for name, s in c2.get("subjects", {}).items():
+        rows.append(
+            [
+                "II",
+                name,
+                f"{s['before']['e_rms_mm']['50']:.2f}",
+                f"{s['after']['e_rms_mm']['50']:.2f}",
+                f"{s['before']['e_max_mm']['50']:.2f}",
+                f"{s['after']['e_max_mm']['50']:.2f}",
+                f"{s['baselines']['constant-velocity']['e_rms_mm']['50']:.2f}",
+            ]
+        )
+    c3 = results["transfer"]["case_III"]
+    rows.append(
+        [
+            "III",
+            c3["label"],
+            f"{c3['before']['e_rms_mm']['50']:.2f}",
+            f"{c3['after']['e_rms_mm']['50']:.2f}",
+            f"{c3['before']['e_max_mm']['50']:.2f}",
+            f"{c3['after']['e_max_mm']['50']:.2f}",
+            f"{c3['baselines']['constant-velocity']['e_rms_mm']['50']:.2f}",
+        ]
+    )
+    return Table("Transfer Cases II (subjects) and III (panel), mm (Fig. 8)", header, rows)
+
+
+def table_iii(results: dict[str, Any]) -> Table:
+    """Table III: data collection and training time, ours beside the paper's."""
+    t = results["timing_s"]
+    p = results["paper"]["table_III_min"]
+    rows = [
+        [
+            "dataset collection (robot time)",
+            f"{t['iteration_collect'] / 60:.1f} min",
+            f"{t['transfer_collect'] / 60:.1f} min",
+            f"{p['iteration_collect']:.0f} ± 10 min",
+            f"{p['transfer_collect']:.0f} ± 2 min",
+        ],
+        [
+            "training (wall time, this machine)",
+            f"{t['iteration_train'] / 60:.1f} min",
+            f"{t['transfer_train'] / 60:.1f} min",
+            f"{p['iteration_train']:.0f} ± 5 min",
+            f"{p['transfer_train']:.0f} ± 1 min",
+        ],
+    ]
+    return Table(
+        "Table III: time for data collection and training",
+        ["", "iteration (ours)", "transfer (ours)", "iteration (paper)", "transfer (paper)"],
+        rows,
+        "Ours: mean per iteration and per transfer of this run's preset; the paper's on a "
+        "laptop GPU with 20 repetitions per trajectory.",
+    )
+
+
+def table_controllers(results: dict[str, Any]) -> Table:
+    """Force RMS per controller and the t-tests (Fig. 9)."""
+    c = results["controllers"]
+    rows = []
+    for k, label in (("mg", "MG"), ("imp", "IMP"), ("cgt_tl", "CGT + M_TL")):
+        v = c["f_rms_n"][k]
+        mean = sum(v) / len(v)
+        std = (sum((x - mean) ** 2 for x in v) / max(1, len(v) - 1)) ** 0.5
+        rows.append([label, str(len(v)), f"{mean:.2f} ± {std:.2f}"])
+    rows.append(["", "", ""])
+    for k, v in c["p_values"].items():
+        rows.append(
+            [
+                f"p {k.replace('_vs_', ' vs ')}",
+                "",
+                f"{v:.3g} (paired {c['p_values_paired'][k]:.3g})",
+            ]
+        )
+    return Table(
+        f"Force RMS (eq. 15), subject {c['subject']}",
+        ["controller", "trials", "f_RMS (N)"],
+        rows,
+        "Welch t-test; the paired test uses that every controller ran the same seeds.",
+    )
+
+
+def table_claims(results: dict[str, Any]) -> Table:
+    """The paper's claims, each checked on the measured figures."""
+    rows = [
+        ["yes" if c["holds"] else "**no**", c["text"], c["evidence"]] for c in results["claims"]
+    ]
+    return Table("Claims", ["holds", "claim", "evidence"], rows)
+
+
+def all_tables(results: dict[str, Any]) -> list[Table]:
+    """Every table of the report, in order."""
+    return [
+        table_claims(results),
+        table_i(results),
+        table_e_rms(results),
+        table_ii(results),
+        table_transfer_cases(results),
+        table_iii(results),
+        table_controllers(results),
+    ]
