@@ -393,14 +393,26 @@ def test_real_models_with_panel_and_predictor_and_6dof():
     np.testing.assert_allclose(ep6.x[:, 2:], ep6.x_ref_r[:, 2:], atol=1e-2)
 
 
-@pytest.mark.xfail(
-    reason="operator.py draws the motor and sensor noise after the length-T timing noise from "
-    "one generator, so padding to a longer batch changes them (reported to the operator owner)",
-    strict=False,
-)
 def test_real_episode_does_not_depend_on_batch_size():
     one = simulate(SimConfig(trajectory="sine", subject="base", controller="cgt", episodes=1))
     four = simulate(SimConfig(trajectory="sine", subject="base", controller="cgt", episodes=4))
     assert len(four[0]) < max(len(e) for e in four)  # episode 0 was padded in the batch of 4
     np.testing.assert_array_equal(one[0].x_ref_h, four[0].x_ref_h)
-    np.testing.assert_array_equal(one[0].u_h, four[0].u_h)
+    # Matrix products over a different batch size round differently (~1e-15 N).
+    np.testing.assert_allclose(one[0].u_h, four[0].u_h, rtol=0, atol=1e-9)
+
+
+def test_simulate_many_matches_separate_runs():
+    configs = [
+        SimConfig(trajectory="linear", subject="base", controller="cgt", episodes=2, seed=3),
+        SimConfig(trajectory="sine", subject="gentle", controller="cgt", episodes=1, seed=4),
+        SimConfig(trajectory="curved", subject="base", controller="mg", episodes=1, seed=5),
+    ]
+    pooled = simulate_many(configs)
+    separate = [ep for c in configs for ep in simulate(c)]
+    assert [e.meta.episode_id for e in pooled] == [e.meta.episode_id for e in separate]
+    for a, b in zip(pooled, separate, strict=True):
+        assert len(a) == len(b)
+        np.testing.assert_array_equal(a.x_ref_h, b.x_ref_h)
+        np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(a.u_h, b.u_h, rtol=0, atol=1e-9)

@@ -1,0 +1,442 @@
+"""Calibrate the simulated operator against the real UR5 recordings.
+
+Compares the distributions (p5 / p50 / p95 / max) of the measured human force magnitude
+``|u_h|`` (N), the tip speed ``|xd|`` (m/s) and the deviation from the nominal path
+``|x - x_ref_r|`` (m) of the real trials in ``shared/data/real`` with simulated ones, and the
+largest deviation of each trial (the detour). It also fits the real logs with the admittance
+law ``u_h = M xdd + C xd - k_p (x_ref_r - x) - k_v (xd_ref_r - xd)`` to see which robot
+produced them.
+
+Rows compared:
+
+* ``davide`` (real; 2 linear + 3 S-shaped trials) against the ``base`` subject on ``linear``
+  and ``sine`` in the same 2 : 3 proportion, under the paper's CGT (what the project's
+  datasets use; its pull to the nominal reference is 89 N/m) and on the robot fitted to
+  davide's logs (:func:`replay_fitted_robot`; pull ~ 309 N/m, no velocity gain).
+* ``adriano`` (real; curved there-and-back) against ``laggard`` (his stand-in) on ``curved``.
+* the whole simulated population (every subject, the three training trajectories).
+
+Usage::
+
+    python bench/calibration.py --json calibration.json --md docs/calibration.md
+
+The real data folder is ``$PHRI_SHARED_DATA`` or ``/work/shared/data`` (``--data``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.signal
+import torch
+
+from phri_intent.data.episode import Episode, EpisodeMeta
+from phri_intent.data.io import load_episodes
+from phri_intent.operator import SUBJECTS, OperatorBatch, get_subject
+from phri_intent.robot import ImpedanceRobot
+from phri_intent.sim import SimConfig, episode_rngs, simulate
+from phri_intent.tasks import make_task, pad_task
+
+#: Percentiles reported for each quantity.
+PERCENTILES = (5, 50, 95, 100)
+#: Quantities compared: key -> (label, unit).
+QUANTITIES: dict[str, tuple[str, str]] = {
+    "force": ("force", "N"),
+    "speed": ("speed", "m/s"),
+    "deviation": ("deviation", "m"),
+}
+
+
+def default_data_dir() -> Path:
+    """``$PHRI_SHARED_DATA`` or ``/work/shared/data``."""
+    return Path(os.environ.get("PHRI_SHARED_DATA", "/work/shared/data"))
+
+
+def motion_mask(ep: Episode, after: float = 1.0) -> np.ndarray:
+    """Samples from the reference's start to ``after`` s past its end (bool, (T,))."""
+    v = np.linalg.norm(np.gradient(ep.x_ref_r, ep.t, axis=0), axis=1)
+    moving = np.flatnonzero(v > 1e-3)
+    if moving.size == 0:
+        return np.ones(len(ep), dtype=bool)
+    t0, t1 = ep.t[moving[0]], ep.t[moving[-1]] + after
+    return (ep.t >= t0) & (ep.t <= t1)
+
+
+def quantities(ep: Episode) -> dict[str, np.ndarray]:
+    """Per-sample force magnitude (N), speed (m/s) and deviation from the nominal path (m)."""
+    return {
+        "force": np.linalg.norm(ep.u_h[:, :2], axis=1),
+        "speed": np.linalg.norm(ep.xd[:, :2], axis=1),
+        "deviation": np.linalg.norm(ep.x[:, :2] - ep.x_ref_r[:, :2], axis=1),
+    }
+
+
+def distribution(episodes: Sequence[Episode], *, motion_only: bool) -> dict[str, Any]:
+    """Percentiles of every quantity over all samples of ``episodes``, and per-trial detours.
+
+    Args:
+        episodes: Trials (real or simulated).
+        motion_only: Keep only the samples while the reference moves (plus 1 s).
+
+    Returns:
+        ``{quantity: {"p5": .., "p50": .., "p95": .., "max": ..}, "max_deviation": {...},
+        "episodes": n, "samples": n}``.
+    """
+    pooled: dict[str, list[np.ndarray]] = {k: [] for k in QUANTITIES}
+    max_dev = []
+    for ep in episodes:
+        q = quantities(ep)
+        m = motion_mask(ep) if motion_only else np.ones(len(ep), dtype=bool)
+        for k in QUANTITIES:
+            pooled[k].append(q[k][m])
+        max_dev.append(float(q["deviation"].max()))
+    out: dict[str, Any] = {}
+    for k in QUANTITIES:
+        a = np.concatenate(pooled[k])
+        out[k] = {_pname(p): float(np.percentile(a, p)) for p in PERCENTILES}
+    out["max_deviation"] = {_pname(p): float(np.percentile(max_dev, p)) for p in (5, 50, 95)} | {
+        "mean": float(np.mean(max_dev))
+    }
+    out["episodes"] = len(episodes)
+    out["samples"] = int(sum(len(a) for a in pooled["force"]))
+    return out
+
+
+def _pname(p: int) -> str:
+    return "max" if p == 100 else f"p{p}"
+
+
+def admittance_fit(episodes: Sequence[Episode]) -> dict[str, float]:
+    """Least-squares fit of the real logs by the admittance law with a pull to the reference.
+
+    ``u_h = M xdd + C xd - k_p (x_ref_r - x) - k_v (xd_ref_r - xd)``, both axes pooled, on the
+    samples where the person pushes (``|u_h| > 0.5 N``); xdd and xd_ref_r by a
+    Savitzky-Golay derivative (15 samples, order 2).
+
+    Returns:
+        ``M`` (kg), ``C`` (N s/m), ``k_p`` (N/m), ``k_v`` (N s/m), ``r2``.
+    """
+    rows, ys = [], []
+    for ep in episodes:
+        dt = float(np.median(np.diff(ep.t)))
+        acc = scipy.signal.savgol_filter(ep.xd, 15, 2, deriv=1, delta=dt, axis=0)
+        vref = scipy.signal.savgol_filter(ep.x_ref_r, 15, 2, deriv=1, delta=dt, axis=0)
+        m = np.linalg.norm(ep.u_h, axis=1) > 0.5
+        for j in range(min(ep.dof, 2)):
+            rows.append(
+                np.stack(
+                    [
+                        acc[m, j],
+                        ep.xd[m, j],
+                        -(ep.x_ref_r[m, j] - ep.x[m, j]),
+                        -(vref[m, j] - ep.xd[m, j]),
+                    ],
+                    axis=1,
+                )
+            )
+            ys.append(ep.u_h[m, j])
+    x, y = np.concatenate(rows), np.concatenate(ys)
+    coef, *_ = np.linalg.lstsq(x, y, rcond=None)
+    r2 = 1.0 - float(np.mean((y - x @ coef) ** 2) / np.var(y))
+    return {
+        "M": float(coef[0]),
+        "C": float(coef[1]),
+        "k_p": float(coef[2]),
+        "k_v": float(coef[3]),
+        "r2": r2,
+    }
+
+
+def simulate_group(runs: Sequence[tuple[str, str, int]], seed: int) -> tuple[list[Episode], float]:
+    """Simulate ``(trajectory, subject, episodes)`` batches under the paper's CGT, no model.
+
+    Returns:
+        The episodes and the simulated-time / wall-time ratio.
+    """
+    out: list[Episode] = []
+    wall = 0.0
+    for n, (traj, subject, episodes) in enumerate(runs):
+        cfg = SimConfig(
+            trajectory=traj,
+            subject=subject,
+            controller="cgt",
+            episodes=episodes,
+            seed=seed + n,
+        )
+        t0 = time.perf_counter()
+        out.extend(simulate(cfg))
+        wall += time.perf_counter() - t0
+    return out, sum(e.duration for e in out) / max(wall, 1e-9)
+
+
+def replay_fitted_robot(
+    runs: Sequence[tuple[str, str, int]], fit: dict[str, float], seed: int
+) -> tuple[list[Episode], float]:
+    """Simulated people on the robot fitted to the real logs (see :func:`admittance_fit`).
+
+    The same loop as :func:`phri_intent.sim.simulate` with no model, but the robot is the
+    fitted admittance ``M xdd + C xd = u_h + u_r`` with ``u_r = k_p (x_ref_r - x) +
+    k_v (xd_ref_r - xd)``, the law that reproduces davide's logs (R^2 ~ 1); the project's
+    CGT has no weights that give this pair of gains.
+
+    Returns:
+        The episodes and the simulated-time / wall-time ratio.
+    """
+    robot = ImpedanceRobot([fit["M"]] * 2, [fit["C"]] * 2, [0.0, 0.0])
+    out: list[Episode] = []
+    wall = 0.0
+    for n, (traj, subject, episodes) in enumerate(runs):
+        t0 = time.perf_counter()
+        rngs = episode_rngs(seed + n, episodes)
+        task_list = [make_task(traj, r_task) for r_task, _ in rngs]
+        T = max(len(tk) for tk in task_list)
+        padded = [pad_task(tk, T) for tk in task_list]
+        ops = OperatorBatch.create([get_subject(subject)] * episodes, padded, [r for _, r in rngs])
+        ref = np.stack([tk.x_ref_r for tk in padded], axis=1)  # (T, B, 2)
+        ref_d = np.stack([tk.xd_ref_r for tk in padded], axis=1)
+        z = np.concatenate([ref[0], np.zeros((episodes, 2))], axis=1)
+        xdd = np.zeros((episodes, 2))
+        rec = np.empty((3, T, episodes, 2))
+        for i in range(T):
+            x, xd = z[:, :2], z[:, 2:]
+            u_h = ops.force(i, x, xd, xdd)
+            u_r = fit["k_p"] * (ref[i] - x) + fit["k_v"] * (ref_d[i] - xd)
+            rec[0, i], rec[1, i], rec[2, i] = x, xd, u_h
+            z_next = robot.step(z, u_h, u_r)
+            xdd = (z_next[:, 2:] - xd) / robot.dt
+            z = z_next
+        wall += time.perf_counter() - t0
+        for b, tk in enumerate(task_list):
+            m = len(tk)
+            out.append(
+                Episode(
+                    t=tk.t,
+                    x=rec[0, :m, b],
+                    xd=rec[1, :m, b],
+                    u_h=rec[2, :m, b],
+                    u_r=np.full((m, 2), np.nan),
+                    x_ref_r=tk.x_ref_r,
+                    x_ref_h=ops.x_ref_h[b, :m],
+                    meta=EpisodeMeta(f"replay-{traj}-{subject}-{b}", subject=subject),
+                )
+            )
+    return out, sum(e.duration for e in out) / max(wall, 1e-9)
+
+
+def calibrate(data_dir: Path, episodes: int, seed: int) -> dict[str, Any]:
+    """Run the whole comparison (see the module docstring); returns the JSON-able results."""
+    real_dir = data_dir / "real"
+    if not real_dir.is_dir():
+        raise FileNotFoundError(
+            f"real recordings not found: {real_dir} is not a folder (set PHRI_SHARED_DATA or "
+            "--data to the folder that holds real/<subject>/trial_*)"
+        )
+    real = load_episodes(real_dir)
+    by_subject = {s: [e for e in real if e.meta.subject == s] for s in ("davide", "adriano")}
+    for s, eps in by_subject.items():
+        if not eps:
+            raise ValueError(f"no trials of subject {s!r} under {real_dir}")
+    n_lin = max(1, round(episodes * 2 / 5))
+    n_sine = max(1, episodes - n_lin)
+    fits = {s: admittance_fit(eps) for s, eps in by_subject.items()}
+    groups: dict[str, tuple[list[Episode], float | None]] = {
+        "real davide": (by_subject["davide"], None),
+        "sim base, paper CGT": simulate_group(
+            [("linear", "base", n_lin), ("sine", "base", n_sine)], seed
+        ),
+        "sim base, fitted robot": replay_fitted_robot(
+            [("linear", "base", n_lin), ("sine", "base", n_sine)], fits["davide"], seed
+        ),
+        "real adriano": (by_subject["adriano"], None),
+        "sim laggard, paper CGT": simulate_group([("curved", "laggard", episodes)], seed),
+        "sim population, paper CGT": simulate_group(
+            [
+                (traj, subject, max(1, episodes // 3))
+                for subject in SUBJECTS
+                for traj in ("linear", "curved", "sine")
+            ],
+            seed,
+        ),
+    }
+    results: dict[str, Any] = {
+        "settings": {"episodes": episodes, "seed": seed, "data": str(real_dir)},
+        "admittance_fit": fits,
+        "groups": {},
+    }
+    for name, (eps, speed) in groups.items():
+        results["groups"][name] = {
+            "motion": distribution(eps, motion_only=True),
+            "whole": distribution(eps, motion_only=False),
+            "realtime_factor": speed,
+        }
+    results["gap"] = gaps(results)
+    return results
+
+
+def gaps(results: dict[str, Any]) -> dict[str, dict[str, dict[str, float]]]:
+    """Ratios simulated / real of every motion-phase statistic, for the paired rows."""
+    g = results["groups"]
+    pairs = {
+        "sim base, paper CGT": "real davide",
+        "sim base, fitted robot": "real davide",
+        "sim laggard, paper CGT": "real adriano",
+    }
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for sim_name, real_name in pairs.items():
+        s, r = g[sim_name]["motion"], g[real_name]["motion"]
+        out[sim_name] = {
+            k: {p: (s[k][p] / r[k][p] if r[k][p] > 0 else float("nan")) for p in r[k]}
+            for k in (*QUANTITIES, "max_deviation")
+        }
+    return out
+
+
+def _fmt(v: float, unit: str) -> str:
+    if unit == "m":
+        return f"{v * 1000:.0f}"
+    if unit == "m/s":
+        return f"{v:.3f}"
+    return f"{v:.1f}"
+
+
+def markdown(results: dict[str, Any], command: str) -> str:
+    """The calibration page (docs/calibration.md) from the results."""
+    g = results["groups"]
+    fit = results["admittance_fit"]
+    lines = [
+        "## Calibration tables",
+        "",
+        "Generated by `bench/calibration.py`; do not edit by hand. Command:",
+        "",
+        f"    {command}",
+        "",
+        "Real: the UR5 trials in `shared/data/real` (davide: 2 linear + 3 S-shaped; adriano: "
+        "3 curved there-and-back). Simulated: `phri_intent.sim.simulate` with the CGT and no "
+        "model (as the real trials were recorded), `base` on `linear` and `sine` in davide's "
+        "2 : 3 proportion, `laggard` on `curved`, and every subject on the three training "
+        "trajectories. Deviation is `|x - x_ref_r|` in mm, force `|u_h|` in N, speed `|xd|` in "
+        "m/s. *Motion phase*: from the reference's start to 1 s after it stops (the still "
+        "ends differ: 5 s in davide's logs, 1-3 s in the simulated tasks).",
+        "",
+        "### Motion phase",
+        "",
+    ]
+    lines += _table(g, "motion")
+    lines += ["", "### Whole trials", ""]
+    lines += _table(g, "whole")
+    lines += [
+        "",
+        "### Gap (simulated / real, motion phase)",
+        "",
+        "| rows | force p50 | force p95 | force max | speed p50 | speed p95 | dev p50 | dev p95 "
+        "| detour p50 |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, gp in results["gap"].items():
+        lines.append(
+            f"| {name} | {gp['force']['p50']:.2f} | {gp['force']['p95']:.2f} | "
+            f"{gp['force']['max']:.2f} | {gp['speed']['p50']:.2f} | {gp['speed']['p95']:.2f} | "
+            f"{gp['deviation']['p50']:.2f} | {gp['deviation']['p95']:.2f} | "
+            f"{gp['max_deviation']['p50']:.2f} |"
+        )
+    lines += [
+        "",
+        "### Which robot recorded the real trials",
+        "",
+        "Least-squares fit `u_h = M xdd + C xd - k_p (x_ref_r - x) - k_v (xd_ref_r - xd)` on the "
+        "samples with `|u_h| > 0.5 N`:",
+        "",
+        "| subject | M (kg) | C (N s/m) | k_p (N/m) | k_v (N s/m) | R^2 |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for s, f in fit.items():
+        lines.append(
+            f"| {s} | {f['M']:.1f} | {f['C']:.1f} | {f['k_p']:.0f} | {f['k_v']:.1f} | "
+            f"{f['r2']:.3f} |"
+        )
+    lines.append("")
+    return "\n".join(lines)
+
+
+def _table(g: dict, phase: str) -> list[str]:
+    head = "| rows | trials |"
+    rule = "| --- | --- |"
+    for label, unit in QUANTITIES.values():
+        u = "mm" if unit == "m" else unit
+        for p in ("p5", "p50", "p95", "max"):
+            head += f" {label} {p} ({u}) |"
+            rule += " --- |"
+    head += " detour p5 / p50 / p95 (mm) |"
+    rule += " --- |"
+    rows = [head, rule]
+    for name, res in g.items():
+        d = res[phase]
+        row = f"| {name} | {d['episodes']} |"
+        for k, (_, unit) in QUANTITIES.items():
+            for p in ("p5", "p50", "p95", "max"):
+                row += f" {_fmt(d[k][p], unit)} |"
+        md = d["max_deviation"]
+        row += f" {md['p5'] * 1000:.0f} / {md['p50'] * 1000:.0f} / {md['p95'] * 1000:.0f} |"
+        rows.append(row)
+    return rows
+
+
+BEGIN = "<!-- calibration:begin (generated by bench/calibration.py) -->"
+END = "<!-- calibration:end -->"
+
+
+def write_section(path: Path, text: str) -> None:
+    """Put ``text`` between the BEGIN / END markers of ``path``, keeping the rest of the page.
+
+    A page without the markers (or no page) gets the section appended.
+    """
+    block = f"{BEGIN}\n{text}\n{END}\n"
+    old = path.read_text(encoding="utf-8") if path.exists() else ""
+    if BEGIN in old and END in old:
+        head, rest = old.split(BEGIN, 1)
+        tail = rest.split(END, 1)[1].lstrip("\n")
+        new = head + block + tail
+    else:
+        new = old + ("\n" if old and not old.endswith("\n") else "") + block
+    path.write_text(new, encoding="utf-8")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command-line entry point."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--data", type=Path, default=default_data_dir(), help="shared data dir")
+    parser.add_argument("--json", type=Path, help="write the results here")
+    parser.add_argument("--md", type=Path, help="write the markdown page here")
+    parser.add_argument("--episodes", type=int, default=10, help="simulated trials per row")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    torch.set_num_threads(1)
+    try:
+        results = calibrate(args.data, args.episodes, args.seed)
+    except (FileNotFoundError, ValueError) as err:
+        print(f"calibration: {err}", file=sys.stderr)
+        return 2
+    command = "python bench/calibration.py " + " ".join(
+        a for a in (argv if argv is not None else sys.argv[1:])
+    )
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+    text = markdown(results, command)
+    if args.md:
+        write_section(args.md, text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

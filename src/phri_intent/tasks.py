@@ -1,0 +1,431 @@
+"""Nominal tasks: the robot reference shown on the monitor, and the obstacle the robot ignores.
+
+The paper (III-A) defines three training trajectories, linear, curved and sinusoidal
+(Fig. 3a-c), and a fourth for evaluation and transfer (Fig. 3d, Case I). The person follows
+the reference drawn on a monitor and deforms it to avoid an obstacle that appears at a
+random time at a random place on the path; the robot does not know where it is.
+
+Shapes and timing follow the real recordings in ``shared/data`` (davide's trials): the path
+starts near (x, y) = (-0.1, -0.61) m and runs about 0.5 m along +x; the reference waits a
+random 0.5-2 s, moves for 10-16 s along the arc length with a smoothed trapezoidal speed
+profile (minimum-jerk ramps over 30-45 % of the time at each end; davide's references peak at
+1.5-1.6 times their mean speed of 0.05-0.06 m/s), and then stays still for 1-3 s.
+
+* ``linear``: a straight line along x.
+* ``curved``: a circular arc between the same end points, bulging 0.05-0.15 m in y.
+* ``sine``: the S-shape of davide's trials 3-5, y = y0 -+ A sin(2 pi u), A ~ 0.15 m.
+* ``eval``: a zig-zag (three straight legs, +-0.06-0.10 m in y) with a full stop at each
+  corner; it is used in no training set (Case I).
+
+For ``dof > 2`` the extra axes (z, roll, pitch, yaw) stay constant.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from phri_intent import DT
+
+#: Names accepted by :func:`make_task`; the first three are the training trajectories.
+TRAJECTORIES: tuple[str, ...] = ("linear", "curved", "sine", "eval")
+
+#: Constant values of the axes beyond x, y: z (m), roll, pitch, yaw (rad). z is the height
+#: of the real recordings (0.078 m).
+EXTRA_AXES: tuple[float, ...] = (0.078, 0.0, 0.0, 0.0)
+
+#: Dense samples per path leg used to compute arc length and derivatives.
+_PATH_SAMPLES = 4001
+
+
+@dataclass(frozen=True, eq=False)
+class Obstacle:
+    """An obstacle on the nominal path, visible to the person only.
+
+    Attributes:
+        center: Centre of the obstacle (m), shape (dof,).
+        half_size: Half of its extent across the path (m); the person must pass at least
+            this far from ``center``, plus their own margin.
+        t_appear: Time it appears on the monitor (s).
+        t_pass: Time at which the nominal reference passes it (s).
+        normal: Unit normal of the path at the obstacle, in the x-y plane, shape (dof,).
+            ``center`` lies at the path point plus ``offset * normal``.
+        offset: Signed distance of ``center`` from the path along ``normal`` (m).
+    """
+
+    center: np.ndarray
+    half_size: float
+    t_appear: float
+    t_pass: float
+    normal: np.ndarray
+    offset: float
+
+    def __post_init__(self) -> None:
+        center = np.asarray(self.center, dtype=np.float64)
+        normal = np.asarray(self.normal, dtype=np.float64)
+        if center.ndim != 1 or normal.shape != center.shape:
+            raise ValueError(
+                f"Obstacle.center and Obstacle.normal must be (dof,) vectors of equal size, got "
+                f"{center.shape} and {normal.shape}"
+            )
+        if not abs(float(np.linalg.norm(normal)) - 1.0) < 1e-6:
+            raise ValueError(f"Obstacle.normal must be a unit vector, got {normal.tolist()}")
+        if not self.half_size > 0:
+            raise ValueError(f"Obstacle.half_size must be > 0 m, got {self.half_size!r}")
+        if not self.t_pass > self.t_appear >= 0:
+            raise ValueError(
+                f"Obstacle must appear (t_appear={self.t_appear!r} s) at or after 0 and before "
+                f"the reference passes it (t_pass={self.t_pass!r} s)"
+            )
+        object.__setattr__(self, "center", center)
+        object.__setattr__(self, "normal", normal)
+
+
+@dataclass(frozen=True, eq=False)
+class TaskInstance:
+    """One nominal task: the robot reference over time and the hidden obstacle.
+
+    Attributes:
+        name: Trajectory name, one of :data:`TRAJECTORIES`.
+        t: Sample times (s), shape (T,), starting at 0 with step ``dt``.
+        x_ref_r: Nominal robot reference (m), shape (T, dof).
+        xd_ref_r: Its velocity (m/s), shape (T, dof).
+        xdd_ref_r: Its acceleration (m/s^2), shape (T, dof).
+        obstacle: The obstacle the person avoids, or None.
+        start_pause: Time the reference waits before it moves (s).
+        motion_end: Time at which the reference stops for good (s).
+    """
+
+    name: str
+    t: np.ndarray
+    x_ref_r: np.ndarray
+    xd_ref_r: np.ndarray
+    xdd_ref_r: np.ndarray
+    obstacle: Obstacle | None
+    start_pause: float
+    motion_end: float
+
+    def __post_init__(self) -> None:
+        check_name(self.name)
+        t = np.asarray(self.t, dtype=np.float64)
+        if t.ndim != 1 or t.size < 2 or t[0] != 0.0 or np.any(np.diff(t) <= 0):
+            raise ValueError(
+                f"TaskInstance.t must be 1-D, start at 0 and increase, got shape {t.shape}"
+            )
+        for field_name in ("x_ref_r", "xd_ref_r", "xdd_ref_r"):
+            a = np.asarray(getattr(self, field_name), dtype=np.float64)
+            if a.ndim != 2 or a.shape[0] != t.size:
+                raise ValueError(
+                    f"TaskInstance.{field_name} must have shape ({t.size}, dof), got {a.shape}"
+                )
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"TaskInstance.{field_name} has non-finite values")
+            object.__setattr__(self, field_name, a)
+        object.__setattr__(self, "t", t)
+        shapes = {self.x_ref_r.shape, self.xd_ref_r.shape, self.xdd_ref_r.shape}
+        if len(shapes) != 1:
+            raise ValueError(f"TaskInstance reference arrays differ in shape: {sorted(shapes)}")
+        if self.obstacle is not None and self.obstacle.center.shape != (self.dof,):
+            raise ValueError(
+                f"TaskInstance.obstacle.center must have shape ({self.dof},), got "
+                f"{self.obstacle.center.shape}"
+            )
+
+    @property
+    def dof(self) -> int:
+        """Number of Cartesian degrees of freedom."""
+        return int(self.x_ref_r.shape[1])
+
+    @property
+    def dt(self) -> float:
+        """Sample period (s)."""
+        return float(self.t[1] - self.t[0])
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+    @property
+    def duration(self) -> float:
+        """Length of the task (s)."""
+        return float(self.t[-1])
+
+
+def check_name(name: str) -> str:
+    """Return ``name`` if it is a known trajectory, else raise ValueError listing them."""
+    if name not in TRAJECTORIES:
+        raise ValueError(f"unknown trajectory {name!r}; allowed: {', '.join(TRAJECTORIES)}")
+    return name
+
+
+def minimum_jerk(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Minimum-jerk phase s = 10 tau^3 - 15 tau^4 + 6 tau^5 and its derivatives in tau.
+
+    Args:
+        tau: Normalised time, any shape; clipped to [0, 1].
+
+    Returns:
+        (s, ds/dtau, d2s/dtau2), each the shape of ``tau``.
+    """
+    u = np.clip(tau, 0.0, 1.0)
+    s = u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
+    sd = 30.0 * u**2 * (1.0 - u) ** 2
+    sdd = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
+    return s, sd, sdd
+
+
+def smooth_trapezoid(tau: np.ndarray, ramp: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Phase with a smoothed trapezoidal speed profile, and its derivatives in tau.
+
+    The speed rises as the minimum-jerk polynomial over the first ``ramp`` of the time,
+    cruises, and falls symmetrically over the last ``ramp``; acceleration and jerk are
+    continuous. ``ramp = 0.5`` has no cruise (peak / mean speed 2, close to minimum jerk's
+    1.875); davide's references have peak / mean ~ 1.5-1.6, ``ramp`` ~ 0.35-0.4.
+
+    Args:
+        tau: Normalised time, any shape; clipped to [0, 1].
+        ramp: Fraction of the time spent speeding up (and again slowing down), in (0, 0.5].
+
+    Returns:
+        (s, ds/dtau, d2s/dtau2), each the shape of ``tau``; s goes from 0 to 1.
+    """
+    if not 0.0 < ramp <= 0.5:
+        raise ValueError(f"ramp must be in (0, 0.5], got {ramp!r}")
+    u = np.clip(tau, 0.0, 1.0)
+    v_max = 1.0 / (1.0 - ramp)
+    a = np.clip(u / ramp, 0.0, 1.0)  # progress through the first ramp
+    b = np.clip((1.0 - u) / ramp, 0.0, 1.0)  # and through the last, backwards
+
+    def integral(w: np.ndarray) -> np.ndarray:  # int_0^w of 10 x^3 - 15 x^4 + 6 x^5
+        return w**4 * (2.5 - 3.0 * w + w**2)
+
+    s_up, sd_up, sdd_up = minimum_jerk(a)
+    s_dn, sd_dn, sdd_dn = minimum_jerk(b)
+    cruise = np.clip(u, ramp, 1.0 - ramp) - ramp
+    s = v_max * (ramp * integral(a) + cruise + ramp * (0.5 - integral(b)))
+    sd = v_max * np.minimum(s_up, s_dn)
+    sdd = v_max * np.where(u < 0.5, sd_up, -sd_dn) / ramp
+    return s, sd, sdd
+
+
+@dataclass(frozen=True, eq=False)
+class _Leg:
+    """A smooth path leg resampled uniformly in arc length: p(s), p'(s), p''(s), s in [0, 1]."""
+
+    p: np.ndarray  # (P, 2) m
+    dp: np.ndarray  # (P, 2) m per unit s
+    ddp: np.ndarray  # (P, 2) m per unit s^2
+    length: float  # m
+
+    @classmethod
+    def from_curve(cls, curve: np.ndarray) -> _Leg:
+        """Resample a dense curve (P, 2) uniformly in arc length."""
+        seg = np.linalg.norm(np.diff(curve, axis=0), axis=1)
+        arc = np.concatenate([[0.0], np.cumsum(seg)])
+        length = float(arc[-1])
+        s_grid = np.linspace(0.0, 1.0, _PATH_SAMPLES)
+        p = np.stack([np.interp(s_grid * length, arc, curve[:, j]) for j in range(2)], axis=1)
+        ds = s_grid[1] - s_grid[0]
+        dp = np.gradient(p, ds, axis=0, edge_order=2)
+        ddp = np.gradient(dp, ds, axis=0, edge_order=2)
+        return cls(p=p, dp=dp, ddp=ddp, length=length)
+
+    def at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, first and second derivative in s at phases ``s`` (n,): three (n, 2)."""
+        grid = np.linspace(0.0, 1.0, _PATH_SAMPLES)
+
+        def lerp(a: np.ndarray) -> np.ndarray:
+            return np.stack([np.interp(s, grid, a[:, j]) for j in range(2)], axis=1)
+
+        return lerp(self.p), lerp(self.dp), lerp(self.ddp)
+
+
+def _legs(name: str, rng: np.random.Generator) -> list[_Leg]:
+    """Random path legs of trajectory ``name`` (real-data-like geometry)."""
+    x0 = -0.1 + rng.uniform(-0.02, 0.02)
+    y0 = -0.613 + rng.uniform(-0.02, 0.02)
+    length = rng.uniform(0.45, 0.55)
+    u = np.linspace(0.0, 1.0, _PATH_SAMPLES)
+    if name == "linear":
+        return [_Leg.from_curve(np.stack([x0 + length * u, np.full_like(u, y0)], axis=1))]
+    if name == "curved":
+        # circular arc through both end points with sagitta ``bulge``
+        bulge = rng.uniform(0.05, 0.15) * rng.choice([-1.0, 1.0])
+        half = 0.5 * length
+        radius = (half**2 + bulge**2) / (2.0 * abs(bulge))
+        phi = np.arcsin(half / radius)
+        ang = np.linspace(-phi, phi, _PATH_SAMPLES)
+        cx = x0 + half
+        cy = y0 + bulge - np.sign(bulge) * radius
+        curve = np.stack(
+            [cx + radius * np.sin(ang), cy + np.sign(bulge) * radius * np.cos(ang)], axis=1
+        )
+        return [_Leg.from_curve(curve)]
+    if name == "sine":
+        amp = rng.uniform(0.13, 0.17) * rng.choice([-1.0, 1.0])
+        curve = np.stack([x0 + length * u, y0 - amp * np.sin(2.0 * np.pi * u)], axis=1)
+        return [_Leg.from_curve(curve)]
+    # eval: zig-zag of three straight legs with a full stop at each corner
+    amp = rng.uniform(0.06, 0.10) * rng.choice([-1.0, 1.0])
+    corners = np.array(
+        [
+            [x0, y0],
+            [x0 + length / 3.0, y0 + amp],
+            [x0 + 2.0 * length / 3.0, y0 - amp],
+            [x0 + length, y0],
+        ]
+    )
+    return [
+        _Leg.from_curve(a + u[:, None] * (b - a))
+        for a, b in zip(corners[:-1], corners[1:], strict=True)
+    ]
+
+
+def make_task(
+    name: str,
+    rng: np.random.Generator,
+    *,
+    dof: int = 2,
+    dt: float = DT,
+    obstacle: bool = True,
+) -> TaskInstance:
+    """Draw one nominal task of the given trajectory.
+
+    Geometry, timing and the obstacle are random (all from ``rng``): start point jittered by
+    +-2 cm, length 0.45-0.55 m along x, mean speed along the path 0.05-0.07 m/s (so
+    10-16 s of motion) with ramps over 30-45 % of each leg's time, start pause 0.5-2 s,
+    still end 1-3 s. The obstacle sits on the path (+-1 cm across it) at 30-75 % of the
+    motion time, is 2-4 cm wide each side, and appears 1.5-3.5 s before the reference
+    reaches it.
+
+    Args:
+        name: One of :data:`TRAJECTORIES`.
+        rng: Source of randomness.
+        dof: Cartesian degrees of freedom (>= 2); axes beyond x, y stay constant.
+        dt: Sample period (s).
+        obstacle: Whether the task has an obstacle.
+
+    Returns:
+        The task.
+
+    Raises:
+        ValueError: Unknown name, dof < 2 or > 6, or dt not positive.
+    """
+    check_name(name)
+    if not 2 <= dof <= 6:
+        raise ValueError(f"dof must be between 2 and 6 for a planar task, got {dof!r}")
+    if not dt > 0:
+        raise ValueError(f"dt must be positive (s), got {dt!r}")
+    legs = _legs(name, rng)
+    total = sum(leg.length for leg in legs)
+    motion_time = float(np.clip(total / rng.uniform(0.05, 0.07), 10.0, 16.0))
+    ramp = float(rng.uniform(0.3, 0.45))
+    start_pause = float(rng.uniform(0.5, 2.0))
+    still_end = float(rng.uniform(1.0, 3.0))
+    n = int(round((start_pause + motion_time + still_end) / dt)) + 1
+    t = np.arange(n) * dt
+
+    xy = np.empty((n, 2))
+    vxy = np.zeros((n, 2))
+    axy = np.zeros((n, 2))
+    t_leg = start_pause
+    xy[:] = legs[0].p[0]
+    for leg in legs:
+        dur = motion_time * leg.length / total
+        mask = t >= t_leg
+        s, sd, sdd = smooth_trapezoid((t[mask] - t_leg) / dur, ramp)
+        p, dp, ddp = leg.at(s)
+        sd = sd / dur
+        sdd = sdd / dur**2
+        xy[mask] = p
+        vxy[mask] = dp * sd[:, None]
+        axy[mask] = ddp * sd[:, None] ** 2 + dp * sdd[:, None]
+        t_leg += dur
+    motion_end = start_pause + motion_time
+
+    x_ref = np.empty((n, dof))
+    x_ref[:, :2] = xy
+    x_ref[:, 2:] = np.asarray(EXTRA_AXES[: dof - 2])
+    xd_ref = np.zeros((n, dof))
+    xd_ref[:, :2] = vxy
+    xdd_ref = np.zeros((n, dof))
+    xdd_ref[:, :2] = axy
+
+    obs = _draw_obstacle(rng, t, x_ref, xd_ref, start_pause, motion_time) if obstacle else None
+    return TaskInstance(
+        name=name,
+        t=t,
+        x_ref_r=x_ref,
+        xd_ref_r=xd_ref,
+        xdd_ref_r=xdd_ref,
+        obstacle=obs,
+        start_pause=start_pause,
+        motion_end=motion_end,
+    )
+
+
+def _draw_obstacle(
+    rng: np.random.Generator,
+    t: np.ndarray,
+    x_ref: np.ndarray,
+    xd_ref: np.ndarray,
+    start_pause: float,
+    motion_time: float,
+) -> Obstacle:
+    """An obstacle on the path, placed where the reference moves (not at a zig-zag corner)."""
+    t_pass = start_pause + motion_time * rng.uniform(0.3, 0.75)
+    i = int(np.searchsorted(t, t_pass))
+    speed = np.linalg.norm(xd_ref[:, :2], axis=1)
+    # a corner of the zig-zag has no direction: move to the nearest sample that has one
+    moving = np.flatnonzero(speed > 0.2 * speed.max())
+    i = int(moving[np.argmin(np.abs(moving - i))])
+    t_pass = float(t[i])
+    tangent = xd_ref[i, :2] / speed[i]
+    normal = np.zeros(x_ref.shape[1])
+    normal[:2] = (-tangent[1], tangent[0])
+    offset = float(rng.uniform(-0.01, 0.01))
+    half_size = float(rng.uniform(0.02, 0.04))
+    t_appear = max(start_pause + 0.5, t_pass - rng.uniform(1.5, 3.5))
+    t_appear = min(t_appear, t_pass - 1.0)
+    return Obstacle(
+        center=x_ref[i] + offset * normal,
+        half_size=half_size,
+        t_appear=float(max(t_appear, 0.0)),
+        t_pass=t_pass,
+        normal=normal,
+        offset=offset,
+    )
+
+
+def pad_task(task: TaskInstance, T: int) -> TaskInstance:
+    """Hold the last sample of ``task`` until it has ``T`` samples.
+
+    Args:
+        task: The task.
+        T: Wanted length (samples), >= ``len(task)``.
+
+    Returns:
+        The task itself if it already has ``T`` samples, else a padded copy (velocity and
+        acceleration zero in the held part).
+
+    Raises:
+        ValueError: ``T`` is shorter than the task.
+    """
+    n = len(task)
+    if T < n:
+        raise ValueError(f"cannot pad task {task.name!r} of {n} samples to shorter T={T}")
+    if T == n:
+        return task
+    extra = T - n
+
+    def hold(a: np.ndarray, zero: bool) -> np.ndarray:
+        tail = np.zeros((extra, a.shape[1])) if zero else np.repeat(a[-1:], extra, axis=0)
+        return np.concatenate([a, tail], axis=0)
+
+    return replace(
+        task,
+        t=np.arange(T) * task.dt,
+        x_ref_r=hold(task.x_ref_r, zero=False),
+        xd_ref_r=hold(task.xd_ref_r, zero=True),
+        xdd_ref_r=hold(task.xdd_ref_r, zero=True),
+    )

@@ -1,0 +1,165 @@
+import numpy as np
+import pytest
+
+from phri_intent.tasks import (
+    EXTRA_AXES,
+    TRAJECTORIES,
+    TaskInstance,
+    make_task,
+    minimum_jerk,
+    pad_task,
+    smooth_trapezoid,
+)
+
+
+def _task(name: str, seed: int = 0, **kw) -> TaskInstance:
+    return make_task(name, np.random.default_rng(seed), **kw)
+
+
+@pytest.mark.parametrize("name", TRAJECTORIES)
+def test_shapes_timing_and_extent_like_the_recordings(name):
+    for seed in range(4):
+        task = _task(name, seed)
+        n = len(task)
+        assert task.name == name
+        assert task.t.shape == (n,) and task.t[0] == 0.0
+        np.testing.assert_allclose(np.diff(task.t), 0.008)
+        for a in (task.x_ref_r, task.xd_ref_r, task.xdd_ref_r):
+            assert a.shape == (n, 2)
+        assert 0.5 <= task.start_pause <= 2.0
+        assert 10.0 - 1e-9 <= task.motion_end - task.start_pause <= 16.0 + 1e-9
+        assert 1.0 - 0.01 <= task.duration - task.motion_end <= 3.0 + 0.01
+        x = task.x_ref_r
+        assert 0.44 <= x[-1, 0] - x[0, 0] <= 0.56  # ~0.5 m along +x
+        assert -0.13 <= x[0, 0] <= -0.07 and -0.64 <= x[0, 1] <= -0.59
+        # at rest during the start pause and the still end
+        pause = task.t < task.start_pause
+        still = task.t > task.motion_end
+        assert np.all(task.xd_ref_r[pause] == 0.0) and np.all(task.xd_ref_r[still] == 0.0)
+        np.testing.assert_allclose(x[pause], np.broadcast_to(x[0], x[pause].shape))
+        np.testing.assert_allclose(x[still], np.broadcast_to(x[-1], x[still].shape), atol=1e-9)
+        # peak speed of the order of davide's (0.08-0.12 m/s)
+        assert 0.06 < np.linalg.norm(task.xd_ref_r, axis=1).max() < 0.16
+
+
+@pytest.mark.parametrize("name", TRAJECTORIES)
+def test_derivatives_match_the_positions(name):
+    task = _task(name, 3)
+    v_num = np.gradient(task.x_ref_r, task.t, axis=0)
+    a_num = np.gradient(task.xd_ref_r, task.t, axis=0)
+    vmax = np.abs(task.xd_ref_r).max()
+    amax = np.abs(task.xdd_ref_r).max()
+    assert np.abs(v_num - task.xd_ref_r).max() < 0.01 * vmax
+    assert np.abs(a_num - task.xdd_ref_r).max() < 0.05 * amax
+
+
+def test_shapes_of_each_trajectory():
+    lin = _task("linear", 1).x_ref_r
+    np.testing.assert_allclose(lin[:, 1], lin[0, 1])  # straight along x
+    for seed in range(6):
+        cur = _task("curved", seed).x_ref_r
+        bulge = np.abs(cur[:, 1] - cur[0, 1]).max()
+        assert 0.045 <= bulge <= 0.155
+        sine = _task("sine", seed).x_ref_r
+        dy = sine[:, 1] - sine[0, 1]
+        assert 0.12 <= dy.max() <= 0.18 and 0.12 <= -dy.min() <= 0.18  # S: both ways
+        zz = _task("eval", seed)
+        dz = zz.x_ref_r[:, 1] - zz.x_ref_r[0, 1]
+        assert dz.max() > 0.05 and dz.min() < -0.05
+        # the zig-zag stops at its two corners: the speed falls to ~0 inside the motion
+        moving = (zz.t > zz.start_pause + 1.0) & (zz.t < zz.motion_end - 1.0)
+        speed = np.linalg.norm(zz.xd_ref_r[moving], axis=1)
+        assert speed.min() < 1e-3 and speed.max() > 0.05
+    # the eval path leaves the straight line between its end points (unlike linear)
+    ev = _task("eval", 0).x_ref_r
+    assert np.abs(ev[:, 1] - ev[0, 1]).max() > 0.05
+
+
+def test_random_but_deterministic():
+    a, b, c = _task("sine", 7), _task("sine", 7), _task("sine", 8)
+    for f in ("t", "x_ref_r", "xd_ref_r", "xdd_ref_r"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+    np.testing.assert_array_equal(a.obstacle.center, b.obstacle.center)
+    assert a.obstacle.t_appear == b.obstacle.t_appear
+    assert len(a) != len(c) or not np.array_equal(a.x_ref_r, c.x_ref_r)
+
+
+def test_unknown_name_lists_the_allowed_ones():
+    with pytest.raises(
+        ValueError, match=r"unknown trajectory 'zigzag'.*linear, curved, sine, eval"
+    ):
+        _task("zigzag")
+    with pytest.raises(ValueError, match="dof"):
+        _task("linear", dof=1)
+    with pytest.raises(ValueError, match="dt"):
+        _task("linear", dt=0.0)
+
+
+@pytest.mark.parametrize("dof", [3, 6])
+def test_extra_axes_stay_constant(dof):
+    task = _task("curved", 2, dof=dof)
+    assert task.x_ref_r.shape[1] == dof
+    np.testing.assert_array_equal(
+        task.x_ref_r[:, 2:], np.broadcast_to(EXTRA_AXES[: dof - 2], (len(task), dof - 2))
+    )
+    assert np.all(task.xd_ref_r[:, 2:] == 0) and np.all(task.xdd_ref_r[:, 2:] == 0)
+    assert task.obstacle.center.shape == (dof,) and np.all(task.obstacle.normal[2:] == 0)
+    np.testing.assert_allclose(task.x_ref_r[:, :2], _task("curved", 2).x_ref_r)
+
+
+@pytest.mark.parametrize("name", TRAJECTORIES)
+def test_obstacle_on_the_path_seen_before_it_is_reached(name):
+    for seed in range(8):
+        task = _task(name, seed)
+        obs = task.obstacle
+        assert obs is not None
+        assert task.start_pause <= obs.t_appear <= obs.t_pass - 1.0
+        assert task.start_pause < obs.t_pass < task.motion_end
+        i = int(round(obs.t_pass / task.dt))
+        on_path = task.x_ref_r[i]
+        assert np.linalg.norm(obs.center - on_path) <= 0.0101
+        np.testing.assert_allclose(obs.center, on_path + obs.offset * obs.normal, atol=1e-12)
+        # normal is across the direction of motion
+        v = task.xd_ref_r[i]
+        assert abs(v @ obs.normal) < 1e-9 * max(1.0, np.linalg.norm(v)) + 1e-12
+        assert 0.02 <= obs.half_size <= 0.04
+    assert _task("linear", 0, obstacle=False).obstacle is None
+    # obstacles appear at different times and places
+    times = {round(_task("linear", s).obstacle.t_pass, 2) for s in range(8)}
+    assert len(times) > 4
+
+
+def test_pad_task_holds_the_last_sample():
+    task = _task("linear", 0)
+    n = len(task)
+    padded = pad_task(task, n + 50)
+    assert len(padded) == n + 50
+    np.testing.assert_allclose(np.diff(padded.t), task.dt)
+    np.testing.assert_array_equal(padded.x_ref_r[:n], task.x_ref_r)
+    np.testing.assert_array_equal(padded.x_ref_r[n:], np.repeat(task.x_ref_r[-1:], 50, axis=0))
+    assert np.all(padded.xd_ref_r[n:] == 0) and np.all(padded.xdd_ref_r[n:] == 0)
+    assert padded.obstacle is task.obstacle and padded.motion_end == task.motion_end
+    assert pad_task(task, n) is task
+    with pytest.raises(ValueError, match="shorter"):
+        pad_task(task, n - 1)
+
+
+@pytest.mark.parametrize("ramp", [0.3, 0.4, 0.5])
+def test_smooth_trapezoid_profile(ramp):
+    tau = np.linspace(0.0, 1.0, 20001)
+    s, sd, sdd = smooth_trapezoid(tau, ramp)
+    assert s[0] == 0.0 and s[-1] == pytest.approx(1.0, abs=1e-12)
+    assert np.all(np.diff(s) >= 0)
+    np.testing.assert_allclose(sd.max(), 1.0 / (1.0 - ramp), rtol=1e-6)
+    np.testing.assert_allclose(np.gradient(s, tau), sd, atol=1e-5)
+    np.testing.assert_allclose(np.gradient(sd, tau), sdd, atol=2e-3 / ramp)
+    assert sd[0] == 0 and sd[-1] == 0 and sdd[0] == 0 and abs(sdd[-1]) < 1e-12
+    with pytest.raises(ValueError, match="ramp"):
+        smooth_trapezoid(tau, 0.6)
+
+
+def test_minimum_jerk_end_conditions():
+    s, sd, sdd = minimum_jerk(np.array([-1.0, 0.0, 0.5, 1.0, 2.0]))
+    np.testing.assert_allclose(s, [0, 0, 0.5, 1, 1])
+    np.testing.assert_allclose(sd, [0, 0, 1.875, 0, 0])
+    np.testing.assert_allclose(sdd, [0, 0, 0, 0, 0], atol=1e-12)
