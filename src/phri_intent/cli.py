@@ -63,12 +63,16 @@ def _progress_bar(desc: str) -> tuple[Callable[[int, int], None], Callable[[], N
 def cmd_simulate(a: argparse.Namespace) -> None:
     """Simulate episodes and write them as a dataset."""
     from phri_intent.data.storage import save_dataset
+    from phri_intent.operator import SubjectProfile
     from phri_intent.sim import SimConfig, simulate
 
     _set_threads(a.threads)
+    subject: str | SubjectProfile = a.subject
+    if a.subject.endswith(".toml"):
+        subject = SubjectProfile.from_toml(a.subject)
     cfg = SimConfig(
         trajectory=a.trajectory,
-        subject=a.subject,
+        subject=subject,
         controller=a.controller,
         obj=a.object,
         episodes=a.episodes,
@@ -322,6 +326,46 @@ def cmd_reproduce(a: argparse.Namespace) -> None:
     print(f"wrote {out / 'results.json'}, {md} and {html} in {results['wall_s'] / 60:.1f} min")
 
 
+# ---------------------------------------------------------------- inspect / subjects
+def cmd_inspect(a: argparse.Namespace) -> None:
+    """Describe the episodes of datasets, CSV logs or bags, with their topic alignment."""
+    from phri_intent.data.io import load_with_report
+
+    report = load_with_report(list(a.data), allow_nonfinite=True)
+    align = {r.episode_id: r for r in report.alignments}
+    for ep in report.episodes:
+        bad = sum(int((~np.isfinite(getattr(ep, f))).sum()) for f in ("x", "xd", "u_h", "x_ref_r"))
+        print(
+            f"{ep.meta.episode_id}: subject {ep.meta.subject}, trajectory {ep.meta.trajectory}, "
+            f"{len(ep)} samples, {ep.duration:.1f} s, {ep.dof} DoF, source {ep.meta.source}"
+            + (f", {bad} non-finite input values" if bad else "")
+            + (", has ground-truth intention" if ep.has_intention else "")
+        )
+        rep = align.get(ep.meta.episode_id)
+        if rep is not None:
+            for tp in rep.topics:
+                print(
+                    f"    {tp.field:<8} {tp.n_samples} samples, dt median "
+                    f"{tp.median_dt_s * 1e3:.1f} ms max {tp.max_dt_s * 1e3:.1f} ms, "
+                    f"{tp.n_gaps} gaps, {tp.n_outside} outside its range"
+                )
+
+
+def cmd_subjects(a: argparse.Namespace) -> None:
+    """List the simulated subjects, show one as TOML, or export one to a file."""
+    from phri_intent.operator import SUBJECTS, get_subject
+
+    if a.show:
+        print(get_subject(a.show).to_toml(), end="")
+    elif a.export:
+        name, path = a.export
+        get_subject(name).save(path)
+        print(f"wrote {path}")
+    else:
+        for name, prof in SUBJECTS.items():
+            print(f"{name:<10} {prof.description}")
+
+
 # ---------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
@@ -337,7 +381,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("simulate", help="simulate a person co-manipulating the robot")
     s.add_argument("--trajectory", required=True, help="linear, curved, sine or eval")
-    s.add_argument("--subject", default="base", help="simulated subject name (see docs)")
+    s.add_argument(
+        "--subject", default="base", help="subject name (phri-intent subjects) or a TOML profile"
+    )
     s.add_argument("--controller", default="cgt", help="cgt, imp or mg")
     s.add_argument("--object", default=None, help="co-carried object (panel)")
     s.add_argument("--episodes", type=int, default=10)
@@ -419,6 +465,15 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--force", action="store_true", help="replace an earlier run in --out")
     threads(r)
     r.set_defaults(func=cmd_reproduce)
+
+    ins = sub.add_parser("inspect", help="describe datasets, CSV logs or bags")
+    data_args(ins)
+    ins.set_defaults(func=cmd_inspect)
+
+    sj = sub.add_parser("subjects", help="list, show or export the simulated subjects")
+    sj.add_argument("--show", default=None, metavar="NAME", help="print a profile as TOML")
+    sj.add_argument("--export", nargs=2, metavar=("NAME", "PATH"), help="write a profile")
+    sj.set_defaults(func=cmd_subjects)
 
     _add_runtime_commands(sub)
     return p
