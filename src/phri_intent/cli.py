@@ -366,6 +366,46 @@ def cmd_subjects(a: argparse.Namespace) -> None:
             print(f"{name:<10} {prof.description}")
 
 
+# ---------------------------------------------------------------- tune
+def cmd_tune(a: argparse.Namespace) -> None:
+    """Optuna search (one worker), or write the best trial as a config with --best."""
+    from phri_intent.predict.tune import TuneConfig, TuneError, tune, write_best_config
+
+    try:
+        if a.best:
+            if not a.out:
+                raise CLIError("--best needs --out CONFIG.toml")
+            path = write_best_config(a.storage, a.study, a.out, overwrite=a.force)
+            print(f"wrote the best trial of study {a.study!r} to {path}")
+            return
+        if not a.data or a.trials is None:
+            raise CLIError("a search needs --data PATH [PATH ...] and --trials N")
+        _set_threads(a.threads)
+        episodes = _load(a.data, min_length=125 + 50)
+        study = tune(
+            episodes,
+            n_trials=a.trials,
+            storage=a.storage,
+            study_name=a.study,
+            timeout=a.timeout,
+            base_preset=a.preset,
+            seed=a.seed,
+            config=TuneConfig(val_fraction=a.val_fraction, split_seed=a.split_seed),
+        )
+    except TuneError as e:
+        raise CLIError(str(e)) from e
+    import optuna
+
+    states: dict[str, int] = {}
+    for t in study.trials:
+        states[t.state.name] = states.get(t.state.name, 0) + 1
+    print(f"study {a.study!r} in {a.storage}: " + ", ".join(f"{v} {k}" for k, v in states.items()))
+    done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    if done:
+        best = min(done, key=lambda t: t.value if t.value is not None else float("inf"))
+        print(f"best: trial {best.number}, validation e_RMS {best.value:.3f} mm, {best.params}")
+
+
 # ---------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
@@ -474,6 +514,28 @@ def build_parser() -> argparse.ArgumentParser:
     sj.add_argument("--show", default=None, metavar="NAME", help="print a profile as TOML")
     sj.add_argument("--export", nargs=2, metavar=("NAME", "PATH"), help="write a profile")
     sj.set_defaults(func=cmd_subjects)
+
+    from phri_intent.predict.tune import DEFAULT_STORAGE
+
+    tu = sub.add_parser("tune", help="hyperparameter search with Optuna (one worker per call)")
+    tu.add_argument("--data", nargs="+", default=None, help="training data (not with --best)")
+    tu.add_argument("--trials", type=int, default=None, help="finished trials the study needs")
+    tu.add_argument(
+        "--storage",
+        default=DEFAULT_STORAGE,
+        help="journal file path (default) or a database URL (postgresql://...)",
+    )
+    tu.add_argument("--study", default="phri-intent")
+    tu.add_argument("--timeout", type=float, default=None, help="stop starting trials after S s")
+    tu.add_argument("--preset", default="quick", help="base preset of the search")
+    tu.add_argument("--seed", type=int, default=0)
+    tu.add_argument("--val-fraction", type=float, default=0.25)
+    tu.add_argument("--split-seed", type=int, default=0)
+    tu.add_argument("--best", action="store_true", help="write the best trial as a config")
+    tu.add_argument("--out", default=None, help="config file for --best")
+    tu.add_argument("--force", action="store_true", help="overwrite --out")
+    threads(tu)
+    tu.set_defaults(func=cmd_tune)
 
     _add_runtime_commands(sub)
     return p
