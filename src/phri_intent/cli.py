@@ -138,11 +138,8 @@ def cmd_train(a: argparse.Namespace) -> None:
     if not len(va):
         print("warning: a single episode: validating on the training episode", file=sys.stderr)
     model_config, train_config = _train_configs(a)
-    init = None
-    if a.from_model:
-        from phri_intent.predict.checkpoint import load_predictor
-
-        init = load_predictor(a.from_model)
+    init = a.from_model  # a checkpoint path: training continues from its weights
+    result: Any
     if a.mode == "streaming":
         from phri_intent.predict.streaming import StreamingConfig, train_streaming
 
@@ -226,7 +223,7 @@ def cmd_predict(a: argparse.Namespace) -> None:
     if out.suffix != ".npz":
         raise CLIError(f"--out must end in .npz, got {out}")
     tmp = out.with_name(out.stem + ".tmp.npz")
-    np.savez_compressed(tmp, **arrays)
+    np.savez_compressed(tmp, **arrays)  # type: ignore[arg-type]
     tmp.replace(out)
     print(
         f"wrote forecasts of {len(episodes)} episodes to {out} (per episode i: epi_t (W,), "
@@ -243,7 +240,11 @@ def cmd_finetune(a: argparse.Namespace) -> None:
     from phri_intent.predict.transfer import finetune
 
     _set_threads(a.threads)
+    from phri_intent.predict.model import LSTMPredictor
+
     base = load_predictor(a.model)
+    if not isinstance(base, LSTMPredictor):
+        raise CLIError(f"{a.model}: finetune needs a window LSTM+FC checkpoint, got {base.name!r}")
     lay = base.layout
     episodes = _load(a.data, min_length=lay.window + lay.horizon)
     tr, va, _ = split_by_episode(len(episodes), val_fraction=a.val_fraction, seed=a.split_seed)
@@ -541,8 +542,63 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def cmd_export(a: argparse.Namespace) -> None:
+    """Export a checkpoint to ONNX and check it against the eager model."""
+    from phri_intent.predict.checkpoint import load_predictor
+    from phri_intent.runtime.onnx_backend import export_onnx
+
+    out = Path(a.out)
+    if out.suffix != ".onnx":
+        raise CLIError(f"--out must end in .onnx, got {out}")
+    path = export_onnx(load_predictor(a.model), out)
+    print(f"wrote {path}")
+
+
+def cmd_serve(a: argparse.Namespace) -> None:
+    """Serve forecasts to a robot controller over ZeroMQ until interrupted."""
+    import logging
+
+    from phri_intent.runtime.server import serve
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    print(f"serving {a.model} on {a.endpoint} (Ctrl-C to stop)", file=sys.stderr, flush=True)
+    summary = serve(
+        a.model,
+        a.endpoint,
+        a.record,
+        None,
+        fallback=a.fallback,
+        reference_index=a.reference_index,
+        flush_every=a.flush_every,
+        backend=a.backend,
+        threads=a.threads,
+    )
+    print(
+        f"answered {summary.requests} requests ({summary.errors} errors), recorded "
+        f"{summary.episodes_recorded} episodes"
+        + (f"; model did not load: {summary.load_error}" if summary.load_error else "")
+    )
+
+
 def _add_runtime_commands(sub: Any) -> None:
-    """Commands of the real-time and tuning modules (export, serve, tune)."""
+    """Commands of the real-time module (export, serve)."""
+    from phri_intent.runtime.server import DEFAULT_ENDPOINT
+
+    ex = sub.add_parser("export", help="export a checkpoint to ONNX")
+    ex.add_argument("--model", required=True)
+    ex.add_argument("--out", required=True, help="FILE.onnx")
+    ex.set_defaults(func=cmd_export)
+
+    sv = sub.add_parser("serve", help="serve forecasts to a robot controller (ZeroMQ REQ/REP)")
+    sv.add_argument("--model", required=True)
+    sv.add_argument("--endpoint", default=DEFAULT_ENDPOINT)
+    sv.add_argument("--record", default=None, metavar="DIR", help="record samples as a dataset")
+    sv.add_argument("--backend", choices=("torch", "onnx"), default="torch")
+    sv.add_argument("--fallback", default="constant-velocity", help="baseline before k samples")
+    sv.add_argument("--reference-index", type=int, default=19, help="0-based; 19 is the 20th")
+    sv.add_argument("--flush-every", type=int, default=0, help="write chunks of N samples")
+    sv.add_argument("--threads", type=int, default=1)
+    sv.set_defaults(func=cmd_serve)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

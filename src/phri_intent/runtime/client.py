@@ -1,0 +1,122 @@
+"""Small Python client of the forecast server (the reference for other languages)."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+
+from phri_intent.runtime import protocol as wire
+from phri_intent.runtime.server import DEFAULT_ENDPOINT
+
+
+class ServerError(RuntimeError):
+    """The server answered with an ERROR reply.
+
+    Attributes:
+        code: The :class:`~phri_intent.runtime.protocol.ErrorCode` (or the raw number).
+        message: What the server said was wrong.
+    """
+
+    def __init__(self, code: wire.ErrorCode | int, message: str) -> None:
+        name = code.name if isinstance(code, wire.ErrorCode) else str(code)
+        super().__init__(f"server error {name}: {message}")
+        self.code = code
+        self.message = message
+
+
+class Client:
+    """ZeroMQ REQ client: one request, one reply.
+
+    Args:
+        endpoint: The server's endpoint.
+        timeout_s: How long to wait for a reply; on a timeout the socket is rebuilt (a
+            REQ socket cannot send again before it got its reply) and TimeoutError raised.
+    """
+
+    def __init__(self, endpoint: str = DEFAULT_ENDPOINT, *, timeout_s: float = 2.0) -> None:
+        import zmq
+
+        if not timeout_s > 0:
+            raise ValueError(f"timeout_s must be positive, got {timeout_s}")
+        self._zmq = zmq
+        self.endpoint = endpoint
+        self.timeout_ms = int(timeout_s * 1000)
+        self._ctx: zmq.Context[zmq.Socket[bytes]] = zmq.Context.instance()
+        self._seq = 0
+        self._connect()
+
+    def _connect(self) -> None:
+        zmq = self._zmq
+        self._sock = self._ctx.socket(zmq.REQ)
+        self._sock.setsockopt(zmq.LINGER, 0)
+        self._sock.setsockopt(zmq.RCVTIMEO, self.timeout_ms)
+        self._sock.connect(self.endpoint)
+
+    def close(self) -> None:
+        """Close the socket."""
+        self._sock.close(0)
+
+    def __enter__(self) -> Client:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _next_seq(self) -> int:
+        self._seq = (self._seq + 1) & 0xFFFFFFFF
+        return self._seq
+
+    def request(self, frame: bytes) -> bytes:
+        """Send a raw frame and return the raw reply (no checking).
+
+        Raises:
+            TimeoutError: No reply within the timeout.
+        """
+        self._sock.send(frame)
+        try:
+            return bytes(self._sock.recv())
+        except self._zmq.Again as exc:
+            self._sock.close(0)
+            self._connect()
+            raise TimeoutError(
+                f"no reply from {self.endpoint} within {self.timeout_ms} ms"
+            ) from exc
+
+    def _checked(self, frame: bytes, want: wire.MsgType) -> bytes:
+        reply = self.request(frame)
+        h = wire.decode_header(reply)
+        if h.type == wire.MsgType.ERROR:
+            raise ServerError(*wire.decode_error(reply))
+        if h.type != want:
+            raise wire.ProtocolError(f"expected reply type {want.name}, got {h.type}")
+        return reply
+
+    def step(
+        self,
+        t: float,
+        x: np.ndarray,
+        xd: np.ndarray,
+        u_h: np.ndarray,
+        x_ref_r: np.ndarray,
+        ref_future: np.ndarray | None = None,
+    ) -> wire.ForecastMsg:
+        """Send one sample (arrays (dof,), SI units) and return the forecast.
+
+        Raises:
+            ServerError: The server rejected the sample (the message says why).
+            TimeoutError: No reply in time.
+        """
+        frame = wire.encode_sample(self._next_seq(), t, x, xd, u_h, x_ref_r, ref_future)
+        return wire.decode_forecast(self._checked(frame, wire.MsgType.FORECAST))
+
+    def reset(self) -> None:
+        """End the episode (the server resets its history and flushes a recording)."""
+        self._checked(wire.encode_reset(self._next_seq()), wire.MsgType.OK)
+
+    def info(self) -> dict[str, Any]:
+        """The server's protocol version, model and layout."""
+        reply = self._checked(wire.encode_info(self._next_seq()), wire.MsgType.INFO_REPLY)
+        info: dict[str, Any] = json.loads(reply[wire.HEADER_SIZE :].decode("utf-8"))
+        return info

@@ -1,0 +1,362 @@
+"""Online use of a predictor in the 8 ms control loop: one sample in, one forecast out.
+
+:class:`OnlinePredictor` keeps the last k samples itself in a ring buffer (O(1) per
+sample), so the controller only hands it the current measurement. It never returns a
+non-finite forecast: whenever the learned model cannot be used (too little history, a
+non-finite input, a non-finite output) it returns a baseline forecast and says why in
+:attr:`Forecast.reason`.
+
+Timing policy (the windows the model was trained on are indexed by sample, with the real
+logs' timing jitter left in, see :mod:`phri_intent.data.windows`):
+
+* A gap up to ``gap_factor * dt`` (default 1.5 dt = 12 ms) is ordinary jitter: the sample
+  is appended as it is.
+* A longer gap means samples were lost. The ``m = round(gap / dt) - 1`` missing samples
+  are filled by linear interpolation between the last sample and the new one (every
+  feature group, including the velocity and force channels), so the window again spans
+  about k * dt seconds. The forecast says so in ``reason`` and in ``filled``.
+* A gap longer than ``max_fill`` samples makes the history too stale to trust: the
+  buffer is cleared and the predictor warms up again (baseline forecasts meanwhile).
+* A time not after the previous sample's raises :class:`OnlineInputError` (the caller
+  must :meth:`OnlinePredictor.reset` between episodes).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import torch
+
+from phri_intent.data.layout import FeatureLayout
+from phri_intent.predict.base import Predictor
+
+Source = Literal["model", "fallback"]
+
+#: Names of the per-sample input groups, in feature order.
+INPUT_FIELDS: tuple[str, ...] = ("x", "xd", "u_h", "x_ref_r")
+
+
+class OnlineInputError(ValueError):
+    """A sample handed to :meth:`OnlinePredictor.step` cannot be used (shape, time order)."""
+
+
+class TimeOrderError(OnlineInputError):
+    """A sample's time does not come after the previous sample's."""
+
+
+@dataclass(frozen=True, eq=False)
+class Forecast:
+    """One online forecast.
+
+    Attributes:
+        horizon: (N, dof) predicted positions x_{T+1..T+N} (m), always finite.
+        reference: (dof,) the point handed to the controller: ``horizon[reference_index]``
+            (the paper takes the 20th point, index 19).
+        source: ``"model"`` when the learned predictor made it, ``"fallback"`` when the
+            baseline did.
+        reason: Why the fallback was used, or a note on a model forecast (e.g. missing
+            samples filled in); None when there is nothing to say.
+        latency_s: Wall time spent in :meth:`OnlinePredictor.step` (s).
+        t: Time of the sample the forecast was made at (s).
+        filled: Number of missing samples filled in by interpolation before this one.
+    """
+
+    horizon: np.ndarray
+    reference: np.ndarray
+    source: Source
+    reason: str | None
+    latency_s: float
+    t: float
+    filled: int = 0
+
+
+def _is_streaming(predictor: object) -> bool:
+    """True for predictors with the stateful ``reset(batch)`` / ``step(features_t)`` API."""
+    return callable(getattr(predictor, "step", None)) and callable(
+        getattr(predictor, "reset", None)
+    )
+
+
+class OnlinePredictor:
+    """Feeds a :class:`~phri_intent.predict.base.Predictor` one sample at a time.
+
+    A window predictor is called on the last k samples at every step. A streaming
+    predictor (one with ``reset(batch)`` and ``step(features_t)``, e.g.
+    :class:`phri_intent.predict.streaming.StreamingPredictor`) gets one cell update per
+    sample instead. In both cases the first k - 1 samples get the fallback forecast
+    (``reason="warming up ..."``), so both see the same history before they speak.
+
+    Args:
+        predictor: The model (or a baseline) to run.
+        fallback: Name of the baseline (``hold``, ``constant-velocity``, ``nominal``) used
+            when the model cannot be; ``nominal`` needs ``ref_future`` at every step.
+        reference_index: Index into the horizon of the point returned as
+            :attr:`Forecast.reference` (0-based; the paper's 20th point is 19).
+        gap_factor: A gap between samples above ``gap_factor * dt`` counts as missing
+            samples (see the module docstring).
+        max_fill: Most missing samples filled by interpolation; a longer gap restarts the
+            warm-up.
+
+    Raises:
+        ValueError: Unknown fallback or an index outside the horizon.
+    """
+
+    def __init__(
+        self,
+        predictor: Predictor,
+        *,
+        fallback: str = "constant-velocity",
+        reference_index: int = 19,
+        gap_factor: float = 1.5,
+        max_fill: int = 25,
+    ) -> None:
+        from phri_intent.predict.baselines import make_baseline
+
+        layout = predictor.layout
+        if not 0 <= reference_index < layout.horizon:
+            raise ValueError(
+                f"reference_index must be in [0, N) = [0, {layout.horizon}), got {reference_index}"
+            )
+        if not gap_factor > 1.0:
+            raise ValueError(f"gap_factor must be > 1 (a multiple of dt), got {gap_factor}")
+        if max_fill < 0:
+            raise ValueError(f"max_fill must be >= 0 samples, got {max_fill}")
+        self.predictor = predictor
+        self.layout: FeatureLayout = layout
+        self.fallback_name = fallback
+        self.fallback: Predictor = make_baseline(fallback, layout)
+        self.reference_index = reference_index
+        self.gap_factor = gap_factor
+        self.max_fill = max_fill
+        self.streaming = _is_streaming(predictor)
+        k, f = layout.window, layout.n_features
+        # Every sample is written twice (at i and i + k), so the last k samples are always
+        # the contiguous slice buf[i + 1 : i + 1 + k]: O(1) per sample, no copy.
+        self._buf = np.zeros((2 * k, f), dtype=np.float32)
+        self._last = np.zeros(f, dtype=np.float64)  # last accepted sample, full precision
+        self._stream_out: np.ndarray | None = None
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget all history (call between episodes)."""
+        self._count = 0  # samples in the buffer since the last (re)start
+        self._t_last: float | None = None
+        if self.streaming:
+            self.predictor.reset(1)  # type: ignore[attr-defined]
+            self._stream_out = None
+
+    @property
+    def n_samples(self) -> int:
+        """Samples pushed since the last reset or history restart (filled-in ones included)."""
+        return self._count
+
+    @property
+    def ready(self) -> bool:
+        """True once k samples are buffered and the model is used."""
+        return self._count >= self.layout.window
+
+    def window(self) -> np.ndarray:
+        """The current input window, (k, 4*dof) float32 (the oldest sample repeated before k).
+
+        Returns:
+            A copy, safe to keep.
+        """
+        return self._window_view().copy()
+
+    def _window_view(self) -> np.ndarray:
+        k = self.layout.window
+        if self._count >= k:
+            i = (self._count - 1) % k
+            return self._buf[i + 1 : i + 1 + k]
+        if self._count == 0:
+            raise OnlineInputError("no sample yet: call step() first")
+        rows = self._buf[: self._count]  # before k samples the buffer is filled in order
+        pad = np.repeat(rows[:1], k - self._count, axis=0)
+        return np.concatenate([pad, rows])
+
+    def _push(self, s: np.ndarray) -> None:
+        k = self.layout.window
+        i = self._count % k
+        s32 = s.astype(np.float32)
+        self._buf[i] = s32
+        self._buf[i + k] = s32
+        self._last[:] = s
+        self._count += 1
+        if self.streaming:
+            out = self.predictor.step(s32[None, :])  # type: ignore[attr-defined]
+            self._stream_out = np.asarray(out)
+
+    # ------------------------------------------------------------------ step
+    def _check(self, name: str, a: object, shape: tuple[int, ...]) -> np.ndarray:
+        arr = np.asarray(a, dtype=np.float64)
+        if arr.shape != shape:
+            raise OnlineInputError(
+                f"field {name!r} must have shape {shape} for dof={self.layout.dof}, got {arr.shape}"
+            )
+        return arr
+
+    def step(
+        self,
+        t: float,
+        x: np.ndarray,
+        xd: np.ndarray,
+        u_h: np.ndarray,
+        x_ref_r: np.ndarray,
+        ref_future: np.ndarray | None = None,
+    ) -> Forecast:
+        """Take the sample at time ``t`` and forecast the next N positions.
+
+        Args:
+            t: Sample time (s); must come after the previous sample's.
+            x: (dof,) tip position (m).
+            xd: (dof,) tip velocity (m/s).
+            u_h: (dof,) human force (N).
+            x_ref_r: (dof,) nominal robot reference (m).
+            ref_future: (N, dof) nominal reference at T+1..T+N (m), if the robot plans
+                it; only the ``nominal`` predictor / fallback reads it.
+
+        Returns:
+            The forecast; never non-finite.
+
+        Raises:
+            OnlineInputError: Wrong shapes, a non-finite time, or a first sample that is
+                not finite.
+            TimeOrderError: A time not after the previous sample's.
+        """
+        t0 = time.perf_counter()
+        d, n = self.layout.dof, self.layout.horizon
+        t = float(t)
+        if not np.isfinite(t):
+            raise OnlineInputError(f"sample time t must be finite, got {t!r}")
+        if self._t_last is not None and t <= self._t_last:
+            raise TimeOrderError(
+                f"time went backwards: sample at t={t!r} s does not come after the previous "
+                f"one at t={self._t_last!r} s; call reset() to start a new episode"
+            )
+        parts = [
+            self._check(name, v, (d,))
+            for name, v in zip(INPUT_FIELDS, (x, xd, u_h, x_ref_r), strict=True)
+        ]
+        ref = None if ref_future is None else self._check("ref_future", ref_future, (n, d))
+        s = np.concatenate(parts)
+        finite = np.isfinite(s)
+        notes: list[str] = []
+        filled = 0
+        if not finite.all():
+            bad = [
+                f"{name}[{j}]={float(parts[g][j])}"
+                for g, name in enumerate(INPUT_FIELDS)
+                for j in range(d)
+                if not finite[g * d + j]
+            ]
+            # The sample is dropped (it would poison the next k windows); the next finite
+            # sample fills it in by interpolation like any lost sample.
+            reason = f"non-finite input {', '.join(bad)} at t={t:.4f} s: sample dropped"
+            if self._count == 0:
+                raise OnlineInputError(
+                    f"{reason}, and there is no earlier finite sample to forecast from"
+                )
+            return self._finish(t0, t, ref, "fallback", reason, 0)
+        if self._t_last is not None and self._count > 0:
+            gap = t - self._t_last
+            dt = self.layout.dt
+            if gap > self.gap_factor * dt:
+                missing = int(round(gap / dt)) - 1
+                if missing > self.max_fill:
+                    notes.append(
+                        f"gap of {gap * 1e3:.1f} ms ({missing} missing samples > max_fill="
+                        f"{self.max_fill}): history cleared"
+                    )
+                    self._restart()
+                elif missing > 0:
+                    prev = self._last.copy()
+                    for m in range(1, missing + 1):
+                        self._push(prev + (s - prev) * (m / (missing + 1)))
+                    filled = missing
+                    notes.append(
+                        f"gap of {gap * 1e3:.1f} ms: filled {missing} missing sample(s) by "
+                        "linear interpolation"
+                    )
+        self._push(s)
+        self._t_last = t
+        if not self.ready:
+            notes.insert(0, f"warming up: {self._count} of k={self.layout.window} samples buffered")
+            return self._finish(t0, t, ref, "fallback", "; ".join(notes), filled)
+        return self._finish(t0, t, ref, "model", "; ".join(notes) or None, filled)
+
+    def _restart(self) -> None:
+        """Clear the history but keep the time of the last sample (time order still holds)."""
+        self._count = 0
+        if self.streaming:
+            self.predictor.reset(1)  # type: ignore[attr-defined]
+            self._stream_out = None
+
+    def _finish(
+        self,
+        t0: float,
+        t: float,
+        ref: np.ndarray | None,
+        source: Source,
+        reason: str | None,
+        filled: int,
+    ) -> Forecast:
+        ref_b = None if ref is None else ref[None]
+        horizon: np.ndarray | None = None
+        if source == "model":
+            try:
+                if self.streaming:
+                    assert self._stream_out is not None
+                    out = self._stream_out
+                else:
+                    # inference_mode: no autograd bookkeeping (measurably faster than
+                    # no_grad for the LSTM); a no-op for numpy predictors.
+                    with torch.inference_mode():
+                        out = self.predictor.predict(self._window_view()[None], ref_b)
+                horizon = np.asarray(out, dtype=np.float64)[0]
+                if horizon.shape != (self.layout.horizon, self.layout.dof):
+                    raise ValueError(
+                        f"predictor {self.predictor.name!r} returned shape {horizon.shape}, "
+                        f"expected {(self.layout.horizon, self.layout.dof)}"
+                    )
+                if not np.all(np.isfinite(horizon)):
+                    horizon = None
+                    reason = _join(reason, "model output non-finite")
+            except ValueError as err:
+                horizon = None
+                reason = _join(reason, f"model failed: {err}")
+            if horizon is None:
+                source = "fallback"
+        if horizon is None:
+            horizon = self._fallback(ref_b)
+        if source == "fallback":
+            reason = f"{reason or 'fallback'} -> {self.fallback_name} fallback"
+        return Forecast(
+            horizon=horizon,
+            reference=horizon[self.reference_index].copy(),
+            source=source,
+            reason=reason,
+            latency_s=time.perf_counter() - t0,
+            t=t,
+            filled=filled,
+        )
+
+    def _fallback(self, ref_b: np.ndarray | None) -> np.ndarray:
+        try:
+            out = self.fallback.predict(self._window_view()[None], ref_b)
+        except (ValueError, TypeError) as err:
+            raise OnlineInputError(
+                f"fallback {self.fallback_name!r} could not forecast: {err}"
+            ) from err
+        horizon = np.asarray(out, dtype=np.float64)[0]
+        if not np.all(np.isfinite(horizon)):
+            # Last resort: hold the last finite position (always finite by construction).
+            horizon = np.repeat(self._last[None, : self.layout.dof], self.layout.horizon, axis=0)
+        return horizon
+
+
+def _join(a: str | None, b: str) -> str:
+    return b if not a else f"{a}; {b}"

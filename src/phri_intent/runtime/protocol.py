@@ -1,0 +1,294 @@
+"""Wire format between a robot controller and the forecast server (version 1).
+
+Every message, request or reply, is one ZeroMQ frame: a fixed 16-byte header followed by
+a payload. All numbers are little-endian; floats are IEEE-754 float64. A controller in
+C++ can read and write it with ``memcpy`` (see ``examples/cpp_client/``).
+
+Header (16 bytes, ``struct`` format ``<4sBBBBIHH``):
+
+====== ====== ==========================================================================
+offset type   field
+====== ====== ==========================================================================
+0      4 char magic ``b"PHRI"``
+4      uint8  version (:data:`VERSION`)
+5      uint8  message type (:class:`MsgType`)
+6      uint8  dof
+7      uint8  flags: bit 0 set in a FORECAST reply = fallback forecast
+8      uint32 seq: chosen by the client, echoed in the reply
+12     uint16 n: SAMPLE: rows of ref_future (0 or N); FORECAST: horizon N; else 0
+14     uint16 code: ERROR: :class:`ErrorCode`; else 0
+====== ====== ==========================================================================
+
+Payloads:
+
+* ``SAMPLE`` (client -> server): ``t`` (s), then ``x, xd, u_h, x_ref_r`` (``4*dof``
+  values, m, m/s, N, m), then ``n * dof`` values of ``ref_future`` (m) row by row.
+  Size ``8 * (1 + 4*dof + n*dof)``.
+* ``RESET`` (client -> server): empty. Ends the episode (the recorder flushes it).
+* ``INFO`` (client -> server): empty. The reply is ``INFO`` with a UTF-8 JSON payload
+  (protocol version, model name, layout).
+* ``FORECAST`` (server -> client): ``t`` (s, echoed), ``latency_s`` (server-side step
+  time, s), ``n * dof`` horizon values (m) row by row, ``dof`` values of the reference
+  point (m), then a UTF-8 ``reason`` (the rest of the frame; empty when none).
+* ``OK`` (server -> client): empty, acknowledges RESET.
+* ``ERROR`` (server -> client): UTF-8 message saying what was wrong; ``code`` in the
+  header.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import struct
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+MAGIC = b"PHRI"
+VERSION = 1
+HEADER = struct.Struct("<4sBBBBIHH")
+HEADER_SIZE = HEADER.size  # 16
+FLAG_FALLBACK = 0x01
+
+
+class MsgType(enum.IntEnum):
+    """Message types (header byte 5)."""
+
+    SAMPLE = 1
+    RESET = 2
+    INFO = 3
+    FORECAST = 0x81
+    OK = 0x82
+    INFO_REPLY = 0x83
+    ERROR = 0xFF
+
+
+class ErrorCode(enum.IntEnum):
+    """Codes of an ERROR reply (header bytes 14-15)."""
+
+    MALFORMED = 1  # too short, bad magic, unknown type, payload size mismatch
+    VERSION = 2  # unsupported protocol version
+    DOF = 3  # dof differs from the model's
+    TIME = 4  # time not after the previous sample's (send RESET first)
+    INPUT = 5  # other unusable input (e.g. non-finite time, first sample non-finite)
+    MODEL = 6  # the model did not load; every request gets this
+    INTERNAL = 7  # unexpected server error
+
+
+class ProtocolError(ValueError):
+    """A frame does not follow the wire format; ``code`` says which way."""
+
+    def __init__(self, message: str, code: ErrorCode = ErrorCode.MALFORMED) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+@dataclass(frozen=True)
+class Header:
+    """The decoded 16-byte header."""
+
+    version: int
+    type: int
+    dof: int
+    flags: int
+    seq: int
+    n: int
+    code: int
+
+
+@dataclass(frozen=True, eq=False)
+class SampleMsg:
+    """A decoded SAMPLE request: arrays of shape (dof,), ``ref_future`` (n, dof) or None."""
+
+    seq: int
+    t: float
+    x: np.ndarray
+    xd: np.ndarray
+    u_h: np.ndarray
+    x_ref_r: np.ndarray
+    ref_future: np.ndarray | None
+
+
+@dataclass(frozen=True, eq=False)
+class ForecastMsg:
+    """A decoded FORECAST reply: ``horizon`` (n, dof), ``reference`` (dof,)."""
+
+    seq: int
+    t: float
+    latency_s: float
+    horizon: np.ndarray
+    reference: np.ndarray
+    fallback: bool
+    reason: str
+
+
+def _header(
+    mtype: MsgType, dof: int, seq: int, *, flags: int = 0, n: int = 0, code: int = 0
+) -> bytes:
+    return HEADER.pack(MAGIC, VERSION, int(mtype), dof, flags, seq & 0xFFFFFFFF, n, code)
+
+
+def decode_header(frame: bytes) -> Header:
+    """Decode and check the header of any frame.
+
+    Raises:
+        ProtocolError: Shorter than 16 bytes, wrong magic, or an unsupported version.
+    """
+    if len(frame) < HEADER_SIZE:
+        raise ProtocolError(
+            f"frame of {len(frame)} bytes is shorter than the {HEADER_SIZE}-byte header"
+        )
+    magic, version, mtype, dof, flags, seq, n, code = HEADER.unpack_from(frame)
+    if magic != MAGIC:
+        raise ProtocolError(f"bad magic {magic!r}, expected {MAGIC!r}")
+    if version != VERSION:
+        raise ProtocolError(
+            f"protocol version {version} not supported, this server speaks {VERSION}",
+            ErrorCode.VERSION,
+        )
+    return Header(version, mtype, dof, flags, seq, n, code)
+
+
+def _floats(frame: bytes, offset: int, count: int) -> np.ndarray:
+    return np.frombuffer(frame, dtype="<f8", count=count, offset=offset).astype(np.float64)
+
+
+# ---------------------------------------------------------------------- requests
+def encode_sample(
+    seq: int,
+    t: float,
+    x: np.ndarray,
+    xd: np.ndarray,
+    u_h: np.ndarray,
+    x_ref_r: np.ndarray,
+    ref_future: np.ndarray | None = None,
+) -> bytes:
+    """Encode a SAMPLE request (arrays (dof,), ``ref_future`` (n, dof))."""
+    parts = [np.asarray(a, dtype="<f8").ravel() for a in (x, xd, u_h, x_ref_r)]
+    dof = parts[0].size
+    for name, p in zip(("xd", "u_h", "x_ref_r"), parts[1:], strict=True):
+        if p.size != dof:
+            raise ProtocolError(f"{name} has {p.size} values, x has {dof}", ErrorCode.DOF)
+    n = 0
+    body = [np.array([t], dtype="<f8"), *parts]
+    if ref_future is not None:
+        rf = np.asarray(ref_future, dtype="<f8")
+        if rf.ndim != 2 or rf.shape[1] != dof:
+            raise ProtocolError(f"ref_future must have shape (n, {dof}), got {rf.shape}")
+        n = rf.shape[0]
+        body.append(rf.ravel())
+    return _header(MsgType.SAMPLE, dof, seq, n=n) + np.concatenate(body).tobytes()
+
+
+def encode_reset(seq: int = 0, dof: int = 0) -> bytes:
+    """Encode a RESET request."""
+    return _header(MsgType.RESET, dof, seq)
+
+
+def encode_info(seq: int = 0) -> bytes:
+    """Encode an INFO request."""
+    return _header(MsgType.INFO, 0, seq)
+
+
+def decode_sample(frame: bytes, h: Header | None = None) -> SampleMsg:
+    """Decode a SAMPLE request.
+
+    Raises:
+        ProtocolError: The payload size does not match the header's dof and n.
+    """
+    h = decode_header(frame) if h is None else h
+    if h.type != MsgType.SAMPLE:
+        raise ProtocolError(f"message type {h.type} is not SAMPLE ({int(MsgType.SAMPLE)})")
+    d = h.dof
+    if d < 1:
+        raise ProtocolError("SAMPLE with dof = 0", ErrorCode.DOF)
+    want = 8 * (1 + 4 * d + h.n * d)
+    got = len(frame) - HEADER_SIZE
+    if got != want:
+        raise ProtocolError(
+            f"SAMPLE payload is {got} bytes, expected {want} = 8 * (1 + 4*dof + n*dof) for "
+            f"dof={d}, n={h.n} (truncated or wrong dof?)"
+        )
+    v = _floats(frame, HEADER_SIZE, 1 + 4 * d + h.n * d)
+    ref = v[1 + 4 * d :].reshape(h.n, d) if h.n else None
+    return SampleMsg(
+        seq=h.seq,
+        t=float(v[0]),
+        x=v[1 : 1 + d],
+        xd=v[1 + d : 1 + 2 * d],
+        u_h=v[1 + 2 * d : 1 + 3 * d],
+        x_ref_r=v[1 + 3 * d : 1 + 4 * d],
+        ref_future=ref,
+    )
+
+
+# ---------------------------------------------------------------------- replies
+def encode_forecast(
+    seq: int,
+    t: float,
+    latency_s: float,
+    horizon: np.ndarray,
+    reference: np.ndarray,
+    *,
+    fallback: bool,
+    reason: str | None,
+) -> bytes:
+    """Encode a FORECAST reply (``horizon`` (n, dof), ``reference`` (dof,))."""
+    hz = np.asarray(horizon, dtype="<f8")
+    n, dof = hz.shape
+    head = _header(MsgType.FORECAST, dof, seq, flags=FLAG_FALLBACK if fallback else 0, n=n)
+    nums = np.concatenate(
+        [np.array([t, latency_s], dtype="<f8"), hz.ravel(), np.asarray(reference, "<f8").ravel()]
+    )
+    return head + nums.tobytes() + (reason or "").encode("utf-8")
+
+
+def decode_forecast(frame: bytes) -> ForecastMsg:
+    """Decode a FORECAST reply.
+
+    Raises:
+        ProtocolError: Not a FORECAST frame or truncated.
+    """
+    h = decode_header(frame)
+    if h.type != MsgType.FORECAST:
+        raise ProtocolError(f"message type {h.type} is not FORECAST")
+    n, d = h.n, h.dof
+    count = 2 + n * d + d
+    if len(frame) < HEADER_SIZE + 8 * count:
+        raise ProtocolError(f"FORECAST of {len(frame)} bytes is truncated (n={n}, dof={d})")
+    v = _floats(frame, HEADER_SIZE, count)
+    return ForecastMsg(
+        seq=h.seq,
+        t=float(v[0]),
+        latency_s=float(v[1]),
+        horizon=v[2 : 2 + n * d].reshape(n, d),
+        reference=v[2 + n * d :],
+        fallback=bool(h.flags & FLAG_FALLBACK),
+        reason=frame[HEADER_SIZE + 8 * count :].decode("utf-8", errors="replace"),
+    )
+
+
+def encode_ok(seq: int) -> bytes:
+    """Encode an OK reply."""
+    return _header(MsgType.OK, 0, seq)
+
+
+def encode_error(seq: int, code: ErrorCode, message: str) -> bytes:
+    """Encode an ERROR reply."""
+    return _header(MsgType.ERROR, 0, seq, code=int(code)) + message.encode("utf-8")
+
+
+def encode_info_reply(seq: int, info: dict[str, Any]) -> bytes:
+    """Encode an INFO reply carrying ``info`` as JSON."""
+    return _header(MsgType.INFO_REPLY, 0, seq) + json.dumps(info).encode("utf-8")
+
+
+def decode_error(frame: bytes) -> tuple[ErrorCode | int, str]:
+    """Decode an ERROR reply into (code, message)."""
+    h = decode_header(frame)
+    try:
+        code: ErrorCode | int = ErrorCode(h.code)
+    except ValueError:
+        code = h.code
+    return code, frame[HEADER_SIZE:].decode("utf-8", errors="replace")

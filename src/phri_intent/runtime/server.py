@@ -1,0 +1,505 @@
+"""Local forecast server: a robot controller sends samples, gets forecasts back at 125 Hz.
+
+ZeroMQ REQ/REP on a local endpoint (``tcp://127.0.0.1:PORT`` or ``ipc:///path``), one
+frame per message in the versioned binary format of :mod:`phri_intent.runtime.protocol`
+(the choice is argued in ``docs/runtime.md``). Each request gets exactly one reply; bad
+input (a malformed or truncated frame, a wrong dof, time going backwards, a model that
+did not load) gets an ERROR reply that says what was wrong, and the server keeps serving.
+
+With a record folder every accepted sample and the forecast sent back are kept, and each
+episode (ended by a RESET request or by the server stopping) is written as a project
+dataset (:func:`phri_intent.data.storage.save_dataset`, atomic) so a session on the real
+robot becomes the next iteration's D_k:
+
+* ``DIR/dataset/``: the episodes (``u_r`` and ``x_ref_h`` NaN: unknown to the server);
+  ``phri_intent.data.io.load_episodes(DIR)`` finds it.
+* ``DIR/forecasts/<episode_id>.npz``: ``t (T,)``, ``horizon (T, N, dof)``,
+  ``reference (T, dof)``, ``fallback (T,)`` bool, aligned with the episode's samples.
+
+With ``flush_every`` > 0 the episode in progress is also written every that many samples
+(by a background thread, so the control loop does not wait on the disk).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from phri_intent.data.episode import Episode, EpisodeMeta
+from phri_intent.runtime import protocol as wire
+from phri_intent.runtime.online import (
+    Forecast,
+    OnlineInputError,
+    OnlinePredictor,
+    TimeOrderError,
+)
+
+log = logging.getLogger(__name__)
+
+#: Default endpoint: TCP on the loopback interface (works on every OS; ``ipc://`` is a
+#: little faster on Linux).
+DEFAULT_ENDPOINT = "tcp://127.0.0.1:5557"
+
+#: Inference backends of the server.
+BACKENDS = ("torch", "onnx")
+
+
+# ---------------------------------------------------------------------------- recording
+@dataclass
+class _EpisodeLog:
+    t: list[float]
+    samples: list[np.ndarray]  # (4*dof,) each
+    horizon: list[np.ndarray]  # (N, dof) each
+    fallback: list[bool]
+    dropped: int = 0
+
+
+class Recorder:
+    """Keeps what the server received and sent, and writes it as a dataset.
+
+    Args:
+        record_dir: Session folder; ``record_dir/dataset`` must not hold a dataset yet.
+        dof: Degrees of freedom of the samples.
+        reference_index: Index of the reference point in the horizon (stored alongside).
+        session: Prefix of the episode ids (default: the UTC start time).
+        extra_meta: JSON data stored in the dataset's metadata ``extra``.
+        flush_every: Also write the episode in progress every this many samples
+            (0: only on reset and close).
+
+    Raises:
+        FileExistsError: ``record_dir/dataset`` already holds data (never overwritten).
+    """
+
+    def __init__(
+        self,
+        record_dir: str | Path,
+        *,
+        dof: int,
+        reference_index: int,
+        session: str | None = None,
+        extra_meta: dict[str, Any] | None = None,
+        flush_every: int = 0,
+    ) -> None:
+        from phri_intent.data import storage
+
+        self._storage = storage
+        self.root = Path(record_dir)
+        self.dataset_dir = self.root / "dataset"
+        self.forecast_dir = self.root / "forecasts"
+        if self.dataset_dir.exists() and any(self.dataset_dir.iterdir()):
+            raise FileExistsError(
+                f"record folder {self.root}: {self.dataset_dir} already holds a dataset; "
+                "choose a new folder for this session"
+            )
+        if flush_every < 0:
+            raise ValueError(f"flush_every must be >= 0 samples, got {flush_every}")
+        self.dof = dof
+        self.reference_index = reference_index
+        self.session = session or time.strftime("session-%Y%m%dT%H%M%SZ", time.gmtime())
+        self.extra_meta = dict(extra_meta or {})
+        self.flush_every = flush_every
+        self.finished: list[Episode] = []
+        self._cur = self._new_log()
+        self._frozen = self._new_log()  # what the background writer writes
+        self._lock = threading.Lock()  # one writer at a time
+        self._bg: threading.Thread | None = None
+        self.write_errors: list[str] = []
+
+    @staticmethod
+    def _new_log() -> _EpisodeLog:
+        return _EpisodeLog([], [], [], [])
+
+    def _episode_id(self, index: int) -> str:
+        return f"{self.session}-e{index:04d}"
+
+    def add(self, t: float, sample: np.ndarray, forecast: Forecast) -> None:
+        """Keep one accepted sample ``[x, xd, u_h, x_ref_r]`` and the forecast sent back."""
+        c = self._cur
+        c.t.append(float(t))
+        c.samples.append(np.asarray(sample, dtype=np.float64).copy())
+        c.horizon.append(forecast.horizon.copy())
+        c.fallback.append(forecast.source == "fallback")
+        if self.flush_every and len(c.t) % self.flush_every == 0:
+            self._flush_background()
+
+    def dropped(self) -> None:
+        """Count a received sample that was not kept (non-finite)."""
+        self._cur.dropped += 1
+
+    def _snapshot(self) -> tuple[list[Episode], list[tuple[str, dict[str, np.ndarray]]]]:
+        """The finished episodes plus the frozen copy of the one in progress.
+
+        Built from shallow list copies, so it may run in the writer thread while the
+        control loop appends.
+        """
+        eps = list(self.finished)
+        extra: list[tuple[str, dict[str, np.ndarray]]] = []
+        cur = self._build(self._frozen, len(eps))
+        if cur is not None:
+            eps.append(cur[0])
+            extra.append((cur[0].meta.episode_id, cur[1]))
+        return eps, extra
+
+    def _build(self, c: _EpisodeLog, index: int) -> tuple[Episode, dict[str, np.ndarray]] | None:
+        if len(c.t) < 2:
+            return None  # an Episode needs >= 2 samples
+        d = self.dof
+        s = np.stack(c.samples)  # (T, 4d)
+        nan = np.full((len(c.t), d), np.nan)
+        eid = self._episode_id(index)
+        ep = Episode(
+            t=np.asarray(c.t),
+            x=s[:, :d],
+            xd=s[:, d : 2 * d],
+            u_h=s[:, 2 * d : 3 * d],
+            u_r=nan,
+            x_ref_r=s[:, 3 * d :],
+            x_ref_h=nan.copy(),
+            meta=EpisodeMeta(
+                eid,
+                source="online",
+                predictor=str(self.extra_meta.get("predictor", "unknown")),
+                controller=str(self.extra_meta.get("controller", "unknown")),
+            ),
+        )
+        hz = np.stack(c.horizon)
+        fc = {
+            "t": np.asarray(c.t),
+            "horizon": hz,
+            "reference": hz[:, self.reference_index],
+            "fallback": np.asarray(c.fallback, dtype=bool),
+            "dropped": np.asarray(c.dropped),
+        }
+        return ep, fc
+
+    def _write(
+        self, eps: list[Episode], forecasts: list[tuple[str, dict[str, np.ndarray]]]
+    ) -> None:
+        with self._lock:
+            if not eps:
+                return
+            self.forecast_dir.mkdir(parents=True, exist_ok=True)
+            for eid, arrays in forecasts:
+                fd, tmp = tempfile.mkstemp(prefix=f".{eid}.", suffix=".npz", dir=self.forecast_dir)
+                try:
+                    with os.fdopen(fd, "wb") as fh:
+                        np.savez(fh, **arrays)  # type: ignore[arg-type]
+                    os.replace(tmp, self.forecast_dir / f"{eid}.npz")
+                except BaseException:
+                    Path(tmp).unlink(missing_ok=True)
+                    raise
+            meta = {**self.extra_meta, "recorded_by": "phri-intent serve"}
+            self._storage.save_dataset(eps, self.dataset_dir, overwrite=True, extra_meta=meta)
+
+    def _flush_background(self) -> None:
+        if self._bg is not None and self._bg.is_alive():
+            return  # a write is still running; the next chunk will carry these samples
+        c = self._cur
+        # O(1)-ish on the control thread: copy list pointers only; stacking the arrays and
+        # writing happen in the writer thread.
+        self._frozen = _EpisodeLog(list(c.t), list(c.samples), list(c.horizon), list(c.fallback))
+        self._frozen.dropped = c.dropped
+
+        def run() -> None:
+            try:
+                self._write(*self._snapshot())
+            except Exception as exc:  # keep serving; report on close
+                self.write_errors.append(f"{type(exc).__name__}: {exc}")
+                log.error("recording chunk write failed: %s", exc)
+
+        self._bg = threading.Thread(target=run, name="phri-recorder", daemon=True)
+        self._bg.start()
+
+    def end_episode(self) -> Episode | None:
+        """Close the episode in progress and write everything (synchronously).
+
+        Returns:
+            The episode written, or None when it had fewer than 2 samples (not kept).
+        """
+        if self._bg is not None:
+            self._bg.join()
+        built = self._build(self._cur, len(self.finished))
+        self._cur = self._new_log()
+        if built is None:
+            return None
+        ep, fc = built
+        self.finished.append(ep)
+        self._write(list(self.finished), [(ep.meta.episode_id, fc)])
+        return ep
+
+    def close(self) -> None:
+        """End the episode in progress (written if it has >= 2 samples)."""
+        self.end_episode()
+
+
+# ---------------------------------------------------------------------------- server
+@dataclass
+class ServeSummary:
+    """What a :func:`serve` session did.
+
+    Attributes:
+        requests: Requests answered.
+        errors: ERROR replies among them.
+        episodes_recorded: Episodes written to the record folder.
+        load_error: Why the model did not load (None when it did).
+    """
+
+    requests: int = 0
+    errors: int = 0
+    episodes_recorded: int = 0
+    load_error: str | None = None
+
+
+class ForecastServer:
+    """The request handler, independent of the socket (so it can be tested directly).
+
+    Args:
+        online: The online predictor, or None when the model did not load.
+        load_error: Why it did not load (sent back in every ERROR reply).
+        recorder: Keeps samples and forecasts, if recording.
+        model_name: Name reported by INFO.
+    """
+
+    def __init__(
+        self,
+        online: OnlinePredictor | None,
+        *,
+        load_error: str | None = None,
+        recorder: Recorder | None = None,
+        model_name: str = "",
+    ) -> None:
+        self.online = online
+        self.load_error = load_error
+        self.recorder = recorder
+        self.model_name = model_name
+        self.summary = ServeSummary(load_error=load_error)
+
+    def info(self) -> dict[str, Any]:
+        """What INFO replies with."""
+        d: dict[str, Any] = {"protocol_version": wire.VERSION, "model": self.model_name}
+        if self.online is not None:
+            d["layout"] = self.online.layout.to_dict()
+            d["predictor"] = self.online.predictor.name
+            d["mode"] = "streaming" if self.online.streaming else "window"
+            d["reference_index"] = self.online.reference_index
+            d["fallback"] = self.online.fallback_name
+        if self.load_error:
+            d["error"] = self.load_error
+        return d
+
+    def handle(self, frame: bytes) -> bytes:
+        """Answer one request frame with one reply frame (never raises)."""
+        self.summary.requests += 1
+        seq = 0
+        try:
+            h = wire.decode_header(frame)
+            seq = h.seq
+            if h.type == wire.MsgType.INFO:
+                return wire.encode_info_reply(seq, self.info())
+            if h.type not in (wire.MsgType.SAMPLE, wire.MsgType.RESET):
+                raise wire.ProtocolError(
+                    f"unknown request type {h.type}; expected SAMPLE (1), RESET (2) or INFO (3)"
+                )
+            if self.online is None:
+                return self._error(
+                    seq, wire.ErrorCode.MODEL, f"model not loaded: {self.load_error}"
+                )
+            if h.type == wire.MsgType.RESET:
+                self._end_episode()
+                self.online.reset()
+                return wire.encode_ok(seq)
+            return self._sample(frame, h)
+        except wire.ProtocolError as exc:
+            return self._error(seq, exc.code, str(exc))
+        except Exception as exc:  # the server must stay up whatever happens
+            log.exception("internal error on request %d", seq)
+            return self._error(seq, wire.ErrorCode.INTERNAL, f"{type(exc).__name__}: {exc}")
+
+    def _sample(self, frame: bytes, h: wire.Header) -> bytes:
+        assert self.online is not None
+        layout = self.online.layout
+        if h.dof != layout.dof:
+            raise wire.ProtocolError(
+                f"sample has dof={h.dof}, the model {self.model_name!r} expects dof={layout.dof}",
+                wire.ErrorCode.DOF,
+            )
+        if h.n not in (0, layout.horizon):
+            raise wire.ProtocolError(
+                f"ref_future has {h.n} rows; expected 0 (none) or N = {layout.horizon}"
+            )
+        msg = wire.decode_sample(frame, h)
+        try:
+            fc = self.online.step(msg.t, msg.x, msg.xd, msg.u_h, msg.x_ref_r, msg.ref_future)
+        except TimeOrderError as exc:
+            return self._error(h.seq, wire.ErrorCode.TIME, str(exc))
+        except OnlineInputError as exc:
+            return self._error(h.seq, wire.ErrorCode.INPUT, str(exc))
+        if self.recorder is not None:
+            sample = np.concatenate([msg.x, msg.xd, msg.u_h, msg.x_ref_r])
+            if np.all(np.isfinite(sample)):
+                self.recorder.add(msg.t, sample, fc)
+            else:
+                self.recorder.dropped()
+        return wire.encode_forecast(
+            h.seq,
+            fc.t,
+            fc.latency_s,
+            fc.horizon,
+            fc.reference,
+            fallback=fc.source == "fallback",
+            reason=fc.reason,
+        )
+
+    def _error(self, seq: int, code: wire.ErrorCode, message: str) -> bytes:
+        self.summary.errors += 1
+        log.warning("error reply (%s): %s", code.name, message)
+        return wire.encode_error(seq, code, message)
+
+    def _end_episode(self) -> None:
+        if self.recorder is not None and self.recorder.end_episode() is not None:
+            self.summary.episodes_recorded += 1
+
+    def close(self) -> None:
+        """End the episode in progress (recorded if recording)."""
+        self._end_episode()
+
+
+def build_server(
+    model_path: str | Path,
+    *,
+    record_dir: str | Path | None = None,
+    fallback: str = "constant-velocity",
+    reference_index: int = 19,
+    flush_every: int = 0,
+    backend: str = "torch",
+) -> ForecastServer:
+    """Load the model and build the handler; a model that does not load is kept as an error.
+
+    Args:
+        model_path: Checkpoint (window or streaming).
+        record_dir: Session folder to record into, or None.
+        fallback: Baseline used when the model cannot be.
+        reference_index: Horizon index of the reference point sent back.
+        flush_every: Write the episode in progress every this many samples (0: off).
+        backend: ``torch`` (the checkpoint's PyTorch model) or ``onnx`` (exported to
+            ONNX Runtime at start-up, one thread; several times faster per step).
+
+    Raises:
+        FileExistsError: The record folder already holds a dataset.
+        ValueError: Unknown backend.
+    """
+    from phri_intent.predict.checkpoint import load_predictor
+
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
+    online: OnlinePredictor | None = None
+    load_error: str | None = None
+    try:
+        predictor = load_predictor(model_path)
+        if backend == "onnx":
+            from phri_intent.runtime.onnx_backend import to_onnx
+
+            predictor = to_onnx(predictor, threads=1)
+        online = OnlinePredictor(predictor, fallback=fallback, reference_index=reference_index)
+    except Exception as exc:  # reported to every client instead of crashing the robot side
+        load_error = f"{model_path}: {exc}"
+        log.error("model did not load: %s", load_error)
+    recorder = None
+    if record_dir is not None:
+        dof = online.layout.dof if online is not None else 0
+        recorder = Recorder(
+            record_dir,
+            dof=dof,
+            reference_index=reference_index,
+            extra_meta={
+                "model": str(model_path),
+                "predictor": online.predictor.name if online is not None else "none",
+                "protocol_version": wire.VERSION,
+            },
+            flush_every=flush_every,
+        )
+    return ForecastServer(
+        online, load_error=load_error, recorder=recorder, model_name=str(model_path)
+    )
+
+
+def serve(
+    model_path: str | Path,
+    endpoint: str = DEFAULT_ENDPOINT,
+    record_dir: str | Path | None = None,
+    stop_event: threading.Event | None = None,
+    *,
+    fallback: str = "constant-velocity",
+    reference_index: int = 19,
+    flush_every: int = 0,
+    backend: str = "torch",
+    threads: int = 1,
+    poll_ms: int = 100,
+) -> ServeSummary:
+    """Serve forecasts on ``endpoint`` until ``stop_event`` is set (or KeyboardInterrupt).
+
+    Args:
+        model_path: Checkpoint (window or streaming). If it does not load, the server
+            still runs and answers every SAMPLE / RESET with an ERROR saying why.
+        endpoint: ZeroMQ endpoint to bind, e.g. ``tcp://127.0.0.1:5557`` or
+            ``ipc:///tmp/phri-intent.ipc``.
+        record_dir: Session folder to record into (see the module docstring), or None.
+        stop_event: Set it (from another thread) to stop; checked every ``poll_ms``.
+        fallback: Baseline used when the model cannot be (see :class:`OnlinePredictor`).
+        reference_index: Horizon index of the reference point sent back (paper: 19).
+        flush_every: Write the episode in progress every this many samples (0: off).
+        backend: ``torch`` or ``onnx`` (see :func:`build_server`).
+        threads: torch intra-op threads (1: the deterministic, low-jitter choice).
+        poll_ms: How often the stop event is checked (ms).
+
+    Returns:
+        What the session did.
+    """
+    import torch
+    import zmq
+
+    torch.set_num_threads(threads)
+    server = build_server(
+        model_path,
+        record_dir=record_dir,
+        fallback=fallback,
+        reference_index=reference_index,
+        flush_every=flush_every,
+        backend=backend,
+    )
+    ctx: zmq.Context[zmq.Socket[bytes]] = zmq.Context.instance()
+    sock = ctx.socket(zmq.REP)
+    sock.setsockopt(zmq.LINGER, 0)
+    sock.bind(endpoint)
+    log.info("serving %s on %s", model_path, endpoint)
+    poller = zmq.Poller()
+    poller.register(sock, zmq.POLLIN)
+    try:
+        while stop_event is None or not stop_event.is_set():
+            if not poller.poll(poll_ms):
+                continue
+            frames = sock.recv_multipart(copy=True)
+            if len(frames) != 1:
+                reply = server._error(
+                    0,
+                    wire.ErrorCode.MALFORMED,
+                    f"expected one frame per message, got {len(frames)}",
+                )
+                server.summary.requests += 1
+            else:
+                reply = server.handle(frames[0])
+            sock.send(reply)
+    except KeyboardInterrupt:
+        log.info("interrupted")
+    finally:
+        sock.close(0)
+        server.close()
+    return server.summary

@@ -1,0 +1,176 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from phri_intent.data.windows import make_windows
+from phri_intent.predict.baselines import ConstantVelocity
+from phri_intent.runtime.online import OnlineInputError, OnlinePredictor, TimeOrderError
+
+
+def _feed(online: OnlinePredictor, ep, i: int):
+    return online.step(ep.t[i], ep.x[i], ep.xd[i], ep.u_h[i], ep.x_ref_r[i])
+
+
+def test_online_equals_batch_model_on_same_windows(small_lstm, small_layout, make_episode):
+    ep = make_episode(120)
+    online = OnlinePredictor(small_lstm, reference_index=4)
+    forecasts = [_feed(online, ep, i) for i in range(len(ep))]
+    w = make_windows([ep], small_layout)
+    batch = small_lstm.predict(w.features)
+    k = small_layout.window
+    for j, step in enumerate(w.step):
+        fc = forecasts[step]
+        assert fc.source == "model" and fc.reason is None
+        np.testing.assert_allclose(fc.horizon, batch[j], rtol=0, atol=1e-6)
+        np.testing.assert_array_equal(fc.reference, fc.horizon[4])
+    # Before k samples the baseline speaks, flagged as such.
+    for fc in forecasts[: k - 1]:
+        assert fc.source == "fallback" and "warming up" in (fc.reason or "")
+    assert forecasts[k - 1].source == "model"
+
+
+def test_warmup_forecast_is_constant_velocity(small_lstm, small_layout, make_episode):
+    ep = make_episode(30)
+    online = OnlinePredictor(small_lstm, reference_index=0)
+    fc = _feed(online, ep, 0)
+    cv = ConstantVelocity(small_layout).predict(
+        np.repeat(np.concatenate([ep.x, ep.xd, ep.u_h, ep.x_ref_r], 1)[None, :1], 20, axis=1)
+    )[0]
+    np.testing.assert_allclose(fc.horizon, cv, atol=1e-6)
+
+
+def test_jitter_is_not_a_gap_but_a_lost_sample_is_filled(small_lstm, small_layout, make_episode):
+    ep = make_episode(80)
+    online = OnlinePredictor(small_lstm)
+    for i in range(30):
+        # 11 ms < 1.5 dt = 12 ms: ordinary jitter, appended as is.
+        online.step(i * 0.011, ep.x[i], ep.xd[i], ep.u_h[i], ep.x_ref_r[i])
+    assert online.n_samples == 30
+    t_last = 29 * 0.011
+    fc = online.step(t_last + 3 * 0.008, ep.x[30], ep.xd[30], ep.u_h[30], ep.x_ref_r[30])
+    assert fc.filled == 2 and online.n_samples == 33
+    assert fc.source == "model" and "filled 2 missing" in (fc.reason or "")
+    # The filled samples lie on the straight line between the two real ones.
+    win = online.window()
+    mid = win[-2]
+    s29 = np.concatenate([ep.x[29], ep.xd[29], ep.u_h[29], ep.x_ref_r[29]])
+    s30 = np.concatenate([ep.x[30], ep.xd[30], ep.u_h[30], ep.x_ref_r[30]])
+    np.testing.assert_allclose(mid, s29 + (s30 - s29) * 2 / 3, rtol=1e-5, atol=1e-6)
+
+
+def test_long_gap_restarts_warmup(small_lstm, make_episode):
+    ep = make_episode(80)
+    online = OnlinePredictor(small_lstm, max_fill=5)
+    for i in range(25):
+        _feed(online, ep, i)
+    assert online.ready
+    fc = online.step(ep.t[24] + 1.0, ep.x[25], ep.xd[25], ep.u_h[25], ep.x_ref_r[25])
+    assert fc.source == "fallback" and "history cleared" in (fc.reason or "")
+    assert online.n_samples == 1 and not online.ready
+
+
+def test_nan_input_falls_back_and_is_dropped(small_lstm, make_episode):
+    ep = make_episode(80)
+    online = OnlinePredictor(small_lstm)
+    for i in range(30):
+        _feed(online, ep, i)
+    u = ep.u_h[30].copy()
+    u[1] = np.nan
+    fc = online.step(ep.t[30], ep.x[30], ep.xd[30], u, ep.x_ref_r[30])
+    assert fc.source == "fallback"
+    assert "u_h[1]=nan" in (fc.reason or "") and "constant-velocity" in (fc.reason or "")
+    assert np.all(np.isfinite(fc.horizon))
+    assert online.n_samples == 30  # dropped
+    x = ep.x[31].copy()
+    x[0] = np.inf
+    fc = online.step(ep.t[31], x, ep.xd[31], ep.u_h[31], ep.x_ref_r[31])
+    assert fc.source == "fallback" and np.all(np.isfinite(fc.horizon))
+    # The next finite sample fills the two dropped ones.
+    fc = _feed(online, ep, 32)
+    assert fc.source == "model" and fc.filled == 2 and online.n_samples == 33
+
+
+def test_first_sample_nonfinite_is_an_error(small_lstm):
+    online = OnlinePredictor(small_lstm)
+    with pytest.raises(OnlineInputError, match="no earlier finite sample"):
+        online.step(0.0, [np.nan, 0.0], [0, 0], [0, 0], [0, 0])
+
+
+def test_non_finite_model_output_falls_back(small_lstm, make_episode):
+    class Broken:
+        name = "broken"
+        layout = small_lstm.layout
+
+        def predict(self, features, ref_future=None):
+            return np.full((features.shape[0], 25, 2), np.nan)
+
+    ep = make_episode(40)
+    online = OnlinePredictor(Broken())
+    fcs = [_feed(online, ep, i) for i in range(25)]
+    assert fcs[-1].source == "fallback" and "non-finite" in (fcs[-1].reason or "")
+    assert all(np.all(np.isfinite(f.horizon)) for f in fcs)
+
+
+def test_time_backwards_and_bad_shape_are_errors(small_lstm, make_episode):
+    ep = make_episode(10)
+    online = OnlinePredictor(small_lstm)
+    _feed(online, ep, 1)
+    with pytest.raises(TimeOrderError, match="time went backwards"):
+        _feed(online, ep, 0)
+    with pytest.raises(TimeOrderError):
+        _feed(online, ep, 1)  # equal time
+    with pytest.raises(OnlineInputError, match="'xd' must have shape \\(2,\\)"):
+        online.step(1.0, [0, 0], [0, 0, 0], [0, 0], [0, 0])
+    online.reset()
+    assert online.n_samples == 0
+    _feed(online, ep, 0)  # after reset earlier times are fine
+
+
+def test_bad_options(small_lstm):
+    with pytest.raises(ValueError, match="reference_index"):
+        OnlinePredictor(small_lstm, reference_index=25)
+    with pytest.raises(ValueError, match="unknown baseline"):
+        OnlinePredictor(small_lstm, fallback="magic")
+
+
+def test_streaming_online_matches_episode_forecast_and_resets(
+    small_streaming, small_layout, make_episode
+):
+    ep = make_episode(60, seed=3)
+    online = OnlinePredictor(small_streaming)
+    full = small_streaming.predict_episode(ep)
+    for _ in range(2):  # second pass after reset: the state starts from zero again
+        online.reset()
+        fcs = [_feed(online, ep, i) for i in range(len(ep))]
+        for i in range(small_layout.window - 1, len(ep)):
+            assert fcs[i].source == "model"
+            np.testing.assert_allclose(fcs[i].horizon, full[i], atol=1e-5)
+
+
+def test_real_trial_online_matches_batch_where_no_sample_was_filled(small_lstm, small_layout):
+    import os
+    from pathlib import Path
+
+    root = Path(os.environ.get("PHRI_SHARED_DATA", "/work/shared/data")) / "real"
+    if not root.is_dir():
+        pytest.skip(f"real recordings not found at {root} (set PHRI_SHARED_DATA)")
+    from phri_intent.data.io import load_episodes
+
+    ep = load_episodes(root / "davide" / "trial_1")[0].slice(0, 1500)
+    online = OnlinePredictor(small_lstm)
+    fcs = [_feed(online, ep, i) for i in range(len(ep))]
+    gaps = np.diff(ep.t) > 1.5 * small_layout.dt
+    assert sum(f.filled for f in fcs) == int(
+        sum(round(g / small_layout.dt) - 1 for g in np.diff(ep.t)[gaps])
+    )
+    w = make_windows([ep], small_layout)
+    batch = small_lstm.predict(w.features)
+    k = small_layout.window
+    compared = 0
+    for j, step in enumerate(w.step):
+        if not gaps[max(0, step - k) : step].any():  # no filled sample inside this window
+            np.testing.assert_allclose(fcs[step].horizon, batch[j], atol=1e-6)
+            compared += 1
+    assert compared > 0.9 * len(w)
+    assert all(np.all(np.isfinite(f.horizon)) for f in fcs)
