@@ -1,0 +1,115 @@
+"""The command line end to end on small inputs: simulate -> train -> evaluate/predict ->
+finetune -> export, and its error paths."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from phri_intent.cli import main  # noqa: E402
+
+
+def run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    code = main(list(args))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture(scope="module")
+def sim_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("cli") / "sim"
+    assert main(["simulate", "--trajectory", "sine", "--episodes", "3", "--seed", "1",
+                 "--out", str(out), "--threads", "1"]) == 0
+    return out
+
+
+def test_simulate_writes_a_dataset(sim_data: Path) -> None:
+    meta = json.loads((sim_data / "metadata.json").read_text())
+    assert len(meta["episodes"]) == 3
+    assert (sim_data / "episodes.parquet").stat().st_size > 0
+
+
+def test_unknown_names_fail_before_writing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    for flag, value in (("--trajectory", "spiral"), ("--subject", "nobody"),
+                        ("--controller", "pid"), ("--object", "piano")):
+        args = ["simulate", "--trajectory", "linear", "--episodes", "1",
+                "--out", str(tmp_path / "x"), flag, value]
+        code, _, err = run(capsys, *args)
+        assert code == 2
+        assert value in err and "allowed" in err
+        assert not (tmp_path / "x").exists()
+
+
+def test_train_evaluate_predict_finetune_export(
+    sim_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    model = tmp_path / "m.pt"
+    code, out, _ = run(capsys, "train", "--data", str(sim_data), "--out", str(model),
+                       "--epochs", "1", "--stride", "40", "--threads", "1")
+    assert code == 0 and model.exists() and "best epoch" in out
+
+    code, out, _ = run(capsys, "evaluate", "--model", str(model), "--data", str(sim_data),
+                       "--json", "--stride", "20")
+    assert code == 0
+    d = json.loads(out)
+    assert set(d) == {"predictor", "n_trials", "n_windows", "horizons"}
+    assert d["n_trials"] == 3
+    assert set(d["horizons"]) == {"5", "10", "20", "50"}
+    for h in d["horizons"].values():
+        assert set(h) >= {"e_rms_mm", "e_rms_std_mm", "e_max_mm"}
+        assert h["e_max_mm"] >= h["e_rms_mm"] >= 0
+
+    code, out, _ = run(capsys, "evaluate", "--baseline", "constant-velocity", "--data",
+                       str(sim_data), "--json", "--stride", "20")
+    cv = json.loads(out)
+    assert code == 0 and cv["n_windows"] == d["n_windows"]
+
+    fc = tmp_path / "f.npz"
+    code, _, _ = run(capsys, "predict", "--model", str(model), "--data", str(sim_data),
+                     "--out", str(fc), "--stride", "50")
+    with np.load(fc) as z:
+        assert z["ep0_pred"].shape[1:] == (50, 2)
+        assert np.all(np.isfinite(z["ep0_pred"]))
+
+    tl = tmp_path / "tl.pt"
+    code, out, _ = run(capsys, "finetune", "--model", str(model), "--data", str(sim_data),
+                       "--out", str(tl), "--epochs", "1", "--stride", "40")
+    assert code == 0 and tl.exists()
+
+    pytest.importorskip("onnxruntime")
+    onnx = tmp_path / "m.onnx"
+    code, _, _ = run(capsys, "export", "--model", str(model), "--out", str(onnx))
+    assert code == 0 and onnx.stat().st_size > 1000
+
+
+def test_corrupt_checkpoint_is_a_clear_error(
+    sim_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    code, _, err = run(capsys, "evaluate", "--model", str(bad), "--data", str(sim_data))
+    assert code == 2
+    assert "bad.pt" in err
+
+
+def test_missing_data_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, _, err = run(capsys, "evaluate", "--baseline", "hold", "--data", str(tmp_path))
+    assert code == 2
+    assert str(tmp_path) in err
+
+
+def test_iterate_rejects_bad_counts(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, _, err = run(capsys, "iterate", "--out", str(tmp_path / "i"), "--max-iterations", "0")
+    assert code == 2 and "max-iterations" in err
+    code, _, err = run(capsys, "iterate", "--out", str(tmp_path / "i"), "--tol", "0")
+    assert code == 2 and "tol" in err
+
+
+def test_subjects_listing(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run(capsys, "subjects")
+    assert code == 0 and "base" in out and len(out.splitlines()) >= 6
