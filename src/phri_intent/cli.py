@@ -134,10 +134,12 @@ def cmd_train(a: argparse.Namespace) -> None:
     episodes = _load(a.data, min_length=layout.window + layout.horizon)
     tr, va, _ = split_by_episode(len(episodes), val_fraction=a.val_fraction, seed=a.split_seed)
     train_eps = [episodes[i] for i in tr]
-    val_eps = [episodes[i] for i in va] if len(va) else train_eps
-    if not len(va):
-        print("warning: a single episode: validating on the training episode", file=sys.stderr)
+    val_eps = [episodes[i] for i in va]
+    if not val_eps:
+        print("warning: no validation episode: the last epoch is kept", file=sys.stderr)
     model_config, train_config = _train_configs(a)
+    if a.from_model:
+        model_config = None  # continuing: the checkpoint's own architecture
     init = a.from_model  # a checkpoint path: training continues from its weights
     result: Any
     if a.mode == "streaming":
@@ -146,7 +148,9 @@ def cmd_train(a: argparse.Namespace) -> None:
         result = train_streaming(
             train_eps,
             val_eps,
-            config=StreamingConfig.from_model_config(model_config),
+            config=None
+            if model_config is None
+            else StreamingConfig.from_model_config(model_config),
             train_config=train_config,
             layout=layout,
             init=init,
@@ -168,7 +172,7 @@ def cmd_train(a: argparse.Namespace) -> None:
     best = result.history[result.best_epoch]
     print(
         f"trained on {len(train_eps)} episodes, validated on {len(val_eps)}; best epoch "
-        f"{result.best_epoch + 1}/{len(result.history)} (val e_RMS {best.val_e_rms_mm:.2f} mm) "
+        f"{result.best_epoch}/{len(result.history) - 1} (val e_RMS {best.val_e_rms_mm:.2f} mm) "
         f"in {result.wall_s:.0f} s; wrote {path}"
     )
 
@@ -249,13 +253,15 @@ def cmd_finetune(a: argparse.Namespace) -> None:
     episodes = _load(a.data, min_length=lay.window + lay.horizon)
     tr, va, _ = split_by_episode(len(episodes), val_fraction=a.val_fraction, seed=a.split_seed)
     train_eps = [episodes[i] for i in tr]
-    val_eps = [episodes[i] for i in va] if len(va) else train_eps
+    val_eps = [episodes[i] for i in va]
     _, train_config = load_preset(a.preset)
     changes: dict[str, Any] = {"epochs": a.epochs}
     if a.stride is not None:
         changes["stride"] = a.stride
     train_config = replace(train_config, **changes)
-    result = finetune(base, train_eps, val_eps, train_config=train_config, progress=True)
+    result = finetune(
+        base, train_eps, val_eps, train_config=train_config, freeze=a.freeze, progress=True
+    )
     path = save_checkpoint(a.out, result.predictor)
     best = result.history[result.best_epoch]
     print(
@@ -483,6 +489,9 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--epochs", type=int, default=10)
     f.add_argument("--preset", default="quick", help="training preset for the optimiser settings")
     f.add_argument("--stride", type=int, default=None)
+    f.add_argument(
+        "--freeze", choices=("lstm", "none"), default="lstm", help="lstm: the paper's TL"
+    )
     f.add_argument("--val-fraction", type=float, default=0.2)
     f.add_argument("--split-seed", type=int, default=0)
     threads(f)

@@ -1,0 +1,221 @@
+"""Predictor checkpoints: one file with weights, full config, normaliser, layout and provenance.
+
+A checkpoint is ``torch.save`` of a dict of plain python types plus a ``state_dict``, read
+back with ``torch.load(weights_only=True)`` (no pickled code is ever executed). Its keys:
+
+- ``schema_version`` (int, :data:`SCHEMA_VERSION`), ``kind`` (``window`` or ``streaming``),
+- ``config`` (the model config as a dict), ``state_dict`` (tensors),
+- ``normalizer`` (dict of float lists), ``layout`` (:meth:`FeatureLayout.to_dict`),
+- ``extra`` (dict: ``name``, ``provenance`` of the training run, ...),
+- ``library_version`` (the phri-intent version that wrote it).
+
+Writers: :func:`save_checkpoint` for any predictor with a ``to_checkpoint()`` method, or
+:func:`checkpoint_payload` + :func:`write_checkpoint` directly. Reader: :func:`load_predictor`.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Protocol
+
+import torch
+
+from phri_intent import __version__
+from phri_intent.data.layout import FeatureLayout
+from phri_intent.predict.base import Predictor
+
+#: Version of the checkpoint layout; bump when keys or their meaning change.
+SCHEMA_VERSION = 1
+
+#: Checkpoint kinds this library can load.
+KINDS = ("window", "streaming")
+
+_REQUIRED: tuple[tuple[str, type | tuple[type, ...]], ...] = (
+    ("schema_version", int),
+    ("kind", str),
+    ("config", dict),
+    ("state_dict", Mapping),
+    ("normalizer", dict),
+    ("layout", dict),
+    ("extra", dict),
+)
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file cannot be read: missing, corrupt, other schema, or inconsistent."""
+
+
+class Checkpointable(Protocol):
+    """A predictor that can describe itself as a checkpoint payload."""
+
+    def to_checkpoint(self) -> dict[str, Any]:
+        """The payload built by :func:`checkpoint_payload`."""
+        ...
+
+
+def checkpoint_payload(
+    kind: str,
+    config_dict: dict[str, Any],
+    state_dict: Mapping[str, torch.Tensor],
+    normalizer_dict: dict[str, Any],
+    layout: FeatureLayout,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Assemble the dict that :func:`write_checkpoint` stores.
+
+    Args:
+        kind: ``window`` (:class:`~phri_intent.predict.model.LSTMPredictor`) or
+            ``streaming`` (:class:`phri_intent.predict.streaming.StreamingPredictor`).
+        config_dict: The model config as plain python (lists, not tuples).
+        state_dict: The torch module's weights.
+        normalizer_dict: The normaliser as plain python.
+        layout: Feature layout the model works with.
+        extra: Plain-python extras (``name``, ``provenance``, ...).
+
+    Returns:
+        The payload, tensors detached and moved to the CPU.
+    """
+    if kind not in KINDS:
+        raise CheckpointError(f"unknown checkpoint kind {kind!r}; allowed: {list(KINDS)}")
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "kind": kind,
+        "library_version": __version__,
+        "config": dict(config_dict),
+        "state_dict": {k: v.detach().cpu().clone() for k, v in state_dict.items()},
+        "normalizer": dict(normalizer_dict),
+        "layout": layout.to_dict(),
+        "extra": dict(extra or {}),
+    }
+
+
+def write_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
+    """Write a payload atomically: to a temporary file beside ``path``, then rename.
+
+    A reader never sees a half-written file, and an interrupted write leaves any previous
+    checkpoint at ``path`` intact.
+
+    Returns:
+        The path written.
+    """
+    path = Path(path)
+    _validate(payload, path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            torch.save(payload, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def save_checkpoint(path: str | Path, predictor: Checkpointable) -> Path:
+    """Save a learned predictor (anything with ``to_checkpoint()``) atomically to ``path``.
+
+    Raises:
+        CheckpointError: The predictor cannot be checkpointed (e.g. a baseline).
+    """
+    to_checkpoint = getattr(predictor, "to_checkpoint", None)
+    if to_checkpoint is None:
+        raise CheckpointError(
+            f"predictor {getattr(predictor, 'name', predictor)!r} has no weights to save "
+            "(only learned predictors can be checkpointed)"
+        )
+    return write_checkpoint(path, to_checkpoint())
+
+
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Read and validate a checkpoint's payload without building the predictor.
+
+    Raises:
+        CheckpointError: Missing, truncated or corrupt file, another schema version, a
+            missing or ill-typed key, or an unknown kind; the message names the file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path}: no such file")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for truncated / foreign files
+        raise CheckpointError(
+            f"checkpoint {path}: cannot be read ({type(exc).__name__}: {exc}); the file is "
+            "truncated, corrupt, or not a phri-intent checkpoint"
+        ) from exc
+    _validate(payload, path)
+    return payload
+
+
+def _validate(payload: object, path: Path) -> None:
+    if not isinstance(payload, dict):
+        raise CheckpointError(
+            f"checkpoint {path}: expected a dict payload, got {type(payload).__name__}"
+        )
+    version = payload.get("schema_version")
+    if version is None:
+        raise CheckpointError(f"checkpoint {path}: missing key 'schema_version'")
+    if version != SCHEMA_VERSION:
+        raise CheckpointError(
+            f"checkpoint {path}: schema version {version!r}, this library reads version "
+            f"{SCHEMA_VERSION}; retrain or convert the model"
+        )
+    for key, typ in _REQUIRED:
+        if key not in payload:
+            raise CheckpointError(f"checkpoint {path}: missing key {key!r}")
+        if not isinstance(payload[key], typ):
+            raise CheckpointError(
+                f"checkpoint {path}: key {key!r} has type {type(payload[key]).__name__}, "
+                f"expected {typ.__name__ if isinstance(typ, type) else typ}"
+            )
+    if payload["kind"] not in KINDS:
+        raise CheckpointError(
+            f"checkpoint {path}: unknown kind {payload['kind']!r}; this library loads {list(KINDS)}"
+        )
+    for name, value in payload["state_dict"].items():
+        if not isinstance(value, torch.Tensor):
+            raise CheckpointError(f"checkpoint {path}: state_dict[{name!r}] is not a tensor")
+    try:
+        FeatureLayout.from_dict(payload["layout"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(
+            f"checkpoint {path}: bad layout {payload['layout']!r}: {exc}"
+        ) from exc
+
+
+def load_predictor(path: str | Path) -> Predictor:
+    """Load a checkpoint as a ready predictor (in eval mode).
+
+    Dispatches on ``kind``: ``window`` -> :class:`~phri_intent.predict.model.LSTMPredictor`,
+    ``streaming`` -> ``phri_intent.predict.streaming.StreamingPredictor``.
+
+    Raises:
+        CheckpointError: See :func:`read_checkpoint`; also when the config, normaliser and
+            weights do not fit together.
+    """
+    path = Path(path)
+    payload = read_checkpoint(path)
+    kind = payload["kind"]
+    try:
+        if kind == "window":
+            from phri_intent.predict.model import LSTMPredictor
+
+            predictor: Any = LSTMPredictor.from_checkpoint_dict(payload)
+        else:
+            from phri_intent.predict.streaming import StreamingPredictor
+
+            predictor = StreamingPredictor.from_checkpoint_dict(payload)
+    except CheckpointError:
+        raise
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"checkpoint {path} (kind {kind!r}): {exc}") from exc
+    module = getattr(predictor, "module", None)
+    if isinstance(module, torch.nn.Module):
+        module.eval()
+    return predictor

@@ -1,0 +1,482 @@
+"""The paper's RNN+FC predictor (II-B): an LSTM cascaded with fully connected layers.
+
+The network reads the last k samples of ``[x, xd, u_h, x_ref_r]`` and outputs the next N
+positions. Three output parameterisations are offered:
+
+- ``absolute``: the paper's plain form, the network outputs world-frame positions
+  (normalised by the training set's mean and spread).
+- ``relative``: the network outputs ``x_{T+j} - x_T``, the displacement from the current
+  position, so that it does not depend on where in the workspace the motion happens.
+- ``residual`` (default): the network outputs the correction to a physical baseline,
+  ``x_{T+j} - (x_T + xd_T * j * dt)`` for constant velocity. Constant velocity is already
+  sub-millimetre at 40 ms on real data; learning only what it misses is much easier, and
+  with the last layer initialised to zero the untrained model *is* the baseline.
+
+With ``inputs="relative"`` the positions in the window (and the nominal reference) are
+expressed relative to the current position x_T, which makes the model invariant to
+translations of the task in the plane (train and test trajectories differ).
+
+Every transform and the input normalisation live inside :class:`IntentNet` (as non-learned
+buffers), so the module maps raw SI windows to absolute positions and can be exported as
+one graph; the normaliser is still stored separately in checkpoints (see
+:mod:`phri_intent.predict.checkpoint`) and never refitted when a model is fine-tuned.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from phri_intent.data.layout import FeatureLayout
+
+OUTPUTS = ("residual", "relative", "absolute")
+BASES = ("constant-velocity", "hold")
+INPUTS = ("relative", "absolute")
+REF_ORIGINS = ("x_T", "ref_T")
+ACTIVATIONS = ("relu", "tanh")
+
+#: Smallest spread a normalised column may have; a constant column is only centred.
+_MIN_STD = 1e-8
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Architecture and parameterisation of the LSTM+FC predictor.
+
+    Attributes:
+        hidden: Units per LSTM layer (the paper: 250).
+        layers: Stacked LSTM layers (the paper: 3).
+        fc: Widths of the hidden FC layers after the LSTM; the output layer (N * dof) is
+            added after them (the paper: ``(250, 200)``).
+        dropout: Dropout probability between LSTM layers and between FC layers, in [0, 1).
+        output: ``residual`` (over ``base``), ``relative`` (to x_T) or ``absolute``.
+        base: Physical baseline the residual is taken over: ``constant-velocity``
+            (x_T + xd_T * j * dt) or ``hold`` (x_T). Only read when ``output="residual"``.
+        inputs: ``relative``: window positions given as x - x_T; ``absolute``: as measured.
+        ref_origin: With relative inputs, the origin the nominal reference is expressed
+            from: ``x_T`` (so it carries the person's deviation from the plan) or
+            ``ref_T`` (only the plan's own recent motion).
+        activation: Nonlinearity between FC layers, ``relu`` or ``tanh``.
+        zero_init_head: Initialise the last FC layer to zero, so that an untrained residual
+            model equals its baseline.
+    """
+
+    hidden: int = 250
+    layers: int = 3
+    fc: tuple[int, ...] = (250, 200)
+    dropout: float = 0.0
+    output: str = "residual"
+    base: str = "constant-velocity"
+    inputs: str = "relative"
+    ref_origin: str = "x_T"
+    activation: str = "relu"
+    zero_init_head: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "fc", tuple(self.fc))
+        if not isinstance(self.hidden, int) or self.hidden < 1:
+            raise ValueError(f"model.hidden must be an integer >= 1, got {self.hidden!r}")
+        if not isinstance(self.layers, int) or self.layers < 1:
+            raise ValueError(f"model.layers must be an integer >= 1, got {self.layers!r}")
+        if any(not isinstance(w, int) or w < 1 for w in self.fc):
+            raise ValueError(f"model.fc must be a list of integers >= 1, got {list(self.fc)!r}")
+        if not 0.0 <= float(self.dropout) < 1.0:
+            raise ValueError(f"model.dropout must be in [0, 1), got {self.dropout!r}")
+        for name, allowed in (
+            ("output", OUTPUTS),
+            ("base", BASES),
+            ("inputs", INPUTS),
+            ("ref_origin", REF_ORIGINS),
+            ("activation", ACTIVATIONS),
+        ):
+            value = getattr(self, name)
+            if value not in allowed:
+                raise ValueError(f"model.{name} must be one of {list(allowed)}, got {value!r}")
+        if not isinstance(self.zero_init_head, bool):
+            raise ValueError(
+                f"model.zero_init_head must be true or false, got {self.zero_init_head!r}"
+            )
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-python dict (lists, no tuples) for checkpoints and TOML presets."""
+        d = asdict(self)
+        d["fc"] = list(self.fc)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], *, where: str = "model config") -> ModelConfig:
+        """Build from a dict, rejecting unknown keys (naming them and ``where``)."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"{where}: unknown key(s) {unknown}; allowed: {sorted(known)}")
+        kwargs = dict(d)
+        if "fc" in kwargs:
+            kwargs["fc"] = tuple(kwargs["fc"])
+        try:
+            return cls(**kwargs)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{where}: {exc}") from exc
+
+
+@dataclass(frozen=True, eq=False)
+class Normalizer:
+    """Affine normalisation of the model's (transformed) inputs and targets.
+
+    Fitted on training windows only; stored with the model and never refitted when a model
+    is fine-tuned or trained further.
+
+    Attributes:
+        input_mean: (4*dof,) mean of each transformed input column (SI units).
+        input_std: (4*dof,) spread of each transformed input column.
+        target_mean: (dof,) mean of the transformed target per axis (m).
+        target_std: (dof,) spread of the transformed target per axis (m).
+    """
+
+    input_mean: np.ndarray
+    input_std: np.ndarray
+    target_mean: np.ndarray
+    target_std: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("input_mean", "input_std", "target_mean", "target_std"):
+            a = np.asarray(getattr(self, name), dtype=np.float64)
+            if a.ndim != 1 or not np.all(np.isfinite(a)):
+                raise ValueError(f"normalizer.{name} must be a finite 1-D array, got {a!r}")
+            if name.endswith("std") and np.any(a <= 0):
+                raise ValueError(f"normalizer.{name} must be positive, got {a!r}")
+            object.__setattr__(self, name, a)
+        if self.input_mean.shape != self.input_std.shape:
+            raise ValueError("normalizer: input_mean and input_std must have the same length")
+        if self.target_mean.shape != self.target_std.shape:
+            raise ValueError("normalizer: target_mean and target_std must have the same length")
+        if self.input_mean.size != 4 * self.target_mean.size:
+            raise ValueError(
+                f"normalizer: {self.input_mean.size} input columns for {self.target_mean.size} "
+                "dof; expected 4 * dof"
+            )
+
+    @classmethod
+    def identity(cls, dof: int) -> Normalizer:
+        """No-op normaliser (zero mean, unit spread), for tests and untrained models."""
+        return cls(np.zeros(4 * dof), np.ones(4 * dof), np.zeros(dof), np.ones(dof))
+
+    def to_dict(self) -> dict[str, list[float]]:
+        """Plain lists of floats (safe for ``torch.load(weights_only=True)``)."""
+        return {
+            "input_mean": [float(v) for v in self.input_mean],
+            "input_std": [float(v) for v in self.input_std],
+            "target_mean": [float(v) for v in self.target_mean],
+            "target_std": [float(v) for v in self.target_std],
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Normalizer:
+        """Inverse of :meth:`to_dict`; raises ValueError naming a missing or bad key."""
+        keys = ("input_mean", "input_std", "target_mean", "target_std")
+        missing = [k for k in keys if k not in d]
+        if missing:
+            raise ValueError(f"normalizer: missing key(s) {missing}")
+        unknown = sorted(set(d) - set(keys))
+        if unknown:
+            raise ValueError(f"normalizer: unknown key(s) {unknown}")
+        return cls(*(np.asarray(d[k], dtype=np.float64) for k in keys))
+
+
+def _group(t: torch.Tensor, layout: FeatureLayout, name: str) -> torch.Tensor:
+    return t[..., layout.group(name)]
+
+
+def transform_inputs(
+    features: torch.Tensor, layout: FeatureLayout, config: ModelConfig
+) -> torch.Tensor:
+    """Express a window in the model's input frame (before normalisation).
+
+    Args:
+        features: (B, k, 4*dof) raw windows, columns ``[x, xd, u_h, x_ref_r]`` (SI).
+        layout: Feature layout.
+        config: Model configuration (``inputs``, ``ref_origin``).
+
+    Returns:
+        (B, k, 4*dof): with relative inputs, ``x - x_T`` and ``x_ref_r - origin``; velocity
+        and force unchanged.
+    """
+    if config.inputs == "absolute":
+        return features
+    x = _group(features, layout, "x")  # (B, k, d)
+    ref = _group(features, layout, "x_ref_r")
+    x_t = x[:, -1:, :]  # (B, 1, d)
+    origin = x_t if config.ref_origin == "x_T" else ref[:, -1:, :]
+    return torch.cat(
+        [x - x_t, _group(features, layout, "xd"), _group(features, layout, "u_h"), ref - origin],
+        dim=-1,
+    )
+
+
+def base_prediction(
+    features: torch.Tensor, layout: FeatureLayout, config: ModelConfig
+) -> torch.Tensor:
+    """The part of the forecast the network does not learn, (B, N, dof) in m.
+
+    Zero for ``absolute``; ``x_T`` for ``relative`` and for a ``hold`` residual;
+    ``x_T + xd_T * j * dt`` (j = 1..N) for a ``constant-velocity`` residual.
+    """
+    b, _, _ = features.shape
+    n, d = layout.horizon, layout.dof
+    if config.output == "absolute":
+        return features.new_zeros((b, n, d))
+    x_t = _group(features, layout, "x")[:, -1:, :]  # (B, 1, d)
+    if config.output == "relative" or config.base == "hold":
+        return x_t.expand(b, n, d)
+    xd_t = _group(features, layout, "xd")[:, -1:, :]
+    steps = torch.arange(1, n + 1, dtype=features.dtype, device=features.device) * layout.dt
+    return x_t + xd_t * steps[None, :, None]  # (B, N, d)
+
+
+class IntentNet(nn.Module):
+    """LSTM + FC network mapping raw windows to absolute future positions.
+
+    Submodules: ``lstm`` (the recurrent feature extractor, frozen by transfer learning)
+    and ``head`` (the FC layers, fine-tuned by transfer learning). The normaliser and the
+    frame transforms are non-persistent buffers: they are not in ``state_dict``.
+    """
+
+    def __init__(self, config: ModelConfig, layout: FeatureLayout, normalizer: Normalizer):
+        super().__init__()
+        if normalizer.target_mean.size != layout.dof:
+            raise ValueError(
+                f"normalizer is for {normalizer.target_mean.size} dof, layout has {layout.dof}"
+            )
+        self.config = config
+        self.layout = layout
+        f = layout.n_features
+        self.lstm = nn.LSTM(
+            input_size=f,
+            hidden_size=config.hidden,
+            num_layers=config.layers,
+            batch_first=True,
+            dropout=config.dropout if config.layers > 1 else 0.0,
+        )
+        act: type[nn.Module] = nn.ReLU if config.activation == "relu" else nn.Tanh
+        blocks: list[nn.Module] = []
+        width = config.hidden
+        for w in config.fc:
+            blocks += [nn.Linear(width, w), act()]
+            if config.dropout > 0:
+                blocks.append(nn.Dropout(config.dropout))
+            width = w
+        last = nn.Linear(width, layout.horizon * layout.dof)
+        if config.zero_init_head:
+            nn.init.zeros_(last.weight)
+            nn.init.zeros_(last.bias)
+        blocks.append(last)
+        self.head = nn.Sequential(*blocks)
+        self.in_mean: torch.Tensor
+        self.in_std: torch.Tensor
+        self.tgt_mean: torch.Tensor
+        self.tgt_std: torch.Tensor
+        self.register_buffer("in_mean", _f32(normalizer.input_mean), persistent=False)
+        self.register_buffer("in_std", _f32(normalizer.input_std), persistent=False)
+        self.register_buffer("tgt_mean", _f32(normalizer.target_mean), persistent=False)
+        self.register_buffer("tgt_std", _f32(normalizer.target_std), persistent=False)
+
+    def encode_inputs(self, features: torch.Tensor) -> torch.Tensor:
+        """(B, k, 4*dof) raw windows -> (B, k, 4*dof) normalised network inputs."""
+        return (transform_inputs(features, self.layout, self.config) - self.in_mean) / self.in_std
+
+    def core(self, z: torch.Tensor) -> torch.Tensor:
+        """(B, k, 4*dof) normalised inputs -> (B, N, dof) normalised outputs."""
+        h, _ = self.lstm(z)  # (B, k, hidden)
+        y = self.head(h[:, -1, :])  # (B, N * dof)
+        return y.view(-1, self.layout.horizon, self.layout.dof)
+
+    def encode_target(self, features: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """(B, N, dof) absolute future positions -> the normalised output they correspond to."""
+        base = base_prediction(features, self.layout, self.config)
+        return (target - base - self.tgt_mean) / self.tgt_std
+
+    def decode(self, y: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
+        """(B, N, dof) normalised outputs -> (B, N, dof) absolute positions (m)."""
+        base = base_prediction(features, self.layout, self.config)
+        return base + y * self.tgt_std + self.tgt_mean
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        """(B, k, 4*dof) raw windows (SI) -> (B, N, dof) absolute positions (m)."""
+        return self.decode(self.core(self.encode_inputs(features)), features)
+
+
+def _f32(a: np.ndarray) -> torch.Tensor:
+    return torch.as_tensor(np.asarray(a, dtype=np.float32))
+
+
+def fit_normalizer(
+    features: np.ndarray,
+    target: np.ndarray,
+    layout: FeatureLayout,
+    config: ModelConfig,
+    *,
+    chunk: int = 8192,
+) -> Normalizer:
+    """Fit the input and target normalisation on training windows.
+
+    Args:
+        features: (M, k, 4*dof) training windows (raw SI); only training episodes' windows
+            may be passed here.
+        target: (M, N, dof) their future positions (m).
+        layout: Feature layout.
+        config: Model configuration (decides the frames the statistics are taken in).
+        chunk: Windows transformed at a time (bounds memory).
+
+    Returns:
+        The normaliser: per-column mean and standard deviation (floored, so a constant
+        column is only centred).
+    """
+    m = features.shape[0]
+    if m == 0:
+        raise ValueError("cannot fit a normalizer on zero training windows")
+    f = layout.n_features
+    d = layout.dof
+    s_in = np.zeros(f)
+    s2_in = np.zeros(f)
+    s_t = np.zeros(d)
+    s2_t = np.zeros(d)
+    for i in range(0, m, chunk):
+        ft = torch.as_tensor(np.asarray(features[i : i + chunk], dtype=np.float64))
+        z = transform_inputs(ft, layout, config).reshape(-1, f).numpy()
+        tt = torch.as_tensor(np.asarray(target[i : i + chunk], dtype=np.float64))
+        y = (tt - base_prediction(ft, layout, config)).reshape(-1, d).numpy()
+        s_in += z.sum(0)
+        s2_in += (z**2).sum(0)
+        s_t += y.sum(0)
+        s2_t += (y**2).sum(0)
+    n_in = m * layout.window
+    n_t = m * layout.horizon
+    mean_in = s_in / n_in
+    std_in = np.sqrt(np.maximum(s2_in / n_in - mean_in**2, 0.0))
+    mean_t = s_t / n_t
+    std_t = np.sqrt(np.maximum(s2_t / n_t - mean_t**2, 0.0))
+    if config.output != "absolute":
+        # Relative and residual targets are centred on zero by construction: keeping the
+        # mean at 0 keeps the translation / rotation invariance of the parameterisation.
+        mean_t = np.zeros(d)
+        std_t = np.sqrt(s2_t / n_t)
+    if config.inputs == "relative":
+        # Same argument for relative positions and for velocity and force: a non-zero mean
+        # would single out a direction of the plane seen in training.
+        mean_in = np.zeros(f)
+        std_in = np.sqrt(s2_in / n_in)
+    std_in = np.where(std_in > _MIN_STD, std_in, 1.0)
+    std_t = np.where(std_t > _MIN_STD, std_t, 1.0)
+    return Normalizer(mean_in, std_in, mean_t, std_t)
+
+
+class LSTMPredictor:
+    """The trained LSTM+FC model behind the :class:`~phri_intent.predict.base.Predictor` protocol.
+
+    Attributes:
+        name: Name used in tables (``lstm`` unless given).
+        layout: Feature layout it was trained with.
+        config: Model configuration.
+        normalizer: Input/target normalisation fitted on its training windows.
+        module: The torch network (:class:`IntentNet`).
+        provenance: Plain-python description of how it was trained (stored in checkpoints).
+    """
+
+    kind = "window"
+
+    def __init__(
+        self,
+        config: ModelConfig,
+        layout: FeatureLayout,
+        normalizer: Normalizer,
+        *,
+        module: IntentNet | None = None,
+        name: str = "lstm",
+        provenance: dict[str, Any] | None = None,
+    ):
+        self.name = name
+        self.layout = layout
+        self.config = config
+        self.normalizer = normalizer
+        self.module = module if module is not None else IntentNet(config, layout, normalizer)
+        self.provenance: dict[str, Any] = dict(provenance or {})
+
+    def predict(
+        self, features: np.ndarray, ref_future: np.ndarray | None = None, *, batch: int = 4096
+    ) -> np.ndarray:
+        """Forecast absolute future positions.
+
+        Args:
+            features: (B, k, 4*dof) windows in the layout's column order (SI).
+            ref_future: Unused (the model reads the nominal reference from the window);
+                accepted for the protocol.
+            batch: Windows per forward pass (bounds memory).
+
+        Returns:
+            (B, N, dof) predicted positions x_{T+1..T+N} (m), float64.
+        """
+        del ref_future
+        features = np.asarray(features)
+        k, f = self.layout.window, self.layout.n_features
+        if features.ndim != 3 or features.shape[1:] != (k, f):
+            raise ValueError(
+                f"{self.name}: features must have shape (B, {k}, {f}), got {features.shape}"
+            )
+        out = np.empty((features.shape[0], self.layout.horizon, self.layout.dof))
+        was_training = self.module.training
+        self.module.eval()
+        try:
+            with torch.no_grad():
+                for i in range(0, features.shape[0], batch):
+                    ft = torch.as_tensor(np.asarray(features[i : i + batch], dtype=np.float32))
+                    out[i : i + batch] = self.module(ft).numpy()
+        finally:
+            self.module.train(was_training)
+        return out
+
+    def n_parameters(self, *, trainable_only: bool = False) -> int:
+        """Number of (trainable) weights."""
+        return sum(
+            p.numel() for p in self.module.parameters() if p.requires_grad or not trainable_only
+        )
+
+    def to_checkpoint(self) -> dict[str, Any]:
+        """The checkpoint payload (plain python + state dict), see :mod:`.checkpoint`."""
+        from phri_intent.predict.checkpoint import checkpoint_payload
+
+        return checkpoint_payload(
+            kind=self.kind,
+            config_dict=self.config.to_dict(),
+            state_dict=self.module.state_dict(),
+            normalizer_dict=self.normalizer.to_dict(),
+            layout=self.layout,
+            extra={"name": self.name, "provenance": self.provenance},
+        )
+
+    @classmethod
+    def from_checkpoint_dict(cls, d: dict[str, Any]) -> LSTMPredictor:
+        """Rebuild from a validated checkpoint payload (see :func:`.checkpoint.load_predictor`).
+
+        Raises:
+            ValueError: The config, normaliser or weights do not fit together.
+        """
+        config = ModelConfig.from_dict(d["config"])
+        layout = FeatureLayout.from_dict(d["layout"])
+        normalizer = Normalizer.from_dict(d["normalizer"])
+        extra = d.get("extra") or {}
+        pred = cls(
+            config,
+            layout,
+            normalizer,
+            name=str(extra.get("name", "lstm")),
+            provenance=dict(extra.get("provenance") or {}),
+        )
+        try:
+            pred.module.load_state_dict(d["state_dict"], strict=True)
+        except RuntimeError as exc:
+            raise ValueError(f"weights do not match the model config: {exc}") from exc
+        return pred
