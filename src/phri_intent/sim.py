@@ -327,8 +327,11 @@ def _run(
             row[:, 2 * d : 3 * d] = u_h
             row[:, 3 * d :] = x_r
             if i >= k - 1:
+                # A contiguous copy (B*k*4d floats): torch's LSTM runs several times slower
+                # on the strided view of the (B, T, 4d) history.
+                window = np.ascontiguousarray(feats[:, i - k + 1 : i + 1])
                 pred = predictor.predict(  # type: ignore[union-attr]
-                    feats[:, i - k + 1 : i + 1], ref_ahead[:, i + 1 : i + N + 1]
+                    window, ref_ahead[:, i + 1 : i + N + 1]
                 )
                 if np.shape(pred) != (B, N, d):
                     raise ValueError(
