@@ -38,7 +38,7 @@ class ExperimentConfig:
         transfer_test_episodes_per_trajectory: Held-out repetitions scored before/after TL.
         transfer_epochs: Epochs of FC fine-tuning.
         controller_trials_per_trajectory: Trials per trajectory of the controller comparison.
-        epochs: Training epochs per iteration (None: the preset's).
+        epochs: Training epochs per iteration (None: the predictor preset's).
         window_stride: Stride between training windows (samples).
         seed: Master seed; every stage derives its own from it.
         threads: torch threads for training and inference.
@@ -59,8 +59,8 @@ class ExperimentConfig:
     transfer_test_episodes_per_trajectory: int = 2
     transfer_epochs: int = 6
     controller_trials_per_trajectory: int = 4
-    epochs: int | None = None
-    window_stride: int = 4
+    epochs: int | None = 8
+    window_stride: int = 5
     seed: int = 0
     threads: int = 2
     trajectories: tuple[str, ...] = field(default=TRAIN_TRAJECTORIES)
@@ -127,6 +127,7 @@ def experiment_preset(name: str) -> ExperimentConfig:
             transfer_test_episodes_per_trajectory=4,
             transfer_epochs=15,
             controller_trials_per_trajectory=10,
+            epochs=None,
             window_stride=1,
             threads=4,
         )
