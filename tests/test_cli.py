@@ -23,8 +23,24 @@ def run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
 @pytest.fixture(scope="module")
 def sim_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("cli") / "sim"
-    assert main(["simulate", "--trajectory", "sine", "--episodes", "3", "--seed", "1",
-                 "--out", str(out), "--threads", "1"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--trajectory",
+                "sine",
+                "--episodes",
+                "3",
+                "--seed",
+                "1",
+                "--out",
+                str(out),
+                "--threads",
+                "1",
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -34,11 +50,26 @@ def test_simulate_writes_a_dataset(sim_data: Path) -> None:
     assert (sim_data / "episodes.parquet").stat().st_size > 0
 
 
-def test_unknown_names_fail_before_writing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    for flag, value in (("--trajectory", "spiral"), ("--subject", "nobody"),
-                        ("--controller", "pid"), ("--object", "piano")):
-        args = ["simulate", "--trajectory", "linear", "--episodes", "1",
-                "--out", str(tmp_path / "x"), flag, value]
+def test_unknown_names_fail_before_writing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    for flag, value in (
+        ("--trajectory", "spiral"),
+        ("--subject", "nobody"),
+        ("--controller", "pid"),
+        ("--object", "piano"),
+    ):
+        args = [
+            "simulate",
+            "--trajectory",
+            "linear",
+            "--episodes",
+            "1",
+            "--out",
+            str(tmp_path / "x"),
+            flag,
+            value,
+        ]
         code, _, err = run(capsys, *args)
         assert code == 2
         assert value in err and "allowed" in err
@@ -49,12 +80,33 @@ def test_train_evaluate_predict_finetune_export(
     sim_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     model = tmp_path / "m.pt"
-    code, out, _ = run(capsys, "train", "--data", str(sim_data), "--out", str(model),
-                       "--epochs", "1", "--stride", "40", "--threads", "1")
+    code, out, _ = run(
+        capsys,
+        "train",
+        "--data",
+        str(sim_data),
+        "--out",
+        str(model),
+        "--epochs",
+        "1",
+        "--stride",
+        "40",
+        "--threads",
+        "1",
+    )
     assert code == 0 and model.exists() and "best epoch" in out
 
-    code, out, _ = run(capsys, "evaluate", "--model", str(model), "--data", str(sim_data),
-                       "--json", "--stride", "20")
+    code, out, _ = run(
+        capsys,
+        "evaluate",
+        "--model",
+        str(model),
+        "--data",
+        str(sim_data),
+        "--json",
+        "--stride",
+        "20",
+    )
     assert code == 0
     d = json.loads(out)
     assert set(d) == {"predictor", "n_trials", "n_windows", "horizons"}
@@ -64,21 +116,52 @@ def test_train_evaluate_predict_finetune_export(
         assert set(h) >= {"e_rms_mm", "e_rms_std_mm", "e_max_mm"}
         assert h["e_max_mm"] >= h["e_rms_mm"] >= 0
 
-    code, out, _ = run(capsys, "evaluate", "--baseline", "constant-velocity", "--data",
-                       str(sim_data), "--json", "--stride", "20")
+    code, out, _ = run(
+        capsys,
+        "evaluate",
+        "--baseline",
+        "constant-velocity",
+        "--data",
+        str(sim_data),
+        "--json",
+        "--stride",
+        "20",
+    )
     cv = json.loads(out)
     assert code == 0 and cv["n_windows"] == d["n_windows"]
 
     fc = tmp_path / "f.npz"
-    code, _, _ = run(capsys, "predict", "--model", str(model), "--data", str(sim_data),
-                     "--out", str(fc), "--stride", "50")
+    code, _, _ = run(
+        capsys,
+        "predict",
+        "--model",
+        str(model),
+        "--data",
+        str(sim_data),
+        "--out",
+        str(fc),
+        "--stride",
+        "50",
+    )
     with np.load(fc) as z:
         assert z["ep0_pred"].shape[1:] == (50, 2)
         assert np.all(np.isfinite(z["ep0_pred"]))
 
     tl = tmp_path / "tl.pt"
-    code, out, _ = run(capsys, "finetune", "--model", str(model), "--data", str(sim_data),
-                       "--out", str(tl), "--epochs", "1", "--stride", "40")
+    code, out, _ = run(
+        capsys,
+        "finetune",
+        "--model",
+        str(model),
+        "--data",
+        str(sim_data),
+        "--out",
+        str(tl),
+        "--epochs",
+        "1",
+        "--stride",
+        "40",
+    )
     assert code == 0 and tl.exists()
 
     pytest.importorskip("onnxruntime")
