@@ -119,10 +119,17 @@ def _stage_done(out: Path, stage: str, config: ExperimentConfig) -> dict[str, An
 def _finish_stage(out: Path, stage: str, config: ExperimentConfig, result: dict[str, Any]) -> None:
     d = _stage_dir(out, stage)
     d.mkdir(parents=True, exist_ok=True)
-    _write_json(d / "result.json", {"fingerprint": config.fingerprint(), **result})
+    wall = time.perf_counter() - _STAGE_T0.pop(stage, time.perf_counter())
+    _write_json(
+        d / "result.json", {"fingerprint": config.fingerprint(), "stage_wall_s": wall, **result}
+    )
+
+
+_STAGE_T0: dict[str, float] = {}
 
 
 def _begin_stage(out: Path, stage: str) -> Path:
+    _STAGE_T0[stage] = time.perf_counter()
     d = _stage_dir(out, stage)
     if d.exists():
         shutil.rmtree(d)  # a half-finished stage is redone from scratch
@@ -286,7 +293,9 @@ def run_reproduce(
     stage_results["controllers"] = done
 
     results = assemble_results(stage_results, config)
-    results["wall_s"] = time.perf_counter() - t_start
+    # Wall time of the whole computation, also when earlier runs did some of the stages.
+    results["wall_s"] = float(sum(r.get("stage_wall_s", 0.0) for r in stage_results.values()))
+    results["wall_s_this_call"] = time.perf_counter() - t_start
     _write_json(out / "results.json", results)
     return results
 
@@ -378,7 +387,8 @@ def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
             drop > 0 and levels,
             "e_RMS H50 per model (mm): "
             + ", ".join(f"{it['model']} {v:.2f}" for it, v in zip(its, e50, strict=True))
-            + (f"; later changes {', '.join(f'{d:.2f}' for d in later)}" if later else ""),
+            + (f"; later changes {', '.join(f'{d:.2f}' for d in later)}" if later else "")
+            + " (criterion: every later change is smaller than the M0 -> M1 drop)",
         )
         emax = [it["e_max_mm"]["50"] for it in its]
         add(
@@ -416,6 +426,14 @@ def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
             )
             ev += f"; lower for {better} of {len(c['subjects'])} subjects"
         add(f"transfer_{case}", text, a < b, ev)
+        if case == "case_I":
+            bm, am = c["before"]["e_max_mm"]["50"], c["after"]["e_max_mm"]["50"]
+            add(
+                "transfer_case_I_emax",
+                "Transfer lowers the maximum error on the new trajectory (Case I, e_MAX).",
+                am < bm,
+                f"e_MAX H50 before {bm:.2f} mm, after {am:.2f} mm",
+            )
     t = results["timing_s"]
     it_total = t["iteration_collect"] + t["iteration_train"]
     tl_total = t["transfer_collect"] + t["transfer_train"]
