@@ -1,0 +1,675 @@
+"""Sim-to-real transfer: pre-train on simulated operators, fine-tune to a real person.
+
+The procedure (issue "Experiments", item 2):
+
+1. Simulate a base dataset (:func:`simulate_base`): the training trajectories (linear,
+   curved, sine), several simulated subjects, and several robots (:class:`SimRobot`): the
+   paper's CGT, a CGT whose pull matches the robot fitted to davide's logs (~310 N/m, see
+   ``docs/calibration.md``) and a plain light mass-damper (adriano's robot barely pulled).
+2. Pre-train the window LSTM+FC on it (:func:`pretrain`).
+3. For each real person and each of their trials held out in turn (leave-one-trial-out
+   inside the person, :func:`run_fold`), compare on the held-out trial: the pre-trained
+   model fine-tuned on the person's other trials (LSTM frozen, FC only; the paper's
+   transfer learning), the same model with every layer fine-tuned, the same architecture
+   trained on those real trials only, the pre-trained model as is, and constant velocity.
+
+Model selection never sees the held-out trial: every learned row keeps the epoch with the
+lowest e_RMS on a validation split *inside the training trials* (the middle
+``val_fraction`` of each of them, a contiguous block, so the validation windows do not
+overlap the training windows), and the normaliser is the base model's (fine-tuning) or is
+fitted on the training split (from scratch).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from phri_intent.control import CGTConfig
+from phri_intent.data.episode import Episode
+from phri_intent.data.layout import FeatureLayout
+from phri_intent.data.windows import split_by_episode
+from phri_intent.metrics import HORIZONS, mean_std
+from phri_intent.operator import get_subject
+from phri_intent.predict.baselines import make_baseline
+from phri_intent.predict.checkpoint import load_predictor, save_checkpoint
+from phri_intent.predict.evaluate import EvalResult, evaluate
+from phri_intent.predict.model import LSTMPredictor, ModelConfig
+from phri_intent.predict.train import TrainConfig, TrainResult, load_preset, train_model
+from phri_intent.predict.transfer import finetune
+from phri_intent.robot import ImpedanceParams
+from phri_intent.sim import SimConfig, simulate_many
+from phri_intent.tasks import TRAJECTORIES
+
+#: Rows of the comparison, in table order.
+ROWS: tuple[str, ...] = ("sim+ft-fc", "sim+ft-all", "real-only", "sim-only", "constant-velocity")
+
+#: Controllers a :class:`SimRobot` may run.
+SIM_CONTROLLERS = ("cgt", "mg")
+
+
+@dataclass(frozen=True)
+class SimRobot:
+    """A robot the base dataset is simulated on.
+
+    Attributes:
+        name: Label (used in episode seeds' order and in reports).
+        controller: ``cgt`` (the paper's game-theoretic controller, with ``r_r``) or ``mg``
+            (plain mass-damper, no pull towards the reference).
+        r_r: The CGT's robot effort weight R_r (1/N^2) on both axes; the paper's 5e-4 gives
+            a pull of 89 N/m + 8.5 N s/m, 5e-5 gives 312 N/m + 27 N s/m (the real robot of
+            davide's trials pulled with ~309 N/m). Only read for ``cgt``.
+        M: Admittance inertia (kg) on both axes.
+        C: Admittance damping (N s/m) on both axes.
+        force_lead_s: How far the logged force leads the logged motion (s): the episode's
+            force column at t holds the force of t + lead (the last samples are dropped).
+            Adriano's logs fit ``u_h(t - 0.12..0.16 s) = 60 xd(t)`` best (R^2 0.6-0.7,
+            against 0.55 without a lag), as if his force topic were stamped that much
+            late; 0 leaves the episode as simulated.
+    """
+
+    name: str
+    controller: str = "cgt"
+    r_r: float = 5e-4
+    M: float = 10.0
+    C: float = 100.0
+    force_lead_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"SimRobot.name must be a non-empty string, got {self.name!r}")
+        if self.controller not in SIM_CONTROLLERS:
+            raise ValueError(
+                f"SimRobot {self.name!r}: controller must be one of {list(SIM_CONTROLLERS)}, "
+                f"got {self.controller!r}"
+            )
+        for attr in ("r_r", "M", "C"):
+            v = getattr(self, attr)
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, int | float)
+                or not np.isfinite(v)
+                or v <= 0
+            ):
+                raise ValueError(
+                    f"SimRobot {self.name!r}: {attr} must be a positive number, got {v!r}"
+                )
+        lead = self.force_lead_s
+        if isinstance(lead, bool) or not isinstance(lead, int | float) or not 0 <= lead < 1:
+            raise ValueError(
+                f"SimRobot {self.name!r}: force_lead_s must be in [0, 1) s, got {lead!r}"
+            )
+
+    def sim_kwargs(self) -> dict[str, Any]:
+        """``controller``, ``controller_config`` and ``impedance`` for :class:`SimConfig`."""
+        impedance = ImpedanceParams(M=[self.M, self.M], C=[self.C, self.C])
+        config = CGTConfig(R_r=[self.r_r, self.r_r]) if self.controller == "cgt" else None
+        return {"controller": self.controller, "controller_config": config, "impedance": impedance}
+
+    def log(self, episode: Episode) -> Episode:
+        """The episode as this robot's logs would show it (see ``force_lead_s``)."""
+        lead = int(round(self.force_lead_s / float(np.median(np.diff(episode.t)))))
+        if lead == 0:
+            return episode
+        n = len(episode) - lead
+        if n < 2:
+            raise ValueError(
+                f"episode {episode.meta.episode_id!r} ({len(episode)} samples) is shorter than "
+                f"the force lead of robot {self.name!r} ({lead} samples)"
+            )
+        return replace(episode.slice(0, n), u_h=episode.u_h[lead:].copy())
+
+
+#: The robots of the default base dataset: the paper's CGT, a CGT pulling like the robot
+#: fitted to davide's logs (M 10 kg, C 100 N s/m, ~309 N/m, docs/calibration.md), and a
+#: light mass-damper with no pull (adriano's robot barely pulled: C ~ 60 N s/m).
+DEFAULT_ROBOTS: tuple[SimRobot, ...] = (
+    SimRobot("paper-cgt", "cgt", r_r=5e-4),
+    SimRobot("real-pull-cgt", "cgt", r_r=5e-5),
+    SimRobot("light-mg", "mg", M=3.0, C=60.0),
+)
+
+#: Tried and not kept (worse on validation): davide's pull plus an adriano-like robot whose
+#: force is logged 0.13 s early (``SimRobot.force_lead_s``), identified on all real trials.
+LAGGED_ROBOTS: tuple[SimRobot, ...] = (
+    SimRobot("real-pull-cgt", "cgt", r_r=5e-5),
+    SimRobot("lagged-mg", "mg", M=2.0, C=60.0, force_lead_s=0.13),
+)
+
+#: The paper's robot only (the base dataset before calibration), for comparison.
+PAPER_ROBOTS: tuple[SimRobot, ...] = (SimRobot("paper-cgt", "cgt", r_r=5e-4),)
+
+
+@dataclass(frozen=True)
+class SimToRealConfig:
+    """Everything the sim-to-real comparison depends on.
+
+    Attributes:
+        trajectories: Trajectories of the base dataset (training ones only, not ``eval``).
+        subjects: Simulated subjects (names in :data:`phri_intent.operator.SUBJECTS`).
+        robots: Robots the base dataset is simulated on.
+        scales: Spatial scales the simulated episodes are copied at (see
+            :func:`scale_episode`): 1 keeps them as simulated; larger scales give the
+            faster, longer motions of adriano's trials (0.2 m/s peaks, where the simulated
+            tasks move at ~0.06 m/s).
+        episodes: Episodes per (trajectory, subject, robot).
+        sim_val_fraction: Fraction of the simulated episodes held out to pick the
+            pre-training epoch.
+        preset: Model / training preset (``quick``, ``paper`` or a TOML file).
+        pretrain_epochs: Pre-training epochs (overrides the preset).
+        pretrain_stride: Step between pre-training windows (samples).
+        finetune_epochs: Fine-tuning epochs, both for the FC head only and for all layers.
+        finetune_lr: Fine-tuning learning rate (FC head only).
+        finetune_all_lr: Fine-tuning learning rate (all layers).
+        scratch_epochs: Epochs of the model trained on the real trials only.
+        real_stride: Step between training windows cut from real trials (samples).
+        val_fraction: Middle block of each training trial kept for validation (model
+            selection).
+        eval_stride: Step between scored windows of the held-out trial.
+        seed: Seed of the simulation, the weight initialisation and the shuffling.
+    """
+
+    trajectories: tuple[str, ...] = ("linear", "curved", "sine")
+    subjects: tuple[str, ...] = ("base", "laggard", "firm", "gentle", "hasty", "cautious")
+    robots: tuple[SimRobot, ...] = DEFAULT_ROBOTS
+    scales: tuple[float, ...] = (1.0,)
+    episodes: int = 2
+    sim_val_fraction: float = 0.15
+    preset: str = "quick"
+    pretrain_epochs: int = 40
+    pretrain_stride: int = 4
+    finetune_epochs: int = 20
+    finetune_lr: float = 2e-3
+    finetune_all_lr: float = 3e-4
+    scratch_epochs: int = 30
+    real_stride: int = 8
+    val_fraction: float = 0.25
+    eval_stride: int = 1
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "trajectories", tuple(self.trajectories))
+        object.__setattr__(self, "subjects", tuple(self.subjects))
+        object.__setattr__(self, "robots", tuple(self.robots))
+        object.__setattr__(self, "scales", tuple(float(v) for v in self.scales))
+        if not self.scales or not all(np.isfinite(v) and v > 0 for v in self.scales):
+            raise ValueError(
+                f"SimToRealConfig.scales must be positive numbers, got {list(self.scales)}"
+            )
+        if not self.trajectories:
+            raise ValueError("SimToRealConfig.trajectories must not be empty")
+        for t in self.trajectories:
+            if t not in TRAJECTORIES or t == "eval":
+                allowed = [x for x in TRAJECTORIES if x != "eval"]
+                raise ValueError(
+                    f"SimToRealConfig.trajectories: {t!r} is not a training trajectory; "
+                    f"allowed: {allowed}"
+                )
+        if not self.subjects:
+            raise ValueError("SimToRealConfig.subjects must not be empty")
+        for s in self.subjects:
+            get_subject(s)  # raises naming the unknown subject
+        if not self.robots or not all(isinstance(r, SimRobot) for r in self.robots):
+            raise ValueError("SimToRealConfig.robots must be a non-empty tuple of SimRobot")
+        names = [r.name for r in self.robots]
+        if len(set(names)) != len(names):
+            raise ValueError(f"SimToRealConfig.robots: duplicate robot names {names}")
+        for name in (
+            "episodes",
+            "pretrain_epochs",
+            "pretrain_stride",
+            "finetune_epochs",
+            "scratch_epochs",
+            "real_stride",
+            "eval_stride",
+        ):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"SimToRealConfig.{name} must be an integer >= 1, got {v!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"SimToRealConfig.seed must be an integer >= 0, got {self.seed!r}")
+        for name in ("sim_val_fraction", "val_fraction"):
+            v = getattr(self, name)
+            if not isinstance(v, int | float) or not 0.0 < v < 0.5:
+                raise ValueError(f"SimToRealConfig.{name} must be in (0, 0.5), got {v!r}")
+        for name in ("finetune_lr", "finetune_all_lr"):
+            v = getattr(self, name)
+            if not isinstance(v, int | float) or not (np.isfinite(v) and v > 0):
+                raise ValueError(f"SimToRealConfig.{name} must be a positive number, got {v!r}")
+        load_preset(self.preset)  # raises naming a bad preset
+
+    def configs(self) -> tuple[ModelConfig, TrainConfig]:
+        """The preset's model config and its training config with this seed."""
+        model_config, train_config = load_preset(self.preset)
+        return model_config, replace(train_config, seed=self.seed)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON types."""
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "robots"}
+        d["trajectories"] = list(self.trajectories)
+        d["subjects"] = list(self.subjects)
+        d["robots"] = [vars(r).copy() for r in self.robots]
+        d["scales"] = list(self.scales)
+        return d
+
+
+def simulate_base(config: SimToRealConfig) -> list[Episode]:
+    """The simulated base dataset: every (robot, trajectory, subject), no model in the loop.
+
+    Each (robot, trajectory, subject) batch has its own seed (``config.seed`` + its index),
+    so episode ids are unique and the dataset does not depend on the order of the loops.
+
+    Returns:
+        ``episodes * len(robots) * len(trajectories) * len(subjects) * len(scales)``
+        episodes (each simulated one at every scale).
+    """
+    sims: list[SimConfig] = []
+    logs: list[SimRobot] = []
+    n = 0
+    for robot in config.robots:
+        kw = robot.sim_kwargs()
+        for traj in config.trajectories:
+            for subject in config.subjects:
+                sims.append(
+                    SimConfig(
+                        trajectory=traj,
+                        subject=subject,
+                        episodes=config.episodes,
+                        seed=config.seed * 1000 + n,
+                        **kw,
+                    )
+                )
+                logs.extend([robot] * config.episodes)
+                n += 1
+    logged = [robot.log(ep) for robot, ep in zip(logs, simulate_many(sims), strict=True)]
+    return [scale_episode(ep, s) for s in config.scales for ep in logged]
+
+
+def scale_episode(episode: Episode, scale: float) -> Episode:
+    """The episode stretched in space by ``scale`` about its first position, same timing.
+
+    Positions, references, velocities and forces are all multiplied by ``scale``: for the
+    linear admittance and CGT (eq. 1-2, 11) a scaled trajectory is again a solution, so
+    the copy is physically consistent for the robot (the person's force saturation and
+    noise are not rescaled, which only makes the copy's person a stronger one).
+
+    Returns:
+        The episode itself for a scale of 1, else a scaled copy with id ``<id>-x<scale>``.
+    """
+    if scale == 1.0:
+        return episode
+    if not (np.isfinite(scale) and scale > 0):
+        raise ValueError(f"scale must be a positive number, got {scale!r}")
+    o = episode.x[:1]  # (1, dof)
+    return replace(
+        episode,
+        x=o + scale * (episode.x - o),
+        xd=scale * episode.xd,
+        u_h=scale * episode.u_h,
+        u_r=scale * episode.u_r,
+        x_ref_r=o + scale * (episode.x_ref_r - o),
+        x_ref_h=o + scale * (episode.x_ref_h - o),
+        meta=replace(episode.meta, episode_id=f"{episode.meta.episode_id}-x{scale:g}"),
+    )
+
+
+def pretrain(
+    episodes: Sequence[Episode],
+    config: SimToRealConfig,
+    *,
+    progress: bool = False,
+) -> TrainResult:
+    """Pre-train the window LSTM+FC on simulated episodes (validation: held-out episodes).
+
+    Returns:
+        The training result; its predictor is named ``sim``.
+    """
+    model_config, train_config = config.configs()
+    train_config = replace(
+        train_config, epochs=config.pretrain_epochs, stride=config.pretrain_stride
+    )
+    tr, va, _ = split_by_episode(
+        len(episodes), val_fraction=config.sim_val_fraction, seed=config.seed
+    )
+    result = train_model(
+        [episodes[i] for i in tr],
+        [episodes[i] for i in va],
+        model_config=model_config,
+        train_config=train_config,
+        progress=progress,
+    )
+    result.predictor.name = "sim"
+    return result
+
+
+def split_validation(
+    trials: Sequence[Episode], val_fraction: float, layout: FeatureLayout
+) -> tuple[list[Episode], list[Episode]]:
+    """Cut the middle ``val_fraction`` of each trial out for validation.
+
+    The middle, not the tail: the real trials end (and start) with seconds at rest, where
+    every model is near-perfect, so a tail would select nothing. The two training pieces
+    either side are separate episodes, so no training window overlaps a validation one.
+
+    Args:
+        trials: Real trials (all of them training trials of the fold).
+        val_fraction: Fraction of each trial's samples in its validation block, in (0, 0.5).
+        layout: Window layout; every piece must hold at least k + N samples.
+
+    Returns:
+        ``(train_pieces, val_blocks)``, with ids ``<id>[head]``, ``<id>[rest]`` and
+        ``<id>[val]``.
+
+    Raises:
+        ValueError: A trial too short to give three pieces of k + N samples.
+    """
+    need = layout.window + layout.horizon
+    train, val = [], []
+    for ep in trials:
+        n = len(ep)
+        a = int(round(n * (0.5 - val_fraction / 2)))
+        b = int(round(n * (0.5 + val_fraction / 2)))
+        if min(a, b - a, n - b) < need:
+            raise ValueError(
+                f"trial {ep.meta.episode_id!r} has {n} samples: too short to cut out a "
+                f"{val_fraction:.0%} validation block and keep >= {need} samples in every piece"
+            )
+        name = ep.meta.episode_id
+        train.append(ep.slice(0, a).with_meta(episode_id=f"{name}[head]"))
+        train.append(ep.slice(b, n).with_meta(episode_id=f"{name}[rest]"))
+        val.append(ep.slice(a, b).with_meta(episode_id=f"{name}[val]"))
+    return train, val
+
+
+@dataclass
+class FoldResult:
+    """One held-out trial.
+
+    Attributes:
+        person: Subject of the trial.
+        test: Held-out trial id.
+        train: Ids of the trials the fold trained on.
+        scores: Per row, the held-out trial's errors (mm).
+        val_e_rms_h50_mm: Per row, e_RMS at H50 on the validation blocks (mm): what settings
+            may be chosen by.
+        best_epoch: Per learned row, the epoch kept.
+        wall_s: Per learned row, training wall time (s).
+    """
+
+    person: str
+    test: str
+    train: list[str]
+    scores: dict[str, EvalResult]
+    val_e_rms_h50_mm: dict[str, float] = field(default_factory=dict)
+    best_epoch: dict[str, int] = field(default_factory=dict)
+    wall_s: dict[str, float] = field(default_factory=dict)
+
+
+def run_fold(
+    base: LSTMPredictor,
+    train_trials: Sequence[Episode],
+    test_trial: Episode,
+    config: SimToRealConfig,
+) -> FoldResult:
+    """Train every learned row on ``train_trials`` and score all rows on ``test_trial``.
+
+    Args:
+        base: The sim-pretrained model (not modified).
+        train_trials: The person's other trials; the test trial must not be among them.
+        test_trial: The held-out trial.
+        config: Settings.
+
+    Returns:
+        :class:`FoldResult`.
+
+    Raises:
+        ValueError: The test trial is also a training trial, or no training trial.
+    """
+    if not train_trials:
+        raise ValueError("run_fold needs at least one training trial")
+    test_id = test_trial.meta.episode_id
+    if any(e.meta.episode_id == test_id or e is test_trial for e in train_trials):
+        raise ValueError(f"held-out trial {test_id!r} is also a training trial")
+    layout = base.layout
+    pieces, val_blocks = split_validation(train_trials, config.val_fraction, layout)
+    _, train_config = config.configs()
+    real_cfg = replace(train_config, stride=config.real_stride, val_stride=config.real_stride)
+    models: dict[str, Any] = {}
+    best: dict[str, int] = {}
+    wall: dict[str, float] = {}
+
+    t0 = time.perf_counter()
+    res = finetune(
+        base,
+        pieces,
+        val_blocks,
+        train_config=replace(real_cfg, epochs=config.finetune_epochs, lr=config.finetune_lr),
+        freeze="lstm",
+    )
+    models["sim+ft-fc"], best["sim+ft-fc"] = res.predictor, res.best_epoch
+    wall["sim+ft-fc"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    res = finetune(
+        base,
+        pieces,
+        val_blocks,
+        train_config=replace(real_cfg, epochs=config.finetune_epochs, lr=config.finetune_all_lr),
+        freeze="none",
+    )
+    models["sim+ft-all"], best["sim+ft-all"] = res.predictor, res.best_epoch
+    wall["sim+ft-all"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    res = train_model(
+        pieces,
+        val_blocks,
+        model_config=base.config,  # the same architecture as the pre-trained model
+        train_config=replace(real_cfg, epochs=config.scratch_epochs),
+        layout=layout,
+    )
+    models["real-only"], best["real-only"] = res.predictor, res.best_epoch
+    wall["real-only"] = time.perf_counter() - t0
+
+    models["sim-only"] = base
+    models["constant-velocity"] = make_baseline("constant-velocity", layout)
+
+    scores: dict[str, EvalResult] = {}
+    val: dict[str, float] = {}
+    for row in ROWS:
+        scores[row] = evaluate(models[row], [test_trial], stride=config.eval_stride)
+        v = evaluate(models[row], val_blocks, horizons=(50,), stride=config.real_stride)
+        val[row] = v.e_rms(50)[0]
+    return FoldResult(
+        person=test_trial.meta.subject,
+        test=test_id,
+        train=[e.meta.episode_id for e in train_trials],
+        scores=scores,
+        val_e_rms_h50_mm=val,
+        best_epoch=best,
+        wall_s=wall,
+    )
+
+
+def person_folds(real: Sequence[Episode]) -> list[tuple[list[Episode], Episode]]:
+    """Leave-one-trial-out inside each person: ``(that person's other trials, held-out)``.
+
+    Persons are taken from ``meta.subject`` in first-appearance order; a person with a single
+    trial gives no fold.
+    """
+    persons: dict[str, list[Episode]] = {}
+    for ep in real:
+        persons.setdefault(ep.meta.subject, []).append(ep)
+    folds = []
+    for trials in persons.values():
+        if len(trials) < 2:
+            continue
+        for i, test in enumerate(trials):
+            folds.append(([e for j, e in enumerate(trials) if j != i], test))
+    return folds
+
+
+def summarize(folds: Sequence[FoldResult]) -> dict[str, Any]:
+    """Mean +- std across held-out trials, per person and pooled, and the H50 gains.
+
+    Returns:
+        ``{group: {"n_trials", "rows": {row: {"H": {"e_rms_mm", "e_rms_std_mm", "e_max_mm",
+        "e_max_std_mm"}}}, "val_e_rms_h50_mm": {row: mean}, "gain_h50": {"vs_real_only",
+        "vs_constant_velocity"}}}`` for each person and ``"pooled"``. A gain is
+        ``1 - e(sim+ft-fc) / e(other)`` of the mean e_RMS at H50 across held-out trials.
+    """
+    groups: dict[str, list[FoldResult]] = {}
+    for f in folds:
+        groups.setdefault(f.person, []).append(f)
+    groups["pooled"] = list(folds)
+    out: dict[str, Any] = {}
+    for g, members in groups.items():
+        rows: dict[str, Any] = {}
+        for row in ROWS:
+            hz: dict[str, dict[str, float]] = {}
+            for h in HORIZONS:
+                rm, rs = mean_std([f.scores[row].trials[0].e_rms_mm[h] for f in members])
+                xm, xs = mean_std([f.scores[row].trials[0].e_max_mm[h] for f in members])
+                hz[str(h)] = {
+                    "e_rms_mm": rm,
+                    "e_rms_std_mm": rs,
+                    "e_max_mm": xm,
+                    "e_max_std_mm": xs,
+                }
+            rows[row] = hz
+        a = rows["sim+ft-fc"]["50"]["e_rms_mm"]
+        out[g] = {
+            "n_trials": len(members),
+            "rows": rows,
+            "val_e_rms_h50_mm": {
+                row: float(np.mean([f.val_e_rms_h50_mm[row] for f in members])) for row in ROWS
+            },
+            "gain_h50": {
+                "vs_real_only": 1.0 - a / rows["real-only"]["50"]["e_rms_mm"],
+                "vs_constant_velocity": 1.0 - a / rows["constant-velocity"]["50"]["e_rms_mm"],
+                "ft_all_vs_real_only": 1.0
+                - rows["sim+ft-all"]["50"]["e_rms_mm"] / rows["real-only"]["50"]["e_rms_mm"],
+                "ft_all_vs_constant_velocity": 1.0
+                - rows["sim+ft-all"]["50"]["e_rms_mm"]
+                / rows["constant-velocity"]["50"]["e_rms_mm"],
+            },
+            "wins_h50": {
+                f"{row}_beats_{other}": int(
+                    sum(
+                        f.scores[row].trials[0].e_rms_mm[50]
+                        < f.scores[other].trials[0].e_rms_mm[50]
+                        for f in members
+                    )
+                )
+                for row in ("sim+ft-fc", "sim+ft-all")
+                for other in ("real-only", "constant-velocity")
+            },
+        }
+    return out
+
+
+def fold_record(f: FoldResult) -> dict[str, Any]:
+    """One fold as plain JSON types."""
+    return {
+        "person": f.person,
+        "test": f.test,
+        "train": f.train,
+        "e_rms_mm": {
+            row: {str(h): v for h, v in s.trials[0].e_rms_mm.items()} for row, s in f.scores.items()
+        },
+        "e_max_mm": {
+            row: {str(h): v for h, v in s.trials[0].e_max_mm.items()} for row, s in f.scores.items()
+        },
+        "val_e_rms_h50_mm": f.val_e_rms_h50_mm,
+        "best_epoch": f.best_epoch,
+        "wall_s": f.wall_s,
+    }
+
+
+def run_sim_to_real(
+    real: Sequence[Episode],
+    config: SimToRealConfig,
+    *,
+    base: LSTMPredictor | None = None,
+    save_base: Path | str | None = None,
+    on_fold: Callable[[FoldResult], None] | None = None,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """The whole comparison; returns a JSON-able record.
+
+    Args:
+        real: The real trials (each with ``meta.subject`` naming the person).
+        config: Settings.
+        base: A sim-pretrained model to use instead of simulating and pre-training one.
+        save_base: Where to save the pre-trained model as a checkpoint (None: not saved).
+        on_fold: Called after each fold (e.g. to log progress).
+        progress: tqdm bar while pre-training.
+
+    Returns:
+        ``{"config", "sim": {...}, "pretrain": {...}, "folds": [...], "summary": {...},
+        "wall_s": {...}}``.
+
+    Raises:
+        ValueError: No person has two trials (no fold to run).
+    """
+    folds_in = person_folds(real)
+    if not folds_in:
+        raise ValueError("no person has at least two real trials: nothing to hold out")
+    wall: dict[str, float] = {}
+    sim_info: dict[str, Any] = {}
+    pre_info: dict[str, Any] = {}
+    if base is None:
+        t0 = time.perf_counter()
+        sim_eps = simulate_base(config)
+        wall["simulate"] = time.perf_counter() - t0
+        sim_info = {
+            "episodes": len(sim_eps),
+            "samples": int(sum(len(e) for e in sim_eps)),
+            "robot_time_s": float(sum(e.duration for e in sim_eps)),
+        }
+        t0 = time.perf_counter()
+        res = pretrain(sim_eps, config, progress=progress)
+        wall["pretrain"] = time.perf_counter() - t0
+        base = res.predictor
+        pre_info = {
+            "best_epoch": res.best_epoch,
+            "best_val_e_rms_h50_mm": float(base.provenance.get("best_val_e_rms_mm", np.nan)),
+            "n_train_windows": int(base.provenance.get("n_train_windows", 0)),
+            "history": [vars(h) for h in res.history],
+        }
+    if save_base is not None:
+        save_checkpoint(save_base, base)
+    t0 = time.perf_counter()
+    folds: list[FoldResult] = []
+    for train_trials, test in folds_in:
+        f = run_fold(base, train_trials, test, config)
+        folds.append(f)
+        if on_fold is not None:
+            on_fold(f)
+    wall["folds"] = time.perf_counter() - t0
+    return {
+        "config": config.to_dict(),
+        "model_config": base.config.to_dict(),
+        "sim": sim_info,
+        "pretrain": pre_info,
+        "folds": [fold_record(f) for f in folds],
+        "summary": summarize(folds),
+        "wall_s": wall,
+    }
+
+
+def load_base(path: Path | str) -> LSTMPredictor:
+    """A sim-pretrained window model from a checkpoint (see ``save_base``).
+
+    Raises:
+        ValueError: The checkpoint holds another kind of predictor.
+    """
+    pred = load_predictor(path)
+    if not isinstance(pred, LSTMPredictor):
+        raise ValueError(f"{path}: holds a {type(pred).__name__}, not a window LSTM model")
+    return pred

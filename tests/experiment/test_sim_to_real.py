@@ -1,0 +1,162 @@
+"""Sim-to-real procedure: folds, splits, configs and one tiny fold end to end."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from phri_intent.data.episode import Episode
+from phri_intent.data.layout import FeatureLayout
+from phri_intent.experiment.sim_to_real import (
+    ROWS,
+    SimRobot,
+    SimToRealConfig,
+    person_folds,
+    run_fold,
+    simulate_base,
+    split_validation,
+    summarize,
+)
+from phri_intent.predict.model import LSTMPredictor, ModelConfig, Normalizer
+
+TINY = FeatureLayout(dof=2, window=16, horizon=50, dt=0.008)
+
+
+def _episode(name: str, subject: str, n: int = 300, seed: int = 0) -> Episode:
+    """A wobbly planar motion with a force that leads it (enough to learn something)."""
+    from phri_intent.data.episode import EpisodeMeta
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * 0.008
+    phase = rng.uniform(0, 2 * np.pi)
+    x = np.stack([0.1 * np.sin(2 * t + phase), 0.05 * np.cos(3 * t + phase)], axis=1)
+    xd = np.gradient(x, t, axis=0)
+    return Episode(
+        t=t,
+        x=x,
+        xd=xd,
+        u_h=10.0 * np.roll(xd, -5, axis=0),
+        u_r=np.full_like(x, np.nan),
+        x_ref_r=x + 0.01,
+        x_ref_h=np.full_like(x, np.nan),
+        meta=EpisodeMeta(episode_id=name, subject=subject, source="csv"),
+    )
+
+
+def test_person_folds_hold_out_each_trial_within_its_person() -> None:
+    eps = [_episode(f"a/{i}", "a") for i in range(3)] + [_episode(f"b/{i}", "b") for i in range(2)]
+    eps.append(_episode("c/0", "c"))  # a single trial gives no fold
+    folds = person_folds(eps)
+    assert [test.meta.episode_id for _, test in folds] == ["a/0", "a/1", "a/2", "b/0", "b/1"]
+    for train, test in folds:
+        ids = {e.meta.episode_id for e in train}
+        assert test.meta.episode_id not in ids
+        assert {e.meta.subject for e in train} == {test.meta.subject}
+        assert len(train) == (2 if test.meta.subject == "a" else 1)
+
+
+def test_split_validation_cuts_out_the_middle_block() -> None:
+    ep = _episode("a/0", "a", n=400)
+    train, val = split_validation([ep], 0.25, TINY)
+    assert [len(e) for e in train] == [150, 150] and len(val[0]) == 100
+    np.testing.assert_array_equal(np.concatenate([train[0].x, val[0].x, train[1].x]), ep.x)
+    assert [e.meta.episode_id for e in train] == ["a/0[head]", "a/0[rest]"]
+    assert val[0].meta.episode_id == "a/0[val]"
+    with pytest.raises(ValueError, match=r"a/0.*too short"):
+        split_validation([_episode("a/0", "a", n=200)], 0.25, TINY)
+
+
+def test_config_rejects_bad_values_naming_them() -> None:
+    with pytest.raises(ValueError, match="eval"):
+        SimToRealConfig(trajectories=("eval",))
+    with pytest.raises(ValueError, match="val_fraction"):
+        SimToRealConfig(val_fraction=0.7)
+    with pytest.raises(ValueError, match="nobody"):
+        SimToRealConfig(subjects=("nobody",))
+    with pytest.raises(ValueError, match="controller"):
+        SimRobot("x", controller="imp")
+    with pytest.raises(ValueError, match="duplicate"):
+        SimToRealConfig(robots=(SimRobot("x"), SimRobot("x")))
+
+
+def test_real_pull_robot_pulls_like_the_fitted_robot() -> None:
+    """R_r = 5e-5 gives the ~310 N/m pull docs/calibration.md fitted to davide's trials."""
+    from phri_intent.control import CGTController
+    from phri_intent.sim import SimConfig
+
+    for r_r, pull in ((5e-5, 312.3), (5e-4, 89.4)):
+        kw = SimRobot("cgt", "cgt", r_r=r_r).sim_kwargs()
+        ctrl = SimConfig(trajectory="linear", subject="base", **kw).make_controller()
+        assert isinstance(ctrl, CGTController)
+        assert ctrl.K_r[0, 0] == pytest.approx(pull, abs=1.0)
+
+
+def test_simulate_base_is_seeded_and_has_unique_ids() -> None:
+    cfg = SimToRealConfig(
+        trajectories=("linear",),
+        subjects=("base",),
+        robots=(SimRobot("p", "cgt", r_r=5e-4), SimRobot("m", "mg", M=3.0, C=60.0)),
+        episodes=2,
+    )
+    a, b = simulate_base(cfg), simulate_base(cfg)
+    assert len(a) == 4
+    assert len({e.meta.episode_id for e in a}) == 4
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x.x, y.x)
+    # The light mass-damper has no pull: its episodes stray further from the reference.
+    dev = [float(np.abs(e.x - e.x_ref_r).max()) for e in a]
+    assert max(dev[2:]) > max(dev[:2])
+
+
+def test_run_fold_scores_every_row_and_untrained_model_equals_constant_velocity(
+    tmp_path: Path,
+) -> None:
+    torch.set_num_threads(1)
+    preset = tmp_path / "tiny.toml"
+    preset.write_text(
+        "[model]\nhidden = 8\nlayers = 1\nfc = [8]\n\n"
+        "[train]\nepochs = 2\nbatch_size = 32\nlr = 3e-3\nstride = 2\nseed = 0\n"
+    )
+    cfg = SimToRealConfig(
+        preset=str(preset), finetune_epochs=2, scratch_epochs=2, real_stride=2, eval_stride=2
+    )
+    model_config, _ = cfg.configs()
+    assert model_config == ModelConfig(hidden=8, layers=1, fc=(8,))
+    # Zero-initialised residual head: the untrained model is constant velocity exactly.
+    base = LSTMPredictor(model_config, TINY, Normalizer.identity(2), name="sim")
+    trials = [_episode(f"p/{i}", "p", seed=i) for i in range(3)]
+    fold = run_fold(base, trials[:2], trials[2], cfg)
+    assert fold.test == "p/2" and fold.train == ["p/0", "p/1"]
+    assert set(fold.scores) == set(ROWS)
+    cv = fold.scores["constant-velocity"].trials[0].e_rms_mm
+    assert fold.scores["sim-only"].trials[0].e_rms_mm == pytest.approx(cv, rel=1e-5)
+    assert all(np.isfinite(v) for v in fold.val_e_rms_h50_mm.values())
+    # Epoch 0 (the base model) is a candidate: a fine-tuned row is never worse than the base
+    # model on the validation blocks it was selected by.
+    val = fold.val_e_rms_h50_mm
+    assert val["sim+ft-fc"] <= val["sim-only"] * (1 + 1e-5)
+    assert val["sim+ft-all"] <= val["sim-only"] * (1 + 1e-5)
+    assert set(fold.best_epoch) == {"sim+ft-fc", "sim+ft-all", "real-only"}
+    with pytest.raises(ValueError, match="also a training trial"):
+        run_fold(base, trials, trials[0], cfg)
+
+    s = summarize([fold, replace(fold, test="p/3")])
+    assert set(s) == {"p", "pooled"} and s["pooled"]["n_trials"] == 2
+    a = s["p"]["rows"]["sim+ft-fc"]["50"]["e_rms_mm"]
+    c = s["p"]["rows"]["constant-velocity"]["50"]["e_rms_mm"]
+    assert s["p"]["gain_h50"]["vs_constant_velocity"] == pytest.approx(1 - a / c)
+
+
+def test_force_lead_logs_the_force_early() -> None:
+    ep = _episode("s/0", "base", n=300)
+    out = SimRobot("lagged", "mg", force_lead_s=0.08).log(ep)  # 10 samples of 8 ms
+    assert len(out) == 290
+    np.testing.assert_array_equal(out.u_h, ep.u_h[10:])
+    np.testing.assert_array_equal(out.x, ep.x[:290])
+    assert SimRobot("plain", "mg").log(ep) is ep
+    with pytest.raises(ValueError, match="force_lead_s"):
+        SimRobot("bad", "mg", force_lead_s=-0.1)
