@@ -116,13 +116,16 @@ def _stage_done(out: Path, stage: str, config: ExperimentConfig) -> dict[str, An
     return d if d.get("fingerprint") == config.fingerprint() else None
 
 
-def _finish_stage(out: Path, stage: str, config: ExperimentConfig, result: dict[str, Any]) -> None:
+def _finish_stage(
+    out: Path, stage: str, config: ExperimentConfig, result: dict[str, Any]
+) -> dict[str, Any]:
+    """Write a stage's result (with its fingerprint and wall time) and return it."""
     d = _stage_dir(out, stage)
     d.mkdir(parents=True, exist_ok=True)
     wall = time.perf_counter() - _STAGE_T0.pop(stage, time.perf_counter())
-    _write_json(
-        d / "result.json", {"fingerprint": config.fingerprint(), "stage_wall_s": wall, **result}
-    )
+    done = {"fingerprint": config.fingerprint(), "stage_wall_s": wall, **result}
+    _write_json(d / "result.json", done)
+    return done
 
 
 _STAGE_T0: dict[str, float] = {}
@@ -237,7 +240,7 @@ def run_reproduce(
                 }
             )
         done = {"iterations": iters, "final_model": records[-1].model}
-        _finish_stage(out, "iterations", config, done)
+        done = _finish_stage(out, "iterations", config, done)
     stage_results["iterations"] = done
     m_k = _load_lstm(_stage_dir(out, "iterations") / f"{done['final_model']}.pt")
 
@@ -271,7 +274,7 @@ def run_reproduce(
                     _save_trace(d / "trace_after.npz", horizon_trace(tl.predictor, tl.test[0]))
                 recs.append(_transfer_dict(tl))
             done = {"runs": recs}
-            _finish_stage(out, case, config, done)
+            done = _finish_stage(out, case, config, done)
         stage_results[case] = done
 
     # 5. Controllers: the first Case II subject with their own fine-tuned model.
@@ -289,7 +292,7 @@ def run_reproduce(
             "p_values": cmp.p_values,
             "p_values_paired": cmp.p_values_paired,
         }
-        _finish_stage(out, "controllers", config, done)
+        done = _finish_stage(out, "controllers", config, done)
     stage_results["controllers"] = done
 
     results = assemble_results(stage_results, config)
