@@ -237,6 +237,37 @@ def base_prediction(
     return x_t + xd_t * steps[None, :, None]  # (B, N, d)
 
 
+def build_head(
+    *,
+    hidden: int,
+    fc: tuple[int, ...],
+    activation: str,
+    dropout: float,
+    out_features: int,
+    zero_init: bool,
+) -> nn.Sequential:
+    """The fully connected head (paper II-B): hidden -> fc[0] -> ... -> out_features.
+
+    Shared by the window and the streaming model, so transfer learning freezes the same
+    kind of part in both. With ``zero_init`` the last layer starts at zero, so an untrained
+    residual model is exactly its physical baseline.
+    """
+    act: type[nn.Module] = nn.ReLU if activation == "relu" else nn.Tanh
+    blocks: list[nn.Module] = []
+    width = hidden
+    for w in fc:
+        blocks += [nn.Linear(width, w), act()]
+        if dropout > 0:
+            blocks.append(nn.Dropout(dropout))
+        width = w
+    last = nn.Linear(width, out_features)
+    if zero_init:
+        nn.init.zeros_(last.weight)
+        nn.init.zeros_(last.bias)
+    blocks.append(last)
+    return nn.Sequential(*blocks)
+
+
 class IntentNet(nn.Module):
     """LSTM + FC network mapping raw windows to absolute future positions.
 
@@ -261,20 +292,14 @@ class IntentNet(nn.Module):
             batch_first=True,
             dropout=config.dropout if config.layers > 1 else 0.0,
         )
-        act: type[nn.Module] = nn.ReLU if config.activation == "relu" else nn.Tanh
-        blocks: list[nn.Module] = []
-        width = config.hidden
-        for w in config.fc:
-            blocks += [nn.Linear(width, w), act()]
-            if config.dropout > 0:
-                blocks.append(nn.Dropout(config.dropout))
-            width = w
-        last = nn.Linear(width, layout.horizon * layout.dof)
-        if config.zero_init_head:
-            nn.init.zeros_(last.weight)
-            nn.init.zeros_(last.bias)
-        blocks.append(last)
-        self.head = nn.Sequential(*blocks)
+        self.head = build_head(
+            hidden=config.hidden,
+            fc=config.fc,
+            activation=config.activation,
+            dropout=config.dropout,
+            out_features=layout.horizon * layout.dof,
+            zero_init=config.zero_init_head,
+        )
         self.in_mean: torch.Tensor
         self.in_std: torch.Tensor
         self.tgt_mean: torch.Tensor

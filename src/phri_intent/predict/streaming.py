@@ -48,8 +48,9 @@ from phri_intent.predict.model import (
     ModelConfig,
     Normalizer,
     base_prediction,
+    build_head,
 )
-from phri_intent.predict.train import EpochStats, TrainConfig, _rotate, _translate
+from phri_intent.predict.train import EpochStats, TrainConfig, rotate_augment, translate_augment
 
 STREAM_INPUTS = ("delta", "absolute")
 
@@ -248,20 +249,14 @@ class StreamingNet(nn.Module):
             batch_first=True,
             dropout=config.dropout if config.layers > 1 else 0.0,
         )
-        act: type[nn.Module] = nn.ReLU if config.activation == "relu" else nn.Tanh
-        blocks: list[nn.Module] = []
-        width = config.hidden
-        for w in config.fc:
-            blocks += [nn.Linear(width, w), act()]
-            if config.dropout > 0:
-                blocks.append(nn.Dropout(config.dropout))
-            width = w
-        last = nn.Linear(width, layout.horizon * layout.dof)
-        if config.zero_init_head:
-            nn.init.zeros_(last.weight)
-            nn.init.zeros_(last.bias)
-        blocks.append(last)
-        self.head = nn.Sequential(*blocks)
+        self.head = build_head(
+            hidden=config.hidden,
+            fc=tuple(config.fc),
+            activation=config.activation,
+            dropout=config.dropout,
+            out_features=layout.horizon * layout.dof,
+            zero_init=config.zero_init_head,
+        )
         self.in_mean: torch.Tensor
         self.in_std: torch.Tensor
         self.tgt_mean: torch.Tensor
@@ -750,10 +745,10 @@ def train_streaming(
         feats, target, mask = _batch(group)  # (B, L, 4d), (B, L, N, d), (B, L)
         b, length = mask.shape
         if train and cfg.augment_rotation:
-            feats, tf = _rotate(feats, target.reshape(b, -1, layout.dof), layout, gen)
+            feats, tf = rotate_augment(feats, target.reshape(b, -1, layout.dof), layout, gen)
             target = tf.reshape(target.shape)
         if train and cfg.augment_translation_m > 0:
-            feats, tf = _translate(
+            feats, tf = translate_augment(
                 feats, target.reshape(b, -1, layout.dof), layout, cfg.augment_translation_m, gen
             )
             target = tf.reshape(target.shape)

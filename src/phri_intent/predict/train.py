@@ -342,7 +342,7 @@ def check_disjoint(train: Sequence[Episode], val: Sequence[Episode]) -> None:
             )
 
 
-def _rotate(
+def rotate_augment(
     feats: torch.Tensor, target: torch.Tensor, layout: FeatureLayout, gen: torch.Generator
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Rotate windows about the vertical axis by random angles (x-y components only)."""
@@ -364,13 +364,14 @@ def _rotate(
     return feats, target
 
 
-def _translate(
+def translate_augment(
     feats: torch.Tensor,
     target: torch.Tensor,
     layout: FeatureLayout,
     amplitude: float,
     gen: torch.Generator,
 ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Shift windows and targets by a random planar offset of up to ``amplitude`` (m)."""
     off = (torch.rand(feats.shape[0], 1, layout.dof, generator=gen) * 2.0 - 1.0) * amplitude
     feats = feats.clone()
     for g in ("x", "x_ref_r"):
@@ -492,9 +493,9 @@ def run_training(
             idx = order[i : i + cfg.batch_size]
             f, t = feats[idx], target[idx]  # (B, k, 4d), (B, N, d)
             if cfg.augment_rotation:
-                f, t = _rotate(f, t, layout, gen)
+                f, t = rotate_augment(f, t, layout, gen)
             if cfg.augment_translation_m > 0:
-                f, t = _translate(f, t, layout, cfg.augment_translation_m, gen)
+                f, t = translate_augment(f, t, layout, cfg.augment_translation_m, gen)
             y = module.core(module.encode_inputs(f))  # (B, N, d) normalised
             loss = torch.mean((y - module.encode_target(f, t)) ** 2)
             opt.zero_grad(set_to_none=True)
