@@ -28,9 +28,9 @@ from phri_intent.data.csv_logs import (
     TopicMapping,
     align_onto,
     channel_values,
-    infer_trajectory,
+    logged_episode,
 )
-from phri_intent.data.episode import Episode, EpisodeError, EpisodeMeta
+from phri_intent.data.episode import Episode
 
 #: File suffixes read as bags.
 BAG_SUFFIXES: tuple[str, ...] = (".bag", ".mcap", ".db3")
@@ -208,29 +208,16 @@ def read_bag(
     subject = path.resolve().parent.name or "unknown"
     bag_name = path.name if path.is_dir() else path.stem
     episode_id = f"{subject}/{bag_name}"
-    nan = np.full_like(arrays["x"], np.nan)
-    meta = EpisodeMeta(
+    return logged_episode(
+        t_pose,
+        arrays,
         episode_id=episode_id,
         subject=subject,
-        trajectory=infer_trajectory(arrays["x_ref_r"]),
         controller=controller,
         source="bag",
-        path=str(path),
+        path=path,
+        reports=reports,
     )
-    try:
-        ep = Episode(
-            t=t_pose - t_pose[0],
-            x=arrays["x"],
-            xd=arrays["xd"],
-            u_h=arrays["u_h"],
-            u_r=nan,
-            x_ref_r=arrays["x_ref_r"],
-            x_ref_h=nan.copy(),
-            meta=meta,
-        )
-    except EpisodeError as e:
-        raise LogFormatError(str(e)) from e
-    return ep, AlignmentReport(episode_id, str(path), float(t_pose[0]), tuple(reports))
 
 
 __all__ = ["BAG_SUFFIXES", "BagSupportError", "is_bag", "read_bag"]

@@ -589,14 +589,52 @@ def read_trial(
             source=mapping.channel(name).file,
         )
         reports.append(rep)
+    return logged_episode(
+        t_pose,
+        arrays,
+        episode_id=episode_id,
+        subject=subject,
+        controller=controller,
+        source="csv",
+        path=folder,
+        reports=reports,
+    )
+
+
+def logged_episode(
+    t_pose: np.ndarray,
+    arrays: dict[str, np.ndarray],
+    *,
+    episode_id: str,
+    subject: str,
+    controller: str,
+    source: str,
+    path: Path,
+    reports: list[TopicAlignment],
+) -> tuple[Episode, AlignmentReport]:
+    """The episode of a robot log whose topics were aligned onto the pose times.
+
+    Shared by the CSV and the bag readers. A log has no robot effort and no ground-truth
+    intention: both are NaN.
+
+    Args:
+        t_pose: (T,) absolute pose times (s); the episode's ``t`` starts at 0.
+        arrays: ``x``, ``xd``, ``u_h``, ``x_ref_r``, each (T, dof), on the pose times.
+        episode_id: Id of the episode.
+        subject: Who guided the robot.
+        controller: Controller that ran while it was logged.
+        source: ``csv`` or ``bag``.
+        path: Folder or bag it came from.
+        reports: Alignment of each topic.
+    """
     nan = np.full_like(arrays["x"], np.nan)
     meta = EpisodeMeta(
         episode_id=episode_id,
         subject=subject,
         trajectory=infer_trajectory(arrays["x_ref_r"]),
         controller=controller,
-        source="csv",
-        path=str(folder),
+        source=source,
+        path=str(path),
     )
     try:
         ep = Episode(
@@ -611,7 +649,7 @@ def read_trial(
         )
     except EpisodeError as e:
         raise LogFormatError(str(e)) from e
-    return ep, AlignmentReport(episode_id, str(folder), float(t_pose[0]), tuple(reports))
+    return ep, AlignmentReport(episode_id, str(path), float(t_pose[0]), tuple(reports))
 
 
 def read_trials(
