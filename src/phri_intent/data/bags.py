@@ -26,7 +26,6 @@ from phri_intent.data.csv_logs import (
     AlignmentReport,
     LogFormatError,
     TopicMapping,
-    align_onto,
     channel_values,
     logged_episode,
 )
@@ -190,33 +189,17 @@ def read_bag(
     t_pose = raw_channels["x"][0]
     if t_pose.size < 2:
         raise LogFormatError(f"{path}: topic {topics['x']!r} needs >= 2 messages")
-    nominal_dt = float(np.median(np.diff(t_pose)))
-    arrays: dict[str, np.ndarray] = {}
-    reports = []
-    for name in MAPPED_FIELDS:
-        t_src, values = raw_channels[name]
-        arrays[name], rep = align_onto(
-            t_pose,
-            t_src,
-            values,
-            nominal_dt=nominal_dt,
-            gap_factor=gap_factor,
-            field_name=name,
-            source=topics[name],
-        )
-        reports.append(rep)
     subject = path.resolve().parent.name or "unknown"
     bag_name = path.name if path.is_dir() else path.stem
-    episode_id = f"{subject}/{bag_name}"
     return logged_episode(
-        t_pose,
-        arrays,
-        episode_id=episode_id,
+        raw_channels,
+        dict(topics),
+        gap_factor=gap_factor,
+        episode_id=f"{subject}/{bag_name}",
         subject=subject,
         controller=controller,
         source="bag",
         path=path,
-        reports=reports,
     )
 
 

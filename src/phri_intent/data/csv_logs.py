@@ -574,6 +574,47 @@ def read_trial(
     t_pose, _ = raw["x"]
     if t_pose.size < 2:
         raise LogFormatError(f"{folder / mapping.x.file}: needs >= 2 samples, has {t_pose.size}")
+    return logged_episode(
+        raw,
+        {name: mapping.channel(name).file for name in MAPPED_FIELDS},
+        gap_factor=gap_factor,
+        episode_id=episode_id,
+        subject=subject,
+        controller=controller,
+        source="csv",
+        path=folder,
+    )
+
+
+def logged_episode(
+    raw: dict[str, tuple[np.ndarray, np.ndarray]],
+    sources: dict[str, str],
+    *,
+    gap_factor: float,
+    episode_id: str,
+    subject: str,
+    controller: str,
+    source: str,
+    path: Path,
+) -> tuple[Episode, AlignmentReport]:
+    """Align a robot log's topics onto the pose times and build its episode.
+
+    Shared by the CSV and the bag readers. A log has no robot effort and no ground-truth
+    intention: both are NaN.
+
+    Args:
+        raw: Per mapped field (``x``, ``xd``, ``u_h``, ``x_ref_r``): its own absolute times
+            (s), shape (n,), and values, shape (n, dof). The pose (``x``) needs >= 2
+            samples; the episode's ``t`` starts at its first time.
+        sources: Per mapped field, the file or topic it was read from (for the reports).
+        gap_factor: Gaps above this many median pose periods are counted as gaps.
+        episode_id: Id of the episode.
+        subject: Who guided the robot.
+        controller: Controller that ran while it was logged.
+        source: ``csv`` or ``bag``.
+        path: Folder or bag it came from.
+    """
+    t_pose = raw["x"][0]
     nominal_dt = float(np.median(np.diff(t_pose)))
     arrays: dict[str, np.ndarray] = {}
     reports = []
@@ -586,47 +627,9 @@ def read_trial(
             nominal_dt=nominal_dt,
             gap_factor=gap_factor,
             field_name=name,
-            source=mapping.channel(name).file,
+            source=sources[name],
         )
         reports.append(rep)
-    return logged_episode(
-        t_pose,
-        arrays,
-        episode_id=episode_id,
-        subject=subject,
-        controller=controller,
-        source="csv",
-        path=folder,
-        reports=reports,
-    )
-
-
-def logged_episode(
-    t_pose: np.ndarray,
-    arrays: dict[str, np.ndarray],
-    *,
-    episode_id: str,
-    subject: str,
-    controller: str,
-    source: str,
-    path: Path,
-    reports: list[TopicAlignment],
-) -> tuple[Episode, AlignmentReport]:
-    """The episode of a robot log whose topics were aligned onto the pose times.
-
-    Shared by the CSV and the bag readers. A log has no robot effort and no ground-truth
-    intention: both are NaN.
-
-    Args:
-        t_pose: (T,) absolute pose times (s); the episode's ``t`` starts at 0.
-        arrays: ``x``, ``xd``, ``u_h``, ``x_ref_r``, each (T, dof), on the pose times.
-        episode_id: Id of the episode.
-        subject: Who guided the robot.
-        controller: Controller that ran while it was logged.
-        source: ``csv`` or ``bag``.
-        path: Folder or bag it came from.
-        reports: Alignment of each topic.
-    """
     nan = np.full_like(arrays["x"], np.nan)
     meta = EpisodeMeta(
         episode_id=episode_id,
