@@ -67,7 +67,22 @@ def critical_damping(M: np.ndarray, K: np.ndarray) -> np.ndarray:
     return 0.5 * (c + c.T)
 
 
-class IMPController(Controller):
+class PassiveController(Controller):
+    """A controller whose robot adds no assistive effort (u_r = 0): IMP and MG (III-D)."""
+
+    def effort(
+        self,
+        z: np.ndarray,
+        x_ref_r: np.ndarray,
+        xd_ref_r: np.ndarray,
+        x_ref_h: np.ndarray,
+        xd_ref_h: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Zero effort (B, d): any spring is part of the impedance law, not of u_r."""
+        return np.zeros((check_state(z, self.robot.dof), self.robot.dof))
+
+
+class IMPController(PassiveController):
     """Classic impedance: no assistive effort, a spring to the nominal reference.
 
     The impedance law (eq. 1) runs with ``x0 = x_ref_r`` and the reference's own velocity and
@@ -103,17 +118,6 @@ class IMPController(Controller):
         self.config = cfg
         self.robot = base.with_stiffness(k, c)
 
-    def effort(
-        self,
-        z: np.ndarray,
-        x_ref_r: np.ndarray,
-        xd_ref_r: np.ndarray,
-        x_ref_h: np.ndarray,
-        xd_ref_h: np.ndarray | None = None,
-    ) -> np.ndarray:
-        """Zero effort (B, d): the spring is part of the impedance law, not of u_r."""
-        return np.zeros((check_state(z, self.robot.dof), self.robot.dof))
-
     def equilibrium(
         self, x_ref_r: np.ndarray, xd_ref_r: np.ndarray, xdd_ref_r: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -121,7 +125,7 @@ class IMPController(Controller):
         return x_ref_r, xd_ref_r, xdd_ref_r
 
 
-class MGController(Controller):
+class MGController(PassiveController):
     """Mass-damper: no spring, no assistive effort; the tip goes where it is pushed."""
 
     name = "mg"
@@ -137,14 +141,3 @@ class MGController(Controller):
                 f"MG is a plain mass-damper: the impedance must have K = 0, got {base.K.tolist()}"
             )
         self.robot = base
-
-    def effort(
-        self,
-        z: np.ndarray,
-        x_ref_r: np.ndarray,
-        xd_ref_r: np.ndarray,
-        x_ref_h: np.ndarray,
-        xd_ref_h: np.ndarray | None = None,
-    ) -> np.ndarray:
-        """Zero effort (B, d)."""
-        return np.zeros((check_state(z, self.robot.dof), self.robot.dof))
