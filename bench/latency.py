@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from docs_section import replace_section
 from phri_intent.data.layout import FeatureLayout
 from phri_intent.predict.checkpoint import save_checkpoint
 from phri_intent.predict.model import LSTMPredictor, ModelConfig, Normalizer
@@ -156,17 +157,6 @@ def markdown(report: dict, argv: list[str] | None) -> str:
     return "\n".join(lines)
 
 
-def update_docs(path: Path, section: str) -> None:
-    """Replace the marked section of ``path`` (appended when the markers are missing)."""
-    text = path.read_text(encoding="utf-8") if path.exists() else ""
-    if BEGIN in text and END in text:
-        head, rest = text.split(BEGIN, 1)
-        text = head + section + rest.split(END, 1)[1]
-    else:
-        text = text.rstrip("\n") + "\n\n" + section + "\n"
-    path.write_text(text, encoding="utf-8")
-
-
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark and write the JSON report."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -238,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
             f"max {r['max_ms']:7.3f} ms  x{r['speedup_vs_window_eager']:.1f}"
         )
     if args.docs:
-        update_docs(args.docs, markdown(report, argv))
+        replace_section(args.docs, BEGIN, END, markdown(report, argv))
     print(f"wrote {args.json}")
     print(
         f"server round trip p50 {report['server_roundtrip']['p50_ms']:.3f} ms  "

@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from docs_section import replace_section
 from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout
 from phri_intent.data.windows import make_windows
@@ -229,18 +230,6 @@ def markdown(results: list[dict], choice: str, why: str, command: str) -> str:
     return "\n".join(lines)
 
 
-def update_docs(path: Path, section: str) -> None:
-    """Replace the marked section of ``path`` (appended when the markers are missing)."""
-    text = path.read_text(encoding="utf-8") if path.exists() else ""
-    if BEGIN in text and END in text:
-        head, rest = text.split(BEGIN, 1)
-        _, tail = rest.split(END, 1)
-        text = head + section + tail
-    else:
-        text = text.rstrip("\n") + "\n\n" + section + "\n"
-    path.write_text(text, encoding="utf-8")
-
-
 def main(argv: list[str] | None = None) -> int:
     """Run the comparison and write the JSON (and the docs section)."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -270,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
     args.json.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     command = "python bench/streaming_vs_window.py " + " ".join(argv or sys.argv[1:])
     if args.docs:
-        update_docs(args.docs, markdown(results, choice, why, command.strip()))
+        replace_section(args.docs, BEGIN, END, markdown(results, choice, why, command.strip()))
     for r in results:
         for mode in MODES:
             m = r[mode]
