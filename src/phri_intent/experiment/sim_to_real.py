@@ -443,27 +443,21 @@ def run_fold(
     best: dict[str, int] = {}
     wall: dict[str, float] = {}
 
-    t0 = time.perf_counter()
-    res = finetune(
-        base,
-        pieces,
-        val_blocks,
-        train_config=replace(real_cfg, epochs=config.finetune_epochs, lr=config.finetune_lr),
-        freeze="lstm",
-    )
-    models["sim+ft-fc"], best["sim+ft-fc"] = res.predictor, res.best_epoch
-    wall["sim+ft-fc"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    res = finetune(
-        base,
-        pieces,
-        val_blocks,
-        train_config=replace(real_cfg, epochs=config.finetune_epochs, lr=config.finetune_all_lr),
-        freeze="none",
-    )
-    models["sim+ft-all"], best["sim+ft-all"] = res.predictor, res.best_epoch
-    wall["sim+ft-all"] = time.perf_counter() - t0
+    # (a) the paper's transfer (LSTM frozen) and (e) fine-tuning every layer.
+    for row, freeze, lr in (
+        ("sim+ft-fc", "lstm", config.finetune_lr),
+        ("sim+ft-all", "none", config.finetune_all_lr),
+    ):
+        t0 = time.perf_counter()
+        res = finetune(
+            base,
+            pieces,
+            val_blocks,
+            train_config=replace(real_cfg, epochs=config.finetune_epochs, lr=lr),
+            freeze=freeze,
+        )
+        models[row], best[row] = res.predictor, res.best_epoch
+        wall[row] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     res = train_model(
