@@ -28,19 +28,20 @@ import torch
 
 from phri_intent.data.io import load_episodes
 from phri_intent.experiment.sim_to_real import (
-    DEFAULT_ROBOTS,
     LAGGED_ROBOTS,
+    MIXED_ROBOTS,
     PAPER_ROBOTS,
     ROWS,
     FoldResult,
     SimToRealConfig,
     load_base,
+    random_robots,
     run_sim_to_real,
 )
 from phri_intent.metrics import HORIZONS
 
-#: ``--robots`` choices.
-ROBOT_SETS = {"mixed": DEFAULT_ROBOTS, "lagged": LAGGED_ROBOTS, "paper": PAPER_ROBOTS}
+#: ``--robots`` choices besides ``random`` (drawn with ``--random-robots`` and ``--robot-seed``).
+ROBOT_SETS = {"mixed": MIXED_ROBOTS, "lagged": LAGGED_ROBOTS, "paper": PAPER_ROBOTS}
 
 NOTES_MARK = "<!-- notes -->"
 
@@ -75,19 +76,56 @@ def _table(group: dict[str, Any], metric: str) -> list[str]:
     return lines
 
 
+def _robots_text(robots: list[dict[str, Any]]) -> str:
+    """The robots of the base dataset: each one, or a summary of a randomised set."""
+    if len(robots) <= 4:
+        return ", ".join(
+            f"{r['name']} ({r['controller']}"
+            + (f", R_r {r['r_r']:g}" if r["controller"] == "cgt" else "")
+            + f", M {r['M']:g} kg, C {r['C']:g} N s/m"
+            + (f", force logged {r['force_lead_s']:g} s early" if r["force_lead_s"] else "")
+            + ")"
+            for r in robots
+        )
+    cgt = [r for r in robots if r["controller"] == "cgt"]
+    lead = [r["force_lead_s"] for r in robots if r["force_lead_s"]]
+
+    def span(key: str, rows: list[dict[str, Any]], fmt: str) -> str:
+        vals = [r[key] for r in rows]
+        return f"{min(vals):{fmt}}-{max(vals):{fmt}}"
+
+    text = (
+        f"{len(robots)} drawn at random (the JSON record lists each): {len(cgt)} CGT "
+        f"(R_r {span('r_r', cgt, '.2g')}) and {len(robots) - len(cgt)} plain mass-dampers; "
+        f"M {span('M', robots, '.1f')} kg, C {span('C', robots, '.0f')} N s/m"
+    )
+    if lead:
+        text += f"; {len(lead)} log the force {min(lead):g}-{max(lead):g} s early"
+    return text
+
+
 def render_markdown(record: dict[str, Any], notes: str) -> str:
     """The results page, from the JSON record alone (plus preserved notes)."""
     c = record["config"]
     mc = record["model_config"]
     w = record["wall_s"]
     s = record["summary"]
-    robots = ", ".join(
-        f"{r['name']} ({r['controller']}"
-        + (f", R_r {r['r_r']:g}" if r["controller"] == "cgt" else "")
-        + f", M {r['M']:g} kg, C {r['C']:g} N s/m"
-        + (f", force logged {r['force_lead_s']:g} s early" if r["force_lead_s"] else "")
-        + ")"
-        for r in c["robots"]
+    robots = _robots_text(c["robots"])
+    blocks = c.get("val_blocks", 1)
+    where = (
+        "the middle"
+        if blocks == 1
+        else f"{blocks} blocks centred at "
+        + ", ".join(f"{(i + 0.5) / blocks:.0%}" for i in range(blocks))
+        + " of the trial"
+    )
+    intermittent = c.get("intermittent_fraction", 0.0)
+    operators = (
+        f"; in {intermittent:.0%} of the batches the subject moves intermittently "
+        f"(intermittency {c['intermittency'][0]:g}-{c['intermittency'][1]:g}, bursts "
+        f"{c['burst_s'][0]:g}-{c['burst_s'][1]:g} s)"
+        if intermittent
+        else ""
     )
     out = [
         "# Sim-to-real transfer on the real UR5 recordings",
@@ -102,7 +140,8 @@ def render_markdown(record: dict[str, Any], notes: str) -> str:
         f"{len(record['folds'])} folds {w['folds']:.0f} s).",
         f"- Base dataset: {record['sim'].get('episodes', '?')} simulated episodes "
         f"({record['sim'].get('robot_time_s', 0) / 60:.0f} min of robot time): trajectories "
-        f"{', '.join(c['trajectories'])}; subjects {', '.join(c['subjects'])}; robots {robots}; "
+        f"{', '.join(c['trajectories'])}; subjects {', '.join(c['subjects'])}{operators}; "
+        f"robots {robots}; "
         f"{c['episodes']} episode(s) each, no model in the loop, seed {c['seed']}; each "
         f"episode copied at spatial scale(s) {', '.join(f'{v:g}' for v in c['scales'])}.",
         f"- Model: preset `{c['preset']}`: LSTM {mc['layers']} x {mc['hidden']}, FC {mc['fc']} "
@@ -111,9 +150,9 @@ def render_markdown(record: dict[str, Any], notes: str) -> str:
         f"{record['pretrain'].get('best_epoch', '?')} on {c['sim_val_fraction']:.0%} held-out "
         "simulated episodes).",
         f"- Folds: leave-one-trial-out inside each person; the training trials of a fold are "
-        f"the person's other trials; the middle {c['val_fraction']:.0%} of each is cut out for "
-        "validation (it picks the epoch of every learned row; the middle because the trials "
-        "end at rest, where every model is near-perfect) and the pieces either side are "
+        f"the person's other trials; {c['val_fraction']:.0%} of each ({where}) is cut out for "
+        "validation (it picks the epoch of every learned row; not the tail, because the "
+        "trials end at rest, where every model is near-perfect) and the pieces around it are "
         "trained on. The held-out trial is never seen in training or model selection. "
         "Fine-tuning keeps the "
         f"base model's normaliser: {c['finetune_epochs']} epochs, lr {c['finetune_lr']:g} (FC "
@@ -210,10 +249,30 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument(
         "--robots",
-        choices=sorted(ROBOT_SETS),
-        default="mixed",
-        help="robots of the base dataset (mixed: paper CGT + davide's pull + light "
-        "mass-damper; lagged: davide's pull + force-lead mass-damper; paper: paper CGT only)",
+        choices=["random", *sorted(ROBOT_SETS)],
+        default="random",
+        help="robots of the base dataset (random: domain randomisation, --random-robots drawn "
+        "from RobotRanges; mixed: paper CGT + davide's pull + light mass-damper; lagged: "
+        "davide's pull + force-lead mass-damper; paper: paper CGT only)",
+    )
+    p.add_argument(
+        "--random-robots",
+        type=int,
+        default=len(d.robots),
+        help="how many robots --robots random draws",
+    )
+    p.add_argument("--robot-seed", type=int, default=0, help="seed of --robots random")
+    p.add_argument(
+        "--intermittent-fraction",
+        type=float,
+        default=d.intermittent_fraction,
+        help="fraction of simulated batches whose subject moves in stop-and-go bursts",
+    )
+    p.add_argument(
+        "--val-blocks",
+        type=int,
+        default=d.val_blocks,
+        help="validation blocks per training trial (1: the middle)",
     )
     p.add_argument("--save-base", default=None, help="save the pre-trained model here")
     p.add_argument("--base", default=None, help="reuse a pre-trained checkpoint (skips simulation)")
@@ -249,8 +308,14 @@ def main(argv: list[str] | None = None) -> int:
         finetune_all_lr=args.finetune_all_lr,
         scratch_epochs=args.scratch_epochs,
         seed=args.seed,
-        robots=ROBOT_SETS[args.robots],
+        robots=(
+            random_robots(args.random_robots, args.robot_seed)
+            if args.robots == "random"
+            else ROBOT_SETS[args.robots]
+        ),
         scales=tuple(float(v) for v in args.scales.split(",")),
+        intermittent_fraction=args.intermittent_fraction,
+        val_blocks=args.val_blocks,
     )
     t0 = time.perf_counter()
     record = run_sim_to_real(

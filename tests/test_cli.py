@@ -50,6 +50,37 @@ def test_simulate_writes_a_dataset(sim_data: Path) -> None:
     assert (sim_data / "episodes.parquet").stat().st_size > 0
 
 
+def test_simulate_random_robots_records_each_episodes_robot(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from phri_intent.data.storage import load_dataset
+    from phri_intent.experiment.sim_to_real import random_robots
+    from phri_intent.sim import SimConfig, simulate_many
+
+    out = tmp_path / "dr"
+    args = ["simulate", "--trajectory", "linear", "--episodes", "4", "--seed", "1"]
+    code, _, _ = run(capsys, *args, "--random-robots", "--out", str(out), "--threads", "1")
+    assert code == 0
+    meta = json.loads((out / "metadata.json").read_text())
+    robots = random_robots(4, seed=1)  # CGT and MG robots, one logging its force early
+    assert {r.controller for r in robots} == {"cgt", "mg"}
+    assert any(r.force_lead_s > 0 for r in robots)
+    assert meta["extra"]["robots"] == [vars(r) for r in robots]
+    episodes = load_dataset(out)
+    assert len({e.meta.episode_id for e in episodes}) == 4
+    # each episode is its own robot's simulation, as its logs would show it
+    for i, (robot, ep) in enumerate(zip(robots, episodes, strict=True)):
+        kw = robot.sim_kwargs()
+        cfg = SimConfig(trajectory="linear", subject="base", episodes=1, seed=1000 + i, **kw)
+        expected = robot.log(simulate_many([cfg])[0])
+        assert len(ep) == len(expected)
+        np.testing.assert_allclose(ep.u_h, expected.u_h)
+    code, _, err = run(
+        capsys, *args, "--random-robots", "--controller", "mg", "--out", str(tmp_path / "y")
+    )
+    assert code == 2 and "--random-robots" in err and not (tmp_path / "y").exists()
+
+
 def test_unknown_names_fail_before_writing(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -200,6 +200,33 @@ def test_episode_does_not_depend_on_padding():
     )
 
 
+def test_intermittent_person_moves_in_bursts_at_the_same_mean_pace():
+    tasks = _tasks("curved", [0, 1, 2, 3])
+    smooth = _batch([SUBJECTS["base"]] * 4, tasks, [5, 6, 7, 8])
+    jerky_profile = dataclasses.replace(SUBJECTS["base"], intermittency=0.9, burst_s=0.5)
+    jerky = _batch([jerky_profile] * 4, tasks, [5, 6, 7, 8])
+    # intermittency 0 (the default) changes nothing; a profile may leave both keys out
+    assert SUBJECTS["base"].intermittency == 0.0
+    text = "\n".join(
+        line
+        for line in SUBJECTS["base"].to_toml().splitlines()
+        if not line.startswith(("intermittency", "burst_s"))
+    )
+    assert SubjectProfile.from_dict(__import__("tomllib").loads(text)) == SUBJECTS["base"]
+    speed_s = np.linalg.norm(smooth.xd_ref_h, axis=2)
+    speed_j = np.linalg.norm(jerky.xd_ref_h, axis=2)
+    # same path at about the same mean pace ...
+    assert np.mean(speed_j) == pytest.approx(np.mean(speed_s), rel=0.15)
+    # ... but in bursts: the speed dips near zero between them and peaks higher
+    moving = speed_s > 0.02
+    assert np.quantile(speed_j[moving], 0.1) < 0.5 * np.quantile(speed_s[moving], 0.1)
+    assert np.quantile(speed_j[moving], 0.95) > 1.5 * np.quantile(speed_s[moving], 0.95)
+    num = np.gradient(jerky.x_ref_h, 0.008, axis=1)
+    assert np.abs(num - jerky.xd_ref_h)[:, 1:-1].max() < 0.02  # velocity still consistent
+    with pytest.raises(ValueError, match=r"intermittency must be in \[0, 1\]"):
+        dataclasses.replace(SUBJECTS["base"], intermittency=1.5)
+
+
 def test_velocity_of_the_intention_matches_its_positions():
     for name in ("base", "hasty", "laggard"):
         tasks = _tasks("curved", [0, 1])

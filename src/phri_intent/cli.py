@@ -86,19 +86,39 @@ def cmd_simulate(a: argparse.Namespace) -> None:
     out = Path(a.out)
     if out.exists() and any(out.iterdir()) and not a.force:
         raise CLIError(f"{out} exists and is not empty; pass --force to replace it")
-    update, close = _progress_bar(f"simulate {a.trajectory}/{a.subject}/{a.controller}")
+    extra: dict[str, Any] = {"simulate": {k: v for k, v in vars(a).items() if k != "func"}}
+    robots = None
+    if a.random_robots:
+        from phri_intent.experiment.sim_to_real import random_robots
+
+        if a.controller != "cgt":
+            raise CLIError(
+                "--random-robots draws each episode's controller (CGT or MG) itself; "
+                f"leave --controller at cgt (got {a.controller!r})"
+            )
+        robots = random_robots(a.episodes, seed=a.seed)
+        extra["robots"] = [vars(r).copy() for r in robots]
+    label = "random robots" if robots else a.controller
+    update, close = _progress_bar(f"simulate {a.trajectory}/{a.subject}/{label}")
     t0 = time.perf_counter()
     try:
-        episodes = simulate(cfg, predictor, progress=update)
+        if robots is None:
+            episodes = simulate(cfg, predictor, progress=update)
+        else:
+            from dataclasses import replace
+
+            from phri_intent.sim import simulate_many
+
+            configs = [
+                replace(cfg, episodes=1, seed=a.seed * 1000 + i, **r.sim_kwargs())
+                for i, r in enumerate(robots)
+            ]
+            sims = simulate_many(configs, predictor, progress=update)
+            episodes = [r.log(ep) for r, ep in zip(robots, sims, strict=True)]
     finally:
         close()
     wall = time.perf_counter() - t0
-    path = save_dataset(
-        episodes,
-        out,
-        overwrite=a.force,
-        extra_meta={"simulate": {k: v for k, v in vars(a).items() if k != "func"}},
-    )
+    path = save_dataset(episodes, out, overwrite=a.force, extra_meta=extra)
     sim_s = sum(ep.duration for ep in episodes)
     print(
         f"wrote {len(episodes)} episodes ({sim_s:.0f} s of robot time, simulated in "
@@ -438,6 +458,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--model", default=None, help="predictor checkpoint in the loop (CGT)")
     s.add_argument("--out", required=True, help="dataset folder to write")
     s.add_argument("--force", action="store_true", help="replace an existing dataset")
+    s.add_argument(
+        "--random-robots",
+        action="store_true",
+        help="domain randomisation: each episode on its own robot (CGT or MG, inertia, "
+        "damping, pull, force lead) drawn from the documented ranges, seeded by --seed",
+    )
     threads(s)
     s.set_defaults(func=cmd_simulate)
 

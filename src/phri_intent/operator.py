@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, fields
+from dataclasses import MISSING, asdict, dataclass, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any, Protocol
@@ -80,6 +80,8 @@ _SUBJECT_RANGES: dict[str, tuple[float, float, str]] = {
     "activation_tau": (0.0, 1.0, "s"),
     "max_force": (1.0, 500.0, "N"),
     "variability": (0.0, 1.0, ""),
+    "intermittency": (0.0, 1.0, ""),
+    "burst_s": (0.1, 5.0, "s"),
 }
 
 
@@ -122,6 +124,13 @@ class SubjectProfile:
             ``|u| -> |u| / sqrt(1 + (|u| / max_force)^2)``.
         variability: Trial-to-trial relative spread (log-normal) of the gains, delays,
             margin and speed.
+        intermittency: Fraction of the person's pace that comes in bursts (0: smooth, the
+            default; 1: they stop between bursts). People track intermittently, in
+            submovements of bell-shaped speed; adriano's logs move in stop-and-go bursts of
+            about half a second, with accelerations 2-3x those of a smooth follower.
+            Optional in a TOML profile.
+        burst_s: Mean duration of one burst (s); the pause after it lasts 0.2-1 times that.
+            Optional in a TOML profile.
     """
 
     name: str
@@ -142,6 +151,8 @@ class SubjectProfile:
     activation_tau: float
     max_force: float
     variability: float
+    intermittency: float = 0.0
+    burst_s: float = 0.6
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.strip():
@@ -163,8 +174,13 @@ class SubjectProfile:
 
     @classmethod
     def keys(cls) -> tuple[str, ...]:
-        """All field names, each required in a TOML profile."""
+        """All field names (a TOML profile may leave out the :meth:`optional_keys`)."""
         return tuple(f.name for f in fields(cls))
+
+    @classmethod
+    def optional_keys(cls) -> tuple[str, ...]:
+        """Fields with a default, which a TOML profile may leave out."""
+        return tuple(f.name for f in fields(cls) if f.default is not MISSING)
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], *, where: str = "subject profile") -> SubjectProfile:
@@ -184,10 +200,12 @@ class SubjectProfile:
             raise ValueError(
                 f"{where}: unknown key(s) {', '.join(unknown)}; allowed keys: {', '.join(allowed)}"
             )
-        missing = [k for k in allowed if k not in d]
+        required = [k for k in allowed if k not in cls.optional_keys()]
+        missing = [k for k in required if k not in d]
         if missing:
             raise ValueError(
-                f"{where}: missing key(s) {', '.join(missing)}; required keys: {', '.join(allowed)}"
+                f"{where}: missing key(s) {', '.join(missing)}; required keys: "
+                f"{', '.join(required)} (optional: {', '.join(cls.optional_keys())})"
             )
         try:
             return cls(**dict(d))
@@ -381,6 +399,31 @@ def _smooth_noise(
     return y * (std / np.sqrt(np.sum(impulse**2)))
 
 
+def _burst_train(
+    rng: np.random.Generator, n: int, dt: float, amount: float, burst_s: float
+) -> np.ndarray:
+    """Pace factor of an intermittent mover, shape (n,), mean ~1.
+
+    ``(1 - amount) + amount * g(t)``, where ``g`` is a train of bell-shaped (minimum-jerk
+    speed profile) bursts, each of log-normal duration around ``burst_s`` followed by a
+    pause of 0.2-1 times ``burst_s``, scaled so that every burst-plus-pause cycle averages
+    1: the person keeps their mean pace but moves in submovements. The train starts at a
+    random phase.
+    """
+    horizon = n * dt
+    cycles = int(np.ceil(horizon / (0.5 * burst_s))) + 2
+    dur = burst_s * np.exp(0.3 * rng.standard_normal(cycles))
+    gap = burst_s * rng.uniform(0.2, 1.0, cycles)
+    start = np.concatenate([[0.0], np.cumsum(dur + gap)[:-1]])
+    start -= rng.uniform(0.0, dur[0] + gap[0])
+    t = np.arange(n) * dt
+    k = np.clip(np.searchsorted(start, t, side="right") - 1, 0, cycles - 1)
+    s = (t - start[k]) / dur[k]
+    inside = (s >= 0.0) & (s < 1.0)
+    g = np.where(inside, 30.0 * s**2 * (1.0 - s) ** 2 * (dur[k] + gap[k]) / dur[k], 0.0)
+    return (1.0 - amount) + amount * g
+
+
 def _decay(tau: float, dt: float) -> float:
     """Pole of the exact first-order lag with time constant ``tau`` (0 for no lag)."""
     return float(np.exp(-dt / tau)) if tau > 0 else 0.0
@@ -421,7 +464,7 @@ def _draw_trial(
     side_draw = rng.random()
     # One child stream per noise sequence, each filled in time order: the first n samples do
     # not depend on how long the (padded) episode is.
-    r_timing, r_wander, r_motor, r_sensor = rng.spawn(4)
+    r_timing, r_wander, r_motor, r_sensor, r_burst = rng.spawn(5)
     timing = _lowpass_noise(r_timing, n, 1, 1.0, _TIMING_HZ, dt)[:, 0]
     wander = _smooth_noise(r_wander, n, 2, subject.path_wander, _WANDER_HZ, dt)
     motor = _lowpass_noise(r_motor, n, dof, subject.motor_noise, subject.motor_noise_hz, dt)
@@ -434,6 +477,8 @@ def _draw_trial(
     # start_lag, then runs at a slowly modulated rate around speed_factor.
     jit = subject.timing_jitter
     rate = speed * np.exp(jit * timing - 0.5 * jit * jit)
+    if subject.intermittency > 0:
+        rate = rate * _burst_train(r_burst, n, dt, subject.intermittency, subject.burst_s)
     t_go = task.start_pause + start_lag
     # integral of the rate from t_go (trapezoidal; exact for a constant rate)
     integral = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1])) * dt])

@@ -12,10 +12,13 @@ import torch
 from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout
 from phri_intent.experiment.sim_to_real import (
+    RANDOM_ROBOTS,
     ROWS,
+    RobotRanges,
     SimRobot,
     SimToRealConfig,
     person_folds,
+    random_robots,
     run_fold,
     simulate_base,
     split_validation,
@@ -68,6 +71,18 @@ def test_split_validation_cuts_out_the_middle_block() -> None:
     assert val[0].meta.episode_id == "a/0[val]"
     with pytest.raises(ValueError, match=r"a/0.*too short"):
         split_validation([_episode("a/0", "a", n=200)], 0.25, TINY)
+    # two blocks, centred at 1/4 and 3/4, 12.5 % each; three training pieces around them
+    ep = _episode("a/0", "a", n=800)
+    train, val = split_validation([ep], 0.25, TINY, blocks=2)
+    assert [len(e) for e in val] == [100, 100] and [len(e) for e in train] == [150, 300, 150]
+    np.testing.assert_array_equal(val[0].x, ep.x[150:250])
+    np.testing.assert_array_equal(val[1].x, ep.x[550:650])
+    np.testing.assert_array_equal(
+        np.concatenate([train[0].x, val[0].x, train[1].x, val[1].x, train[2].x]), ep.x
+    )
+    assert [e.meta.episode_id for e in val] == ["a/0[val0]", "a/0[val1]"]
+    with pytest.raises(ValueError, match="blocks must be"):
+        split_validation([ep], 0.25, TINY, blocks=0)
 
 
 def test_config_rejects_bad_values_naming_them() -> None:
@@ -93,6 +108,33 @@ def test_real_pull_robot_pulls_like_the_fitted_robot() -> None:
         ctrl = SimConfig(trajectory="linear", subject="base", **kw).make_controller()
         assert isinstance(ctrl, CGTController)
         assert ctrl.K_r[0, 0] == pytest.approx(pull, abs=1.0)
+
+
+def test_random_robots_are_seeded_and_stay_in_their_ranges() -> None:
+    r = RobotRanges()
+    a, b = random_robots(40, seed=3), random_robots(40, seed=3)
+    assert a == b and a != random_robots(40, seed=4)
+    assert len({x.name for x in a}) == 40
+    for robot in a:
+        assert r.M[0] - 0.01 <= robot.M <= r.M[1] + 0.01
+        assert r.C[0] - 0.01 <= robot.C <= r.C[1] + 0.01
+        assert r.r_r[0] * 0.99 <= robot.r_r <= r.r_r[1] * 1.01
+        assert robot.force_lead_s == 0.0 or r.lead_s[0] <= robot.force_lead_s <= r.lead_s[1]
+    kinds = {x.controller for x in a}
+    assert kinds == {"cgt", "mg"}
+    assert 0 < sum(x.force_lead_s > 0 for x in a) < 40
+    # the first robots do not change when more are drawn
+    assert random_robots(5, seed=3) == a[:5]
+    # the default set is a documented draw, not a hand-picked one
+    assert RANDOM_ROBOTS == random_robots(36, seed=0)
+    none = random_robots(10, seed=0, ranges=RobotRanges(mg_fraction=0.0, lead_fraction=0.0))
+    assert all(x.controller == "cgt" and x.force_lead_s == 0.0 for x in none)
+    with pytest.raises(ValueError, match="RobotRanges.M"):
+        RobotRanges(M=(5.0, 1.0))
+    with pytest.raises(ValueError, match="lead_fraction"):
+        RobotRanges(lead_fraction=1.5)
+    with pytest.raises(ValueError, match="n must be"):
+        random_robots(0)
 
 
 def test_simulate_base_is_seeded_and_has_unique_ids() -> None:
@@ -128,7 +170,7 @@ def test_run_fold_scores_every_row_and_untrained_model_equals_constant_velocity(
     assert model_config == ModelConfig(hidden=8, layers=1, fc=(8,))
     # Zero-initialised residual head: the untrained model is constant velocity exactly.
     base = LSTMPredictor(model_config, TINY, Normalizer.identity(2), name="sim")
-    trials = [_episode(f"p/{i}", "p", seed=i) for i in range(3)]
+    trials = [_episode(f"p/{i}", "p", n=700, seed=i) for i in range(3)]
     fold = run_fold(base, trials[:2], trials[2], cfg)
     assert fold.test == "p/2" and fold.train == ["p/0", "p/1"]
     assert set(fold.scores) == set(ROWS)

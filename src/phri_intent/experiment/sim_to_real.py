@@ -3,9 +3,12 @@
 The procedure (issue "Experiments", item 2):
 
 1. Simulate a base dataset (:func:`simulate_base`): the training trajectories (linear,
-   curved, sine), several simulated subjects, and several robots (:class:`SimRobot`): the
-   paper's CGT, a CGT whose pull matches the robot fitted to davide's logs (~310 N/m, see
-   ``docs/calibration.md``) and a plain light mass-damper (adriano's robot barely pulled).
+   curved, sine), several simulated subjects, and many robots (:class:`SimRobot`) drawn
+   at random (domain randomisation, :func:`random_robots`): CGT or plain mass-damper,
+   inertia, damping, pull and a force logged early, over ranges that span the paper's
+   robot and both real ones (davide's pulled with ~310 N/m, adriano's barely pulled and
+   logged his force ~0.13 s early; ``docs/calibration.md``). Half of the batches' subjects
+   move intermittently, in stop-and-go bursts, as adriano does (operator randomisation).
 2. Pre-train the window LSTM+FC on it (:func:`pretrain`).
 3. For each real person and each of their trials held out in turn (leave-one-trial-out
    inside the person, :func:`run_fold`), compare on the held-out trial: the pre-trained
@@ -14,10 +17,10 @@ The procedure (issue "Experiments", item 2):
    trained on those real trials only, the pre-trained model as is, and constant velocity.
 
 Model selection never sees the held-out trial: every learned row keeps the epoch with the
-lowest e_RMS on a validation split *inside the training trials* (the middle
-``val_fraction`` of each of them, a contiguous block, so the validation windows do not
-overlap the training windows), and the normaliser is the base model's (fine-tuning) or is
-fitted on the training split (from scratch).
+lowest e_RMS on a validation split *inside the training trials* (``val_fraction`` of each
+of them, in ``val_blocks`` contiguous blocks, so the validation windows do not overlap the
+training windows), and the normaliser is the base model's (fine-tuning) or is fitted on
+the training split (from scratch).
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout
 from phri_intent.data.windows import split_by_episode
 from phri_intent.metrics import HORIZONS, mean_std
-from phri_intent.operator import get_subject
+from phri_intent.operator import SubjectProfile, get_subject
 from phri_intent.predict.baselines import make_baseline
 from phri_intent.predict.checkpoint import load_predictor, save_checkpoint
 from phri_intent.predict.evaluate import EvalResult, evaluate
@@ -125,10 +128,94 @@ class SimRobot:
         return replace(episode.slice(0, n), u_h=episode.u_h[lead:].copy())
 
 
-#: The robots of the default base dataset: the paper's CGT, a CGT pulling like the robot
-#: fitted to davide's logs (M 10 kg, C 100 N s/m, ~309 N/m, docs/calibration.md), and a
-#: light mass-damper with no pull (adriano's robot barely pulled: C ~ 60 N s/m).
-DEFAULT_ROBOTS: tuple[SimRobot, ...] = (
+@dataclass(frozen=True)
+class RobotRanges:
+    """Ranges robots are drawn from for domain randomisation (:func:`random_robots`).
+
+    Every draw is independent: the controller (``mg``, a plain mass-damper, with
+    probability ``mg_fraction``, else the CGT), the CGT's effort weight R_r (log-uniform;
+    5e-5 pulls with ~310 N/m, 3e-3 with ~40 N/m), the admittance inertia and damping
+    (log-uniform), and, with probability ``lead_fraction``, a force logged early by a
+    uniform lead (adriano's logs look like that, by 0.12-0.16 s).
+    """
+
+    r_r: tuple[float, float] = (3e-5, 3e-3)
+    M: tuple[float, float] = (2.0, 12.0)
+    C: tuple[float, float] = (40.0, 130.0)
+    mg_fraction: float = 1.0 / 3.0
+    lead_fraction: float = 0.3
+    lead_s: tuple[float, float] = (0.04, 0.16)
+
+    def __post_init__(self) -> None:
+        for name in ("r_r", "M", "C", "lead_s"):
+            lo, hi = getattr(self, name)
+            if not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo <= hi):
+                raise ValueError(
+                    f"RobotRanges.{name} must be (low, high) with 0 <= low <= high, "
+                    f"got {(lo, hi)!r}"
+                )
+            if name != "lead_s" and lo <= 0:
+                raise ValueError(f"RobotRanges.{name} must be positive, got {(lo, hi)!r}")
+        for name in ("mg_fraction", "lead_fraction"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"RobotRanges.{name} must be in [0, 1], got {v!r}")
+        if self.lead_s[1] >= 1.0:
+            raise ValueError(f"RobotRanges.lead_s must stay below 1 s, got {self.lead_s!r}")
+
+
+def random_robots(
+    n: int, seed: int = 0, ranges: RobotRanges | None = None, *, prefix: str = "rand"
+) -> tuple[SimRobot, ...]:
+    """``n`` robots drawn from ``ranges`` (domain randomisation), reproducible by ``seed``.
+
+    The values are rounded (M, C to 0.01, the lead to 1 ms) so that the robots print and
+    round-trip through JSON cleanly. Names are ``<prefix>-00``, ``<prefix>-01``, ...
+    """
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"random_robots: n must be an integer >= 1, got {n!r}")
+    r = ranges if ranges is not None else RobotRanges()
+    rng = np.random.default_rng(seed)
+
+    def log_uniform(lo_hi: tuple[float, float]) -> float:
+        return float(np.exp(rng.uniform(np.log(lo_hi[0]), np.log(lo_hi[1]))))
+
+    out = []
+    for i in range(n):
+        # fixed order of draws per robot, whatever the controller, so robot i does not
+        # depend on the ranges' fractions of robots before it
+        u_ctrl, r_r, m, c, u_lead = (
+            rng.random(),
+            log_uniform(r.r_r),
+            log_uniform(r.M),
+            log_uniform(r.C),
+            rng.random(),
+        )
+        lead = float(rng.uniform(*r.lead_s))
+        out.append(
+            SimRobot(
+                f"{prefix}-{i:02d}",
+                "mg" if u_ctrl < r.mg_fraction else "cgt",
+                r_r=float(f"{r_r:.3g}"),
+                M=round(m, 2),
+                C=round(c, 2),
+                force_lead_s=round(lead, 3) if u_lead < r.lead_fraction else 0.0,
+            )
+        )
+    return tuple(out)
+
+
+#: The robots of the default base dataset: 36 robots drawn from :class:`RobotRanges`
+#: (domain randomisation, seed 0). Nothing of the real recordings goes into them but the
+#: ranges, which span the paper's robot (M 10 kg, C 100 N s/m, CGT pull 89 N/m), the one
+#: fitted to davide's logs (~309 N/m) and adriano's (no pull, C ~ 60 N s/m, force early).
+RANDOM_ROBOTS: tuple[SimRobot, ...] = random_robots(36, seed=0)
+
+#: The base dataset's robots before domain randomisation: the paper's CGT, a CGT pulling
+#: like the robot fitted to davide's logs (M 10 kg, C 100 N s/m, ~309 N/m,
+#: docs/calibration.md), and a light mass-damper with no pull (adriano's robot barely
+#: pulled: C ~ 60 N s/m).
+MIXED_ROBOTS: tuple[SimRobot, ...] = (
     SimRobot("paper-cgt", "cgt", r_r=5e-4),
     SimRobot("real-pull-cgt", "cgt", r_r=5e-5),
     SimRobot("light-mg", "mg", M=3.0, C=60.0),
@@ -152,11 +239,18 @@ class SimToRealConfig:
     Attributes:
         trajectories: Trajectories of the base dataset (training ones only, not ``eval``).
         subjects: Simulated subjects (names in :data:`phri_intent.operator.SUBJECTS`).
-        robots: Robots the base dataset is simulated on.
+        robots: Robots the base dataset is simulated on (default: :data:`RANDOM_ROBOTS`).
         scales: Spatial scales the simulated episodes are copied at (see
             :func:`scale_episode`): 1 keeps them as simulated; larger scales give the
             faster, longer motions of adriano's trials (0.2 m/s peaks, where the simulated
             tasks move at ~0.06 m/s).
+        intermittent_fraction: Fraction of the (robot, trajectory, subject) batches whose
+            subject moves intermittently (operator randomisation): its
+            ``SubjectProfile.intermittency`` and ``burst_s`` are drawn uniformly from
+            ``intermittency`` and ``burst_s``. adriano tracks in stop-and-go bursts that no
+            smooth simulated follower shows.
+        intermittency: Range of the drawn intermittency.
+        burst_s: Range of the drawn burst duration (s).
         episodes: Episodes per (trajectory, subject, robot).
         sim_val_fraction: Fraction of the simulated episodes held out to pick the
             pre-training epoch.
@@ -168,27 +262,32 @@ class SimToRealConfig:
         finetune_all_lr: Fine-tuning learning rate (all layers).
         scratch_epochs: Epochs of the model trained on the real trials only.
         real_stride: Step between training windows cut from real trials (samples).
-        val_fraction: Middle block of each training trial kept for validation (model
-            selection).
+        val_fraction: Fraction of each training trial kept for validation (model
+            selection), in ``val_blocks`` blocks (:func:`split_validation`).
+        val_blocks: Number of validation blocks per training trial: 1 is the middle.
         eval_stride: Step between scored windows of the held-out trial.
         seed: Seed of the simulation, the weight initialisation and the shuffling.
     """
 
     trajectories: tuple[str, ...] = ("linear", "curved", "sine")
     subjects: tuple[str, ...] = ("base", "laggard", "firm", "gentle", "hasty", "cautious")
-    robots: tuple[SimRobot, ...] = DEFAULT_ROBOTS
+    robots: tuple[SimRobot, ...] = RANDOM_ROBOTS
     scales: tuple[float, ...] = (1.0,)
-    episodes: int = 2
+    intermittent_fraction: float = 0.5
+    intermittency: tuple[float, float] = (0.5, 1.0)
+    burst_s: tuple[float, float] = (0.4, 0.9)
+    episodes: int = 1
     sim_val_fraction: float = 0.15
     preset: str = "quick"
     pretrain_epochs: int = 40
-    pretrain_stride: int = 4
+    pretrain_stride: int = 24
     finetune_epochs: int = 20
     finetune_lr: float = 2e-3
     finetune_all_lr: float = 3e-4
     scratch_epochs: int = 30
     real_stride: int = 8
     val_fraction: float = 0.25
+    val_blocks: int = 2
     eval_stride: int = 1
     seed: int = 0
 
@@ -197,6 +296,20 @@ class SimToRealConfig:
         object.__setattr__(self, "subjects", tuple(self.subjects))
         object.__setattr__(self, "robots", tuple(self.robots))
         object.__setattr__(self, "scales", tuple(float(v) for v in self.scales))
+        object.__setattr__(self, "intermittency", tuple(self.intermittency))
+        object.__setattr__(self, "burst_s", tuple(self.burst_s))
+        if not 0.0 <= self.intermittent_fraction <= 1.0:
+            raise ValueError(
+                "SimToRealConfig.intermittent_fraction must be in [0, 1], got "
+                f"{self.intermittent_fraction!r}"
+            )
+        for name, (lo_ok, hi_ok) in (("intermittency", (0.0, 1.0)), ("burst_s", (0.1, 5.0))):
+            rng_ = getattr(self, name)
+            if len(rng_) != 2 or not lo_ok <= rng_[0] <= rng_[1] <= hi_ok:
+                raise ValueError(
+                    f"SimToRealConfig.{name} must be (low, high) with {lo_ok:g} <= low <= "
+                    f"high <= {hi_ok:g}, got {rng_!r}"
+                )
         if not self.scales or not all(np.isfinite(v) and v > 0 for v in self.scales):
             raise ValueError(
                 f"SimToRealConfig.scales must be positive numbers, got {list(self.scales)}"
@@ -226,6 +339,7 @@ class SimToRealConfig:
             "finetune_epochs",
             "scratch_epochs",
             "real_stride",
+            "val_blocks",
             "eval_stride",
         ):
             v = getattr(self, name)
@@ -255,6 +369,8 @@ class SimToRealConfig:
         d["subjects"] = list(self.subjects)
         d["robots"] = [vars(r).copy() for r in self.robots]
         d["scales"] = list(self.scales)
+        d["intermittency"] = list(self.intermittency)
+        d["burst_s"] = list(self.burst_s)
         return d
 
 
@@ -271,14 +387,23 @@ def simulate_base(config: SimToRealConfig) -> list[Episode]:
     sims: list[SimConfig] = []
     logs: list[SimRobot] = []
     n = 0
+    draws = np.random.default_rng([config.seed, 7])  # the operator randomisation
     for robot in config.robots:
         kw = robot.sim_kwargs()
         for traj in config.trajectories:
             for subject in config.subjects:
+                u, amount, burst = (
+                    draws.random(),
+                    draws.uniform(*config.intermittency),
+                    draws.uniform(*config.burst_s),
+                )
+                person: str | SubjectProfile = subject
+                if u < config.intermittent_fraction:
+                    person = replace(get_subject(subject), intermittency=amount, burst_s=burst)
                 sims.append(
                     SimConfig(
                         trajectory=traj,
-                        subject=subject,
+                        subject=person,
                         episodes=config.episodes,
                         seed=config.seed * 1000 + n,
                         **kw,
@@ -348,41 +473,61 @@ def pretrain(
 
 
 def split_validation(
-    trials: Sequence[Episode], val_fraction: float, layout: FeatureLayout
+    trials: Sequence[Episode], val_fraction: float, layout: FeatureLayout, blocks: int = 1
 ) -> tuple[list[Episode], list[Episode]]:
-    """Cut the middle ``val_fraction`` of each trial out for validation.
+    """Cut ``blocks`` validation blocks, ``val_fraction`` of each trial in all, out of it.
 
-    The middle, not the tail: the real trials end (and start) with seconds at rest, where
-    every model is near-perfect, so a tail would select nothing. The two training pieces
-    either side are separate episodes, so no training window overlaps a validation one.
+    Block ``i`` of ``k`` is centred at ``(i + 1/2) / k`` of the trial: one block is the
+    middle, two are centred at a quarter and three quarters, and so on. Not the tail: the
+    real trials end (and start) with seconds at rest, where every model is near-perfect, so
+    a tail would select nothing. Spread blocks sample a trial's phases better than the
+    middle alone (adriano's middle is the pause at the far end of his there-and-back path).
+    The training pieces between the blocks are separate episodes, so no training window
+    overlaps a validation one.
 
     Args:
         trials: Real trials (all of them training trials of the fold).
-        val_fraction: Fraction of each trial's samples in its validation block, in (0, 0.5).
+        val_fraction: Fraction of each trial's samples in its validation blocks, in (0, 0.5).
         layout: Window layout; every piece must hold at least k + N samples.
+        blocks: Number of validation blocks per trial (>= 1).
 
     Returns:
-        ``(train_pieces, val_blocks)``, with ids ``<id>[head]``, ``<id>[rest]`` and
-        ``<id>[val]``.
+        ``(train_pieces, val_blocks)``: with one block the ids are ``<id>[head]``,
+        ``<id>[rest]`` and ``<id>[val]``; with more, ``<id>[train<j>]`` and ``<id>[val<i>]``.
 
     Raises:
-        ValueError: A trial too short to give three pieces of k + N samples.
+        ValueError: A trial too short to keep >= k + N samples in every piece.
     """
+    if isinstance(blocks, bool) or not isinstance(blocks, int) or blocks < 1:
+        raise ValueError(f"split_validation: blocks must be an integer >= 1, got {blocks!r}")
     need = layout.window + layout.horizon
     train, val = [], []
     for ep in trials:
         n = len(ep)
-        a = int(round(n * (0.5 - val_fraction / 2)))
-        b = int(round(n * (0.5 + val_fraction / 2)))
-        if min(a, b - a, n - b) < need:
+        half = val_fraction / (2 * blocks)
+        cuts = [
+            (
+                int(round(n * ((i + 0.5) / blocks - half))),
+                int(round(n * ((i + 0.5) / blocks + half))),
+            )
+            for i in range(blocks)
+        ]
+        edges = [0, *(c for ab in cuts for c in ab), n]
+        if min(b - a for a, b in zip(edges[:-1], edges[1:], strict=True)) < need:
             raise ValueError(
-                f"trial {ep.meta.episode_id!r} has {n} samples: too short to cut out a "
-                f"{val_fraction:.0%} validation block and keep >= {need} samples in every piece"
+                f"trial {ep.meta.episode_id!r} has {n} samples: too short to cut out "
+                f"{blocks} validation block(s) of {val_fraction:.0%} in all and keep >= "
+                f"{need} samples in every piece"
             )
         name = ep.meta.episode_id
-        train.append(ep.slice(0, a).with_meta(episode_id=f"{name}[head]"))
-        train.append(ep.slice(b, n).with_meta(episode_id=f"{name}[rest]"))
-        val.append(ep.slice(a, b).with_meta(episode_id=f"{name}[val]"))
+        starts = [0, *(b for _, b in cuts)]
+        ends = [*(a for a, _ in cuts), n]
+        for j, (a, b) in enumerate(zip(starts, ends, strict=True)):
+            label = ("head" if j == 0 else "rest") if blocks == 1 else f"train{j}"
+            train.append(ep.slice(a, b).with_meta(episode_id=f"{name}[{label}]"))
+        for i, (a, b) in enumerate(cuts):
+            label = "val" if blocks == 1 else f"val{i}"
+            val.append(ep.slice(a, b).with_meta(episode_id=f"{name}[{label}]"))
     return train, val
 
 
@@ -436,7 +581,9 @@ def run_fold(
     if any(e.meta.episode_id == test_id or e is test_trial for e in train_trials):
         raise ValueError(f"held-out trial {test_id!r} is also a training trial")
     layout = base.layout
-    pieces, val_blocks = split_validation(train_trials, config.val_fraction, layout)
+    pieces, val_blocks = split_validation(
+        train_trials, config.val_fraction, layout, config.val_blocks
+    )
     _, train_config = config.configs()
     real_cfg = replace(train_config, stride=config.real_stride, val_stride=config.real_stride)
     models: dict[str, Any] = {}
