@@ -223,6 +223,12 @@ def test_intermittent_person_moves_in_bursts_at_the_same_mean_pace():
     assert np.quantile(speed_j[moving], 0.95) > 1.5 * np.quantile(speed_s[moving], 0.95)
     num = np.gradient(jerky.x_ref_h, 0.008, axis=1)
     assert np.abs(num - jerky.xd_ref_h)[:, 1:-1].max() < 0.02  # velocity still consistent
+    # like every other draw, the bursts of the first samples do not depend on the padding
+    task = _tasks("curved", [0])[0]
+    short = _batch([jerky_profile], [task], [5])
+    padded = _batch([jerky_profile], [pad_task(task, len(task) + 900)], [5])
+    np.testing.assert_array_equal(short.x_ref_h[0], padded.x_ref_h[0, : len(task)])
+    np.testing.assert_array_equal(short.xd_ref_h[0], padded.xd_ref_h[0, : len(task)])
     with pytest.raises(ValueError, match=r"intermittency must be in \[0, 1\]"):
         dataclasses.replace(SUBJECTS["base"], intermittency=1.5)
 

@@ -43,6 +43,7 @@ from typing import Any, Protocol
 
 import numpy as np
 import scipy.signal
+import scipy.special
 
 from phri_intent.tasks import TaskInstance, minimum_jerk
 
@@ -412,10 +413,14 @@ def _burst_train(
     """
     horizon = n * dt
     cycles = int(np.ceil(horizon / (0.5 * burst_s))) + 2
-    dur = burst_s * np.exp(0.3 * rng.standard_normal(cycles))
-    gap = burst_s * rng.uniform(0.2, 1.0, cycles)
+    # the phase first, then one (duration, pause) pair per cycle in time order, so that the
+    # first cycles (and the first n samples) do not depend on the episode's length
+    phase = rng.random()
+    z = rng.standard_normal((cycles, 2))
+    dur = burst_s * np.exp(0.3 * z[:, 0])
+    gap = burst_s * (0.2 + 0.8 * scipy.special.ndtr(z[:, 1]))
     start = np.concatenate([[0.0], np.cumsum(dur + gap)[:-1]])
-    start -= rng.uniform(0.0, dur[0] + gap[0])
+    start -= phase * (dur[0] + gap[0])
     t = np.arange(n) * dt
     k = np.clip(np.searchsorted(start, t, side="right") - 1, 0, cycles - 1)
     s = (t - start[k]) / dur[k]

@@ -134,7 +134,7 @@ class RobotRanges:
 
     Every draw is independent: the controller (``mg``, a plain mass-damper, with
     probability ``mg_fraction``, else the CGT), the CGT's effort weight R_r (log-uniform;
-    5e-5 pulls with ~310 N/m, 3e-3 with ~40 N/m), the admittance inertia and damping
+    3e-5 pulls with ~405 N/m, 3e-3 with ~26 N/m), the admittance inertia and damping
     (log-uniform), and, with probability ``lead_fraction``, a force logged early by a
     uniform lead (adriano's logs look like that, by 0.12-0.16 s).
     """
