@@ -141,7 +141,7 @@ def render_markdown(record: dict[str, Any], notes: str) -> str:
         f"- Base dataset: {record['sim'].get('episodes', '?')} simulated episodes "
         f"({record['sim'].get('robot_time_s', 0) / 60:.0f} min of robot time): trajectories "
         f"{', '.join(c['trajectories'])}; subjects {', '.join(c['subjects'])}{operators}; "
-        f"robots {robots}; "
+        f"robots: {robots}; "
         f"{c['episodes']} episode(s) each, no model in the loop, seed {c['seed']}; each "
         f"episode copied at spatial scale(s) {', '.join(f'{v:g}' for v in c['scales'])}.",
         f"- Model: preset `{c['preset']}`: LSTM {mc['layers']} x {mc['hidden']}, FC {mc['fc']} "
