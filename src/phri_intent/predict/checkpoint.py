@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 import torch
 
@@ -90,6 +90,54 @@ def checkpoint_payload(
         "layout": layout.to_dict(),
         "extra": dict(extra or {}),
     }
+
+
+class _Learned(Protocol):
+    """What :func:`rebuild_predictor` needs of the predictor it builds."""
+
+    @property
+    def module(self) -> torch.nn.Module:
+        """The torch module holding the weights."""
+        ...
+
+
+_P = TypeVar("_P", bound=_Learned)
+
+
+def rebuild_predictor(
+    cls: Callable[..., _P], config: Any, d: Mapping[str, Any], *, default_name: str, what: str
+) -> _P:
+    """A learned predictor rebuilt from a validated payload, in eval mode.
+
+    ``cls(config, layout, normaliser, name=..., provenance=...)`` with the payload's
+    weights loaded strictly.
+
+    Args:
+        cls: The predictor class (window or streaming).
+        config: Its config, already parsed from ``d["config"]``.
+        d: The payload.
+        default_name: Name when the payload's ``extra`` has none.
+        what: The config's description in the error message (e.g. ``model config``).
+
+    Raises:
+        ValueError: The config, normaliser or weights do not fit together.
+    """
+    from phri_intent.predict.model import Normalizer
+
+    extra = d.get("extra") or {}
+    pred = cls(
+        config,
+        FeatureLayout.from_dict(d["layout"]),
+        Normalizer.from_dict(d["normalizer"]),
+        name=str(extra.get("name", default_name)),
+        provenance=dict(extra.get("provenance") or {}),
+    )
+    try:
+        pred.module.load_state_dict(d["state_dict"], strict=True)
+    except RuntimeError as exc:
+        raise ValueError(f"weights do not match the {what}: {exc}") from exc
+    pred.module.eval()
+    return pred
 
 
 def write_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:

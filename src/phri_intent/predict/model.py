@@ -489,19 +489,7 @@ class LSTMPredictor:
         Raises:
             ValueError: The config, normaliser or weights do not fit together.
         """
+        from phri_intent.predict.checkpoint import rebuild_predictor
+
         config = ModelConfig.from_dict(d["config"])
-        layout = FeatureLayout.from_dict(d["layout"])
-        normalizer = Normalizer.from_dict(d["normalizer"])
-        extra = d.get("extra") or {}
-        pred = cls(
-            config,
-            layout,
-            normalizer,
-            name=str(extra.get("name", "lstm")),
-            provenance=dict(extra.get("provenance") or {}),
-        )
-        try:
-            pred.module.load_state_dict(d["state_dict"], strict=True)
-        except RuntimeError as exc:
-            raise ValueError(f"weights do not match the model config: {exc}") from exc
-        return pred
+        return rebuild_predictor(cls, config, d, default_name="lstm", what="model config")

@@ -518,23 +518,12 @@ class StreamingPredictor:
         Raises:
             ValueError: The config, normaliser or weights do not fit together.
         """
+        from phri_intent.predict.checkpoint import rebuild_predictor
+
         config = StreamingConfig.from_dict(d["config"])
-        layout = FeatureLayout.from_dict(d["layout"])
-        normalizer = Normalizer.from_dict(d["normalizer"])
-        extra = d.get("extra") or {}
-        pred = cls(
-            config,
-            layout,
-            normalizer,
-            name=str(extra.get("name", "lstm-streaming")),
-            provenance=dict(extra.get("provenance") or {}),
+        return rebuild_predictor(
+            cls, config, d, default_name="lstm-streaming", what="streaming config"
         )
-        try:
-            pred.module.load_state_dict(d["state_dict"], strict=True)
-        except RuntimeError as exc:
-            raise ValueError(f"weights do not match the streaming config: {exc}") from exc
-        pred.module.eval()
-        return pred
 
 
 # ---------------------------------------------------------------------------- training
