@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import json
-import os
 import sys
 import time
 import tomllib
@@ -38,6 +37,7 @@ from phri_intent.predict.evaluate import EvalResult, evaluate
 from phri_intent.predict.model import ModelConfig
 from phri_intent.predict.train import TrainConfig, load_preset, train_model
 from phri_intent.predict.transfer import finetune
+from shared_data import real_data_dir
 
 #: The paper's Table II (Case I, new trajectory), mm: (mean, std) per horizon.
 PAPER_TABLE_II = {
@@ -52,15 +52,6 @@ PAPER_TABLE_II = {
 }
 
 NOTES_MARK = "<!-- notes -->"
-
-
-def _data_dir(arg: str | None) -> Path:
-    if arg:
-        return Path(arg)
-    root = Path(
-        os.environ.get("PHRI_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")
-    )
-    return root / "real"
 
 
 def _apply_overrides(
@@ -117,7 +108,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     """Cross-validate by trial; return the JSON record."""
     torch.set_num_threads(args.threads)
     layout = FeatureLayout()
-    data = _data_dir(args.data)
+    data = real_data_dir(args.data)
     if not data.is_dir():
         raise SystemExit(
             f"real recordings not found at {data}: pass --data or set PHRI_SHARED_DATA to the "

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,7 @@ import numpy as np
 from phri_intent.data.episode import Episode
 from phri_intent.data.io import load_episodes
 from phri_intent.experiment.sim_to_real import person_folds
+from shared_data import real_data_dir
 
 #: Future steps (0.4 s at 8 ms) and the window the library's models see.
 N = 50
@@ -94,11 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ridge", type=float, default=1e-3, help="ridge weight per sample")
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
-    data = (
-        Path(args.data)
-        if args.data
-        else Path(os.environ.get("PHRI_SHARED_DATA", "/work/shared/data")) / "real"
-    )
+    data = real_data_dir(args.data)
     if not data.is_dir():
         raise SystemExit(f"real recordings not found at {data}: pass --data")
     real = load_episodes(data)

@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -39,6 +38,7 @@ from phri_intent.experiment.sim_to_real import (
     run_sim_to_real,
 )
 from phri_intent.metrics import HORIZONS
+from shared_data import real_data_dir
 
 #: ``--robots`` choices besides ``random`` (drawn with ``--random-robots`` and ``--robot-seed``).
 ROBOT_SETS = {"mixed": MIXED_ROBOTS, "lagged": LAGGED_ROBOTS, "paper": PAPER_ROBOTS}
@@ -53,12 +53,6 @@ LABELS = {
     "sim-only": "(d) sim only",
     "constant-velocity": "(c) constant velocity",
 }
-
-
-def _data_dir(arg: str | None) -> Path:
-    if arg:
-        return Path(arg)
-    return Path(os.environ.get("PHRI_SHARED_DATA", "/work/shared/data")) / "real"
 
 
 def _fmt(v: dict[str, float], metric: str) -> str:
@@ -292,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
         _write_md(Path(args.md), json.loads(Path(args.from_json).read_text()))
         return 0
     torch.set_num_threads(args.threads)
-    data = _data_dir(args.data)
+    data = real_data_dir(args.data)
     if not data.is_dir():
         raise SystemExit(
             f"real recordings not found at {data}: pass --data or set PHRI_SHARED_DATA to the "

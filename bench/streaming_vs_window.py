@@ -6,7 +6,7 @@ Usage::
 
 Two data sets, each split by whole episodes:
 
-* ``real``: the UR5 recordings in ``$PHRI_SHARED_DATA`` (default ``/work/shared/data``)
+* ``real``: the UR5 recordings in ``$PHRI_SHARED_DATA`` (default ``../shared/data``)
   ``/real``; test = adriano/trial_3 and davide/trial_5, validation = adriano/trial_2,
   training = the other five.
 * ``sim``: simulated trials (subject ``base``, CGT with the nominal reference, as D_0),
@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from dataclasses import replace
@@ -46,6 +45,7 @@ from phri_intent.metrics import HORIZONS, MM, window_rms
 from phri_intent.predict.baselines import make_baseline
 from phri_intent.predict.streaming import StreamingConfig, train_streaming
 from phri_intent.predict.train import load_preset, train_model
+from shared_data import real_data_dir
 
 BEGIN = "<!-- streaming-vs-window:begin -->"
 END = "<!-- streaming-vs-window:end -->"
@@ -58,7 +58,7 @@ def real_split() -> tuple[list[Episode], list[Episode], list[Episode]] | None:
     """Train / val / test real trials, or None when the shared data is absent."""
     from phri_intent.data.io import load_episodes
 
-    root = Path(os.environ.get("PHRI_SHARED_DATA", "/work/shared/data")) / "real"
+    root = real_data_dir()
     if not root.is_dir():
         return None
     eps = load_episodes(root)
