@@ -15,6 +15,9 @@ N = 50, 2 DoF) with **random weights** (latency does not depend on the weights):
   one LSTM step per forecast;
 * ``streaming-onnx`` (an extra row, beyond the three the report needs): the streaming
   cell exported to ONNX Runtime, which is what ``serve --backend onnx`` runs.
+* ``streaming+memory``: ``streaming-onnx`` (``streaming`` with ``--skip-onnx``) with a
+  :class:`~phri_intent.predict.memory.TaskMemory` of 8000 states added (one KD-tree query
+  of k = 40 neighbours per step).
 
 Each is driven through :class:`~phri_intent.runtime.online.OnlinePredictor` (ring buffer,
 checks, fallback logic included) and timed around ``step()`` over ``--steps`` model
@@ -41,6 +44,7 @@ import torch
 from docs_section import replace_section
 from phri_intent.data.layout import FeatureLayout
 from phri_intent.predict.checkpoint import save_checkpoint
+from phri_intent.predict.memory import TaskMemory, with_memory
 from phri_intent.predict.model import LSTMPredictor, ModelConfig, Normalizer
 from phri_intent.predict.streaming import StreamingConfig, StreamingPredictor
 from phri_intent.runtime.online import OnlinePredictor
@@ -204,6 +208,30 @@ def main(argv: list[str] | None = None) -> int:
         results.append(
             _row("streaming-onnx", f"{desc}, streaming cell, ONNX Runtime 1 thread", lat)
         )
+    # A task memory on the streaming model: 8000 stored states (about two of adriano's
+    # 33 s trials at stride 2), k = 40 neighbours, one KD-tree query per step.
+    mem_data = _stream(8000, layout, seed=2)
+    d = layout.dof
+    rng = np.random.default_rng(3)
+    memory = TaskMemory(
+        layout,
+        np.concatenate([mem_data[:, :d], mem_data[:, d : 2 * d]], axis=1),
+        rng.normal(0.0, 0.002, (len(mem_data), layout.horizon, d)),
+        k=40,
+    )
+    fast: object = streaming
+    if not args.skip_onnx:
+        from phri_intent.runtime.onnx_backend import to_onnx
+
+        fast = to_onnx(streaming, threads=1)
+    results.append(
+        _row(
+            "streaming+memory",
+            f"{desc}, streaming {'cell, ONNX Runtime 1 thread' if not args.skip_onnx else ''}"
+            f" + task memory of {len(memory)} states, k {memory.k}",
+            time_online(with_memory(fast, memory), layout, args.steps),  # type: ignore[arg-type]
+        )
+    )
     base = results[0]["p50_ms"]
     for r in results:
         r["speedup_vs_window_eager"] = float(base) / float(r["p50_ms"])  # type: ignore[arg-type]

@@ -52,6 +52,9 @@ LABELS = {
     "real-only": "(b) real trials only",
     "sim-only": "(d) sim only",
     "constant-velocity": "(c) constant velocity",
+    "sim+ft-fc+mem": "(a) + task memory",
+    "real-only+mem": "(b) + task memory",
+    "constant-velocity+mem": "(c) + task memory",
 }
 
 
@@ -157,6 +160,12 @@ def render_markdown(record: dict[str, Any], notes: str) -> str:
         "sample std across held-out trials of the per-trial e_RMS / e_MAX (eq. 14, mm). "
         "`val H50` is the e_RMS at H50 on the validation blocks of the training trials, the "
         "only score settings may be chosen by.",
+        f"- Task memory (`+mem` rows, `phri_intent.predict.memory`): the row's model's errors "
+        f"over every {c.get('memory_stride', 2)}th window of the training pieces, keyed by "
+        f"(x_T, {c.get('memory_tau', 1.0):g} s x xd_T); the mean error of the "
+        f"{c.get('memory_k', 20)} nearest stored states is added to the forecast, faded by "
+        "exp(-(d / radius)^2); each fold keeps, per row, the radius in "
+        f"{c.get('memory_radii', [])} m with the lowest `val H50`.",
         "",
     ]
     for g, group in s.items():
@@ -184,6 +193,13 @@ def render_markdown(record: dict[str, Any], notes: str) -> str:
             f"{wins['sim+ft-fc_beats_constant-velocity']}/{n}; (e) beats (b) on "
             f"{wins['sim+ft-all_beats_real-only']}/{n} and (c) on "
             f"{wins['sim+ft-all_beats_constant-velocity']}/{n}.",
+            "",
+            f"With a task memory of the training trials on each: (a) + memory over (b) + memory "
+            f"**{gain['mem_vs_real_only_mem']:+.1%}** ({wins['sim+ft-fc+mem_beats_real-only+mem']}"
+            f"/{n} trials), over (c) constant velocity **{gain['mem_vs_constant_velocity']:+.1%}**"
+            f" ({wins['sim+ft-fc+mem_beats_constant-velocity']}/{n}), over (b) without memory "
+            f"{gain['mem_vs_real_only']:+.1%}, over (c) + memory (a plain nearest-neighbour "
+            f"library) {gain['mem_vs_constant_velocity_mem']:+.1%}.",
             "",
         ]
     out += [
@@ -236,6 +252,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--finetune-all-lr", type=float, default=d.finetune_all_lr)
     p.add_argument("--scratch-epochs", type=int, default=d.scratch_epochs)
     p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--memory-k", type=int, default=d.memory_k, help="task memory neighbours")
+    p.add_argument(
+        "--memory-tau", type=float, default=d.memory_tau, help="task memory velocity scale (s)"
+    )
     p.add_argument(
         "--scales",
         default=",".join(f"{v:g}" for v in d.scales),
@@ -301,6 +321,8 @@ def main(argv: list[str] | None = None) -> int:
         finetune_lr=args.finetune_lr,
         finetune_all_lr=args.finetune_all_lr,
         scratch_epochs=args.scratch_epochs,
+        memory_k=args.memory_k,
+        memory_tau=args.memory_tau,
         seed=args.seed,
         robots=(
             random_robots(args.random_robots, args.robot_seed)

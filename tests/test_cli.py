@@ -227,3 +227,52 @@ def test_iterate_rejects_bad_counts(tmp_path: Path, capsys: pytest.CaptureFixtur
 def test_subjects_listing(capsys: pytest.CaptureFixture[str]) -> None:
     code, out, _ = run(capsys, "subjects")
     assert code == 0 and "base" in out and len(out.splitlines()) >= 6
+
+
+def test_memory_fit_then_evaluate_with_it(
+    sim_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    mem = tmp_path / "cv.npz"
+    code, out, err = run(
+        capsys,
+        "memory",
+        "--baseline",
+        "constant-velocity",
+        "--data",
+        str(sim_data),
+        "--out",
+        str(mem),
+        "--k",
+        "1",
+        "--radius",
+        "100",
+    )
+    assert code == 0, err
+    assert "wrote" in out and mem.is_file()
+    base = ["evaluate", "--baseline", "constant-velocity", "--data", str(sim_data), "--json"]
+    code, out, _ = run(capsys, *base)
+    plain = json.loads(out)
+    code, out, _ = run(capsys, *base, "--memory", str(mem))
+    assert code == 0
+    with_mem = json.loads(out)
+    assert with_mem["predictor"] == "constant-velocity+memory"
+    # k = 1 on the very windows it stored (every 2nd): their error is recalled exactly, so
+    # the error falls far below constant velocity's.
+    for h in ("5", "50"):
+        assert with_mem["horizons"][h]["e_rms_mm"] < 0.5 * plain["horizons"][h]["e_rms_mm"]
+    # A memory holds one predictor's errors: it is refused on another.
+    code, _, err = run(
+        capsys, "evaluate", "--baseline", "hold", "--data", str(sim_data), "--memory", str(mem)
+    )
+    assert code == 2 and "cv.npz" in err and "constant-velocity" in err
+    code, _, err = run(
+        capsys,
+        "memory",
+        "--baseline",
+        "hold",
+        "--data",
+        str(sim_data),
+        "--out",
+        str(tmp_path / "m.txt"),
+    )
+    assert code == 2 and ".npz" in err

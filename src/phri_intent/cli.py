@@ -202,11 +202,41 @@ def _predictor(a: argparse.Namespace) -> Any:
     if a.model:
         from phri_intent.predict.checkpoint import load_predictor
 
-        return load_predictor(a.model)
-    from phri_intent.data.layout import FeatureLayout
-    from phri_intent.predict.baselines import make_baseline
+        predictor = load_predictor(a.model)
+    else:
+        from phri_intent.data.layout import FeatureLayout
+        from phri_intent.predict.baselines import make_baseline
 
-    return make_baseline(a.baseline, FeatureLayout())
+        predictor = make_baseline(a.baseline, FeatureLayout())
+    if getattr(a, "memory", None):
+        from phri_intent.predict.memory import TaskMemory, check_fitted_on, with_memory
+
+        memory = TaskMemory.load(a.memory)
+        check_fitted_on(memory, predictor, str(a.memory))
+        predictor = with_memory(predictor, memory)
+    return predictor
+
+
+def cmd_memory(a: argparse.Namespace) -> None:
+    """Fit a task memory: the predictor's errors over a person's own trials."""
+    from phri_intent.predict.memory import TaskMemory
+
+    _set_threads(a.threads)
+    a.memory = None
+    predictor = _predictor(a)
+    lay = predictor.layout
+    episodes = _load(a.data, min_length=lay.window + lay.horizon)
+    out = Path(a.out)
+    if out.suffix != ".npz":
+        raise CLIError(f"--out must end in .npz, got {out}")
+    t0 = time.perf_counter()
+    memory = TaskMemory.fit(predictor, episodes, stride=a.stride, k=a.k, tau=a.tau, radius=a.radius)
+    memory.save(out)
+    print(
+        f"stored {len(memory)} states of {len(episodes)} episodes with the errors of "
+        f"{predictor.name!r} in {time.perf_counter() - t0:.1f} s (k {memory.k}, tau "
+        f"{memory.tau:g} s, radius {memory.radius:g} m); wrote {out}"
+    )
 
 
 def cmd_evaluate(a: argparse.Namespace) -> None:
@@ -500,6 +530,9 @@ def build_parser() -> argparse.ArgumentParser:
         g.add_argument("--baseline", choices=("hold", "constant-velocity", "nominal"))
         data_args(e)
         e.add_argument("--stride", type=int, default=1, help="window stride (samples)")
+        e.add_argument(
+            "--memory", default=None, help="task memory (.npz from `phri-intent memory`) to add"
+        )
         threads(e)
         if name == "evaluate":
             e.add_argument("--json", action="store_true", help="print one JSON object")
@@ -507,6 +540,21 @@ def build_parser() -> argparse.ArgumentParser:
         else:
             e.add_argument("--out", required=True, help="forecasts file (.npz)")
             e.set_defaults(func=cmd_predict)
+
+    m = sub.add_parser(
+        "memory", help="fit a task memory of a person's own trials (nearest-neighbour correction)"
+    )
+    g = m.add_mutually_exclusive_group(required=True)
+    g.add_argument("--model", default=None)
+    g.add_argument("--baseline", choices=("hold", "constant-velocity", "nominal"))
+    data_args(m)
+    m.add_argument("--out", required=True, help="memory file to write (.npz)")
+    m.add_argument("--stride", type=int, default=2, help="step between stored windows")
+    m.add_argument("--k", type=int, default=40, help="neighbours averaged per query")
+    m.add_argument("--tau", type=float, default=1.0, help="velocity scale of the key (s)")
+    m.add_argument("--radius", type=float, default=0.05, help="fade distance (m)")
+    threads(m)
+    m.set_defaults(func=cmd_memory)
 
     f = sub.add_parser("finetune", help="transfer learning: freeze the LSTM, fine-tune the FC")
     f.add_argument("--model", required=True)
@@ -607,6 +655,7 @@ def cmd_serve(a: argparse.Namespace) -> None:
         flush_every=a.flush_every,
         backend=a.backend,
         threads=a.threads,
+        memory_path=a.memory,
     )
     print(
         f"answered {summary.requests} requests ({summary.errors} errors), recorded "
@@ -629,6 +678,7 @@ def _add_runtime_commands(sub: Any) -> None:
     sv.add_argument("--endpoint", default=DEFAULT_ENDPOINT)
     sv.add_argument("--record", default=None, metavar="DIR", help="record samples as a dataset")
     sv.add_argument("--backend", choices=("torch", "onnx"), default="torch")
+    sv.add_argument("--memory", default=None, help="task memory (.npz) fitted on this model")
     sv.add_argument("--fallback", default="constant-velocity", help="baseline before k samples")
     sv.add_argument("--reference-index", type=int, default=19, help="0-based; 19 is the 20th")
     sv.add_argument("--flush-every", type=int, default=0, help="write chunks of N samples")

@@ -12,11 +12,13 @@ import torch
 from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout
 from phri_intent.experiment.sim_to_real import (
+    MEMORY_ROWS,
     RANDOM_ROBOTS,
     ROWS,
     RobotRanges,
     SimRobot,
     SimToRealConfig,
+    fit_task_memory,
     person_folds,
     random_robots,
     run_fold,
@@ -24,6 +26,7 @@ from phri_intent.experiment.sim_to_real import (
     split_validation,
     summarize,
 )
+from phri_intent.predict.evaluate import evaluate
 from phri_intent.predict.model import LSTMPredictor, ModelConfig, Normalizer
 
 TINY = FeatureLayout(dof=2, window=16, horizon=50, dt=0.008)
@@ -183,6 +186,11 @@ def test_run_fold_scores_every_row_and_untrained_model_equals_constant_velocity(
     assert val["sim+ft-fc"] <= val["sim-only"] * (1 + 1e-5)
     assert val["sim+ft-all"] <= val["sim-only"] * (1 + 1e-5)
     assert set(fold.best_epoch) == {"sim+ft-fc", "sim+ft-all", "real-only"}
+    # Each memory row keeps one of the configured radii and is scored like the others.
+    assert set(fold.memory_radius) == {f"{r}+mem" for r in MEMORY_ROWS}
+    assert all(r in cfg.memory_radii for r in fold.memory_radius.values())
+    for row in MEMORY_ROWS:
+        assert np.isfinite(val[f"{row}+mem"])
     with pytest.raises(ValueError, match="also a training trial"):
         run_fold(base, trials, trials[0], cfg)
 
@@ -202,3 +210,21 @@ def test_force_lead_logs_the_force_early() -> None:
     assert SimRobot("plain", "mg").log(ep) is ep
     with pytest.raises(ValueError, match="force_lead_s"):
         SimRobot("bad", "mg", force_lead_s=-0.1)
+
+
+def test_task_memory_radius_is_cross_fitted_on_the_other_trials() -> None:
+    from phri_intent.predict.baselines import ConstantVelocity
+
+    cfg = SimToRealConfig(real_stride=2, memory_radii=(0.001, 1.0))
+    cv = ConstantVelocity(TINY)
+    # Three repetitions of one path: each trial's future is in the other trials, so the
+    # memory helps and the wide radius (no fading) must win the cross-fit.
+    trials = [_episode(f"p/{i}", "p", n=700, seed=0) for i in range(3)]
+    _, blocks = split_validation(trials, cfg.val_fraction, TINY, cfg.val_blocks)
+    mp, radius, val = fit_task_memory(cv, trials, blocks, cfg)
+    assert radius == 1.0 and len(mp.memory) > 0
+    plain = evaluate(cv, blocks, horizons=(50,), stride=2).e_rms(50)[0]
+    assert val < 0.5 * plain
+    # One training trial: nothing to cross-fit; the first radius and no score.
+    _, radius1, val1 = fit_task_memory(cv, trials[:1], blocks[:2], cfg)
+    assert radius1 == 0.001 and np.isnan(val1)

@@ -161,3 +161,31 @@ def test_recorder_flushes_chunks_in_background(tmp_path):
     assert len(final[0]) == 12 and final[0].x[-1, 0] == 11.0
     fc = np.load(tmp_path / "r" / "forecasts" / f"{final[0].meta.episode_id}.npz")
     assert fc["horizon"].shape == (12, 3, 2) and fc["reference"][-1, 0] == 11.0
+
+
+def test_server_adds_a_task_memory_and_refuses_another_models(tmp_path, small_lstm, make_episode):
+    from phri_intent.predict.baselines import ConstantVelocity
+    from phri_intent.predict.memory import TaskMemory, with_memory
+
+    ckpt = save_checkpoint(tmp_path / "model.pt", small_lstm)
+    ep = make_episode(200, seed=3)
+    memory = TaskMemory.fit(small_lstm, [ep], k=5, radius=0.2)
+    memory.save(tmp_path / "mem.npz")
+    server = build_server(ckpt, memory_path=tmp_path / "mem.npz")
+    direct = OnlinePredictor(with_memory(small_lstm, memory))
+    k = small_lstm.layout.window
+    for i in range(k + 3):
+        s = (ep.x[i], ep.xd[i], ep.u_h[i], ep.x_ref_r[i])
+        fc = wire.decode_forecast(server.handle(wire.encode_sample(i, float(ep.t[i]), *s)))
+        want = direct.step(float(ep.t[i]), *s)
+    assert not fc.fallback
+    np.testing.assert_allclose(fc.horizon, want.horizon, atol=1e-9)
+    plain = OnlinePredictor(small_lstm)
+    for i in range(k + 3):
+        last = plain.step(float(ep.t[i]), ep.x[i], ep.xd[i], ep.u_h[i], ep.x_ref_r[i])
+    assert np.abs(last.horizon - fc.horizon).max() > 1e-6  # the memory changed the forecast
+    # A memory of another predictor is a load error that every reply names.
+    TaskMemory.fit(ConstantVelocity(small_lstm.layout), [ep]).save(tmp_path / "cv.npz")
+    bad = build_server(ckpt, memory_path=tmp_path / "cv.npz")
+    code, message = wire.decode_error(bad.handle(wire.encode_sample(0, 0.0, *([0, 0],) * 4)))
+    assert code == wire.ErrorCode.MODEL and "cv.npz" in message and "constant-velocity" in message

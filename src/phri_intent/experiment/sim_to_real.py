@@ -15,6 +15,9 @@ The procedure (issue "Experiments", item 2):
    model fine-tuned on the person's other trials (LSTM frozen, FC only; the paper's
    transfer learning), the same model with every layer fine-tuned, the same architecture
    trained on those real trials only, the pre-trained model as is, and constant velocity.
+4. Beyond the paper: a task memory (:mod:`phri_intent.predict.memory`) of the person's
+   training trials added to the fine-tuned model, to the real-only model and to constant
+   velocity (``+mem`` rows), so that the memory is compared on equal terms.
 
 Model selection never sees the held-out trial: every learned row keeps the epoch with the
 lowest e_RMS on a validation split *inside the training trials* (``val_fraction`` of each
@@ -42,6 +45,7 @@ from phri_intent.operator import SubjectProfile, get_subject
 from phri_intent.predict.baselines import make_baseline
 from phri_intent.predict.checkpoint import load_predictor, save_checkpoint
 from phri_intent.predict.evaluate import EvalResult, evaluate
+from phri_intent.predict.memory import MemoryPredictor, TaskMemory
 from phri_intent.predict.model import LSTMPredictor, ModelConfig
 from phri_intent.predict.train import TrainConfig, TrainResult, load_preset, train_model
 from phri_intent.predict.transfer import finetune
@@ -49,8 +53,21 @@ from phri_intent.robot import ImpedanceParams
 from phri_intent.sim import SimConfig, simulate_many
 from phri_intent.tasks import TRAJECTORIES
 
-#: Rows of the comparison, in table order.
-ROWS: tuple[str, ...] = ("sim+ft-fc", "sim+ft-all", "real-only", "sim-only", "constant-velocity")
+#: Rows of the comparison, in table order. ``+mem`` rows add a task memory
+#: (:class:`~phri_intent.predict.memory.TaskMemory`) fitted on the same training trials.
+ROWS: tuple[str, ...] = (
+    "sim+ft-fc",
+    "sim+ft-all",
+    "real-only",
+    "sim-only",
+    "constant-velocity",
+    "sim+ft-fc+mem",
+    "real-only+mem",
+    "constant-velocity+mem",
+)
+
+#: The rows a task memory is added to (each gets a ``+mem`` row).
+MEMORY_ROWS: tuple[str, ...] = ("sim+ft-fc", "real-only", "constant-velocity")
 
 #: Controllers a :class:`SimRobot` may run.
 SIM_CONTROLLERS = ("cgt", "mg")
@@ -266,6 +283,12 @@ class SimToRealConfig:
             selection), in ``val_blocks`` blocks (:func:`split_validation`).
         val_blocks: Number of validation blocks per training trial: 1 is the middle.
         eval_stride: Step between scored windows of the held-out trial.
+        memory_k: Neighbours a task memory averages.
+        memory_tau: Seconds that scale velocity in the memory's state key.
+        memory_radii: Radii (m) a task memory's weight may fade over; each fold keeps, per
+            row, the one with the lowest cross-fitted validation e_RMS at H50 (see
+            :func:`run_fold`); the first where a fold has a single training trial.
+        memory_stride: Step between the training windows a task memory stores (samples).
         seed: Seed of the simulation, the weight initialisation and the shuffling.
     """
 
@@ -289,6 +312,10 @@ class SimToRealConfig:
     val_fraction: float = 0.25
     val_blocks: int = 2
     eval_stride: int = 1
+    memory_k: int = 40
+    memory_tau: float = 1.0
+    memory_radii: tuple[float, ...] = (0.05, 0.02, 0.1, 0.2, 0.5)
+    memory_stride: int = 2
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -298,6 +325,16 @@ class SimToRealConfig:
         object.__setattr__(self, "scales", tuple(float(v) for v in self.scales))
         object.__setattr__(self, "intermittency", tuple(self.intermittency))
         object.__setattr__(self, "burst_s", tuple(self.burst_s))
+        object.__setattr__(self, "memory_radii", tuple(float(v) for v in self.memory_radii))
+        if not self.memory_radii or not all(np.isfinite(v) and v > 0 for v in self.memory_radii):
+            raise ValueError(
+                "SimToRealConfig.memory_radii must be positive numbers, got "
+                f"{list(self.memory_radii)}"
+            )
+        if not (np.isfinite(self.memory_tau) and self.memory_tau > 0):
+            raise ValueError(
+                f"SimToRealConfig.memory_tau must be a positive number, got {self.memory_tau!r}"
+            )
         if not 0.0 <= self.intermittent_fraction <= 1.0:
             raise ValueError(
                 "SimToRealConfig.intermittent_fraction must be in [0, 1], got "
@@ -341,6 +378,8 @@ class SimToRealConfig:
             "real_stride",
             "val_blocks",
             "eval_stride",
+            "memory_k",
+            "memory_stride",
         ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -371,6 +410,7 @@ class SimToRealConfig:
         d["scales"] = list(self.scales)
         d["intermittency"] = list(self.intermittency)
         d["burst_s"] = list(self.burst_s)
+        d["memory_radii"] = list(self.memory_radii)
         return d
 
 
@@ -544,6 +584,7 @@ class FoldResult:
             may be chosen by.
         best_epoch: Per learned row, the epoch kept.
         wall_s: Per learned row, training wall time (s).
+        memory_radius: Per ``+mem`` row, the radius (m) kept on the validation blocks.
     """
 
     person: str
@@ -553,6 +594,7 @@ class FoldResult:
     val_e_rms_h50_mm: dict[str, float] = field(default_factory=dict)
     best_epoch: dict[str, int] = field(default_factory=dict)
     wall_s: dict[str, float] = field(default_factory=dict)
+    memory_radius: dict[str, float] = field(default_factory=dict)
 
 
 def run_fold(
@@ -620,10 +662,22 @@ def run_fold(
     models["sim-only"] = base
     models["constant-velocity"] = make_baseline("constant-velocity", layout)
 
+    radius: dict[str, float] = {}
+    mem_val: dict[str, float] = {}
+    for row in MEMORY_ROWS:
+        t0 = time.perf_counter()
+        mp, r_best, v_best = fit_task_memory(models[row], train_trials, val_blocks, config)
+        models[f"{row}+mem"] = mp
+        radius[f"{row}+mem"], mem_val[f"{row}+mem"] = r_best, v_best
+        wall[f"{row}+mem"] = time.perf_counter() - t0
+
     scores: dict[str, EvalResult] = {}
     val: dict[str, float] = {}
     for row in ROWS:
         scores[row] = evaluate(models[row], [test_trial], stride=config.eval_stride)
+        if row in mem_val:  # the memory holds the validation blocks: the cross-fitted score
+            val[row] = mem_val[row]
+            continue
         v = evaluate(models[row], val_blocks, horizons=(50,), stride=config.real_stride)
         val[row] = v.e_rms(50)[0]
     return FoldResult(
@@ -634,7 +688,56 @@ def run_fold(
         val_e_rms_h50_mm=val,
         best_epoch=best,
         wall_s=wall,
+        memory_radius=radius,
     )
+
+
+def fit_task_memory(
+    model: Any,
+    train_trials: Sequence[Episode],
+    val_blocks: Sequence[Episode],
+    config: SimToRealConfig,
+) -> tuple[MemoryPredictor, float, float]:
+    """A task memory of ``model`` over the whole training trials, its radius cross-fitted.
+
+    The memory holds the whole training trials: it has no epoch to pick, and the
+    validation blocks of the trials sit at the same phases of the same path, so a memory of
+    the pieces between them would have a hole exactly where the held-out trial is scored
+    too. The radius is picked by cross-fitting: for each training trial, a memory of the
+    *other* training trials is scored on that trial's validation blocks (which neither that
+    memory nor the model trained on); the radius with the lowest mean e_RMS at H50 wins.
+    With a single training trial there is nothing to cross-fit: the first radius, and a
+    NaN score.
+
+    Returns:
+        ``(model + memory, radius (m), cross-fitted validation e_RMS at H50 (mm))``.
+    """
+
+    def fit(trials: Sequence[Episode]) -> TaskMemory:
+        return TaskMemory.fit(
+            model,
+            trials,
+            stride=config.memory_stride,
+            k=config.memory_k,
+            tau=config.memory_tau,
+            radius=config.memory_radii[0],
+        )
+
+    i_best, best_val = 0, float("nan")
+    if len(train_trials) >= 2:
+        per_radius = np.zeros(len(config.memory_radii))
+        for trial in train_trials:
+            tid = trial.meta.episode_id
+            blocks = [v for v in val_blocks if v.meta.episode_id.startswith(tid + "[")]
+            inner = fit([e for e in train_trials if e is not trial])
+            for i, r in enumerate(config.memory_radii):
+                cand = MemoryPredictor(model, inner.with_settings(radius=r))
+                res = evaluate(cand, blocks, horizons=(50,), stride=config.real_stride)
+                per_radius[i] += res.e_rms(50)[0] / len(train_trials)
+        i_best = int(np.argmin(per_radius))
+        best_val = float(per_radius[i_best])
+    r_best = config.memory_radii[i_best]
+    return MemoryPredictor(model, fit(train_trials).with_settings(radius=r_best)), r_best, best_val
 
 
 def person_folds(real: Sequence[Episode]) -> list[tuple[list[Episode], Episode]]:
@@ -684,6 +787,7 @@ def summarize(folds: Sequence[FoldResult]) -> dict[str, Any]:
                 }
             rows[row] = hz
         a = rows["sim+ft-fc"]["50"]["e_rms_mm"]
+        am = rows["sim+ft-fc+mem"]["50"]["e_rms_mm"]
         out[g] = {
             "n_trials": len(members),
             "rows": rows,
@@ -698,6 +802,11 @@ def summarize(folds: Sequence[FoldResult]) -> dict[str, Any]:
                 "ft_all_vs_constant_velocity": 1.0
                 - rows["sim+ft-all"]["50"]["e_rms_mm"]
                 / rows["constant-velocity"]["50"]["e_rms_mm"],
+                "mem_vs_real_only_mem": 1.0 - am / rows["real-only+mem"]["50"]["e_rms_mm"],
+                "mem_vs_real_only": 1.0 - am / rows["real-only"]["50"]["e_rms_mm"],
+                "mem_vs_constant_velocity": 1.0 - am / rows["constant-velocity"]["50"]["e_rms_mm"],
+                "mem_vs_constant_velocity_mem": 1.0
+                - am / rows["constant-velocity+mem"]["50"]["e_rms_mm"],
             },
             "wins_h50": {
                 f"{row}_beats_{other}": int(
@@ -707,8 +816,14 @@ def summarize(folds: Sequence[FoldResult]) -> dict[str, Any]:
                         for f in members
                     )
                 )
-                for row in ("sim+ft-fc", "sim+ft-all")
-                for other in ("real-only", "constant-velocity")
+                for row, other in (
+                    ("sim+ft-fc", "real-only"),
+                    ("sim+ft-fc", "constant-velocity"),
+                    ("sim+ft-all", "real-only"),
+                    ("sim+ft-all", "constant-velocity"),
+                    ("sim+ft-fc+mem", "real-only+mem"),
+                    ("sim+ft-fc+mem", "constant-velocity"),
+                )
             },
         }
     return out
@@ -729,6 +844,7 @@ def fold_record(f: FoldResult) -> dict[str, Any]:
         "val_e_rms_h50_mm": f.val_e_rms_h50_mm,
         "best_epoch": f.best_epoch,
         "wall_s": f.wall_s,
+        "memory_radius_m": f.memory_radius,
     }
 
 

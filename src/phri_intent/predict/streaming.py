@@ -27,8 +27,6 @@ for evaluation: it is what the controller gets).
 
 from __future__ import annotations
 
-import math
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -50,7 +48,16 @@ from phri_intent.predict.model import (
     base_prediction,
     build_head,
 )
-from phri_intent.predict.train import EpochStats, TrainConfig, rotate_augment, translate_augment
+from phri_intent.predict.train import (
+    EpochStats,
+    TrainConfig,
+    epoch_loop,
+    make_optimizer,
+    rotate_augment,
+    trainable,
+    translate_augment,
+    validation_horizon,
+)
 
 STREAM_INPUTS = ("delta", "absolute")
 
@@ -656,9 +663,6 @@ def train_streaming(
     """
     import copy
     import datetime as dt
-    import sys
-
-    from tqdm import tqdm
 
     from phri_intent import __version__
 
@@ -676,11 +680,7 @@ def train_streaming(
     if config is None:
         raise ValueError("config is required when training from scratch (init=None)")
     layout = layout or FeatureLayout()
-    if cfg.augment_rotation and layout.dof not in (2, 3):
-        raise ValueError(f"train.augment_rotation needs 2 or 3 DoF, got {layout.dof}")
-    val_h = cfg.val_horizon or layout.horizon
-    if val_h > layout.horizon:
-        raise ValueError(f"train.val_horizon {val_h} exceeds the horizon N = {layout.horizon}")
+    val_h = validation_horizon(cfg, layout)
     train_ids = {e.meta.episode_id for e in train_eps}
     for e in val_eps:
         if e.meta.episode_id in train_ids:
@@ -707,28 +707,10 @@ def train_streaming(
             name=start.name,
         )
     module = predictor.module
-    params = [p for p in module.parameters() if p.requires_grad]
-    if not params:
-        raise ValueError("no trainable parameters (everything is frozen)")
-    lstm_frozen = not any(p.requires_grad for p in module.lstm.parameters())
-    opt: torch.optim.Optimizer
-    if cfg.optimizer == "adam":
-        opt = torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-    elif cfg.optimizer == "adamw":
-        opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-    else:
-        opt = torch.optim.SGD(
-            params, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay
-        )
+    params = trainable(module)
+    opt = make_optimizer(params, cfg)
     gen = torch.Generator().manual_seed(cfg.seed)
     n_steps = int(sum(int(s.mask.sum()) for s in segs))
-    t0 = time.perf_counter()
-    history: list[EpochStats] = []
-
-    def record(stats: EpochStats) -> None:
-        history.append(stats)
-        if on_epoch is not None:
-            on_epoch(stats)
 
     def run_batch(group: Sequence[_Segment], train: bool) -> tuple[float, int]:
         feats, target, mask = _batch(group)  # (B, L, 4d), (B, L, N, d), (B, L)
@@ -772,42 +754,27 @@ def train_streaming(
                 total, count = total + s, count + c
         return total / max(count, 1)
 
-    best_val = streaming_validation_mm(predictor, val_eps, val_h)
-    best_state = copy.deepcopy(module.state_dict())
-    best_epoch = 0
-    record(EpochStats(0, epoch_zero_loss(), best_val, cfg.lr, time.perf_counter() - t0))
-    bar = tqdm(
-        range(1, cfg.epochs + 1),
-        desc="train-streaming",
-        unit="epoch",
-        file=sys.stderr,
-        disable=not progress,
-    )
-    for epoch in bar:
-        lr = cfg.lr * cfg.lr_factor(epoch)
-        for g in opt.param_groups:
-            g["lr"] = lr
-        module.train()
-        if lstm_frozen:
-            module.lstm.eval()
+    def train_epoch() -> float:
         order = torch.randperm(len(segs), generator=gen).tolist()
         total, count = 0.0, 0
         for i in range(0, len(order), config.episodes_per_batch):
             group = [segs[j] for j in order[i : i + config.episodes_per_batch]]
             s, c = run_batch(group, train=True)
             total, count = total + s, count + c
-        module.eval()
-        val = streaming_validation_mm(predictor, val_eps, val_h)
-        if math.isnan(val) or not val >= best_val:
-            best_val, best_epoch = val, epoch
-            best_state = copy.deepcopy(module.state_dict())
-        stats = EpochStats(epoch, total / max(count, 1), val, lr, time.perf_counter() - t0)
-        bar.set_postfix(loss=f"{stats.train_loss:.4g}", val_mm=f"{val:.3f}")
-        record(stats)
-    bar.close()
-    module.load_state_dict(best_state)
-    module.eval()
-    wall = time.perf_counter() - t0
+        return total / max(count, 1)
+
+    loop = epoch_loop(
+        module,
+        opt,
+        cfg,
+        train_epoch=train_epoch,
+        validate=lambda: streaming_validation_mm(predictor, val_eps, val_h),
+        initial_loss=epoch_zero_loss,
+        on_epoch=on_epoch,
+        progress=progress,
+        desc="train-streaming",
+    )
+    history, best_epoch, best_val, wall = loop.history, loop.best_epoch, loop.best_val, loop.wall_s
     predictor.provenance = {
         "mode": "train" if start is None else "continue",
         "train_episodes": [e.meta.episode_id for e in train_eps],

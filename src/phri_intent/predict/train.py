@@ -403,6 +403,116 @@ def _train_loss(module: torch.nn.Module, feats: torch.Tensor, target: torch.Tens
     return total / feats.shape[0]
 
 
+def validation_horizon(cfg: TrainConfig, layout: FeatureLayout) -> int:
+    """The horizon validation scores at; checks the settings that depend on the layout.
+
+    Raises:
+        ValueError: Rotation augmentation without 2 or 3 DoF, or a validation horizon
+            beyond N.
+    """
+    if cfg.augment_rotation and layout.dof not in (2, 3):
+        raise ValueError(
+            f"train.augment_rotation rotates the x-y plane; it needs 2 or 3 DoF, got {layout.dof}"
+        )
+    val_h = cfg.val_horizon or layout.horizon
+    if val_h > layout.horizon:
+        raise ValueError(f"train.val_horizon {val_h} exceeds the horizon N = {layout.horizon}")
+    return val_h
+
+
+def make_optimizer(params: Sequence[torch.nn.Parameter], cfg: TrainConfig) -> torch.optim.Optimizer:
+    """The optimiser ``cfg.optimizer`` names, over ``params``."""
+    if cfg.optimizer == "adam":
+        return torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    if cfg.optimizer == "adamw":
+        return torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    return torch.optim.SGD(params, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
+
+
+def trainable(module: torch.nn.Module) -> list[torch.nn.Parameter]:
+    """The parameters with ``requires_grad``.
+
+    Raises:
+        ValueError: Everything is frozen.
+    """
+    params = [p for p in module.parameters() if p.requires_grad]
+    if not params:
+        raise ValueError("no trainable parameters (everything is frozen)")
+    return params
+
+
+@dataclass
+class EpochLoopResult:
+    """What :func:`epoch_loop` returns (the module already holds the best weights)."""
+
+    history: list[EpochStats]
+    best_epoch: int
+    best_val: float
+    wall_s: float
+
+
+def epoch_loop(
+    module: torch.nn.Module,
+    opt: torch.optim.Optimizer,
+    cfg: TrainConfig,
+    *,
+    train_epoch: Callable[[], float],
+    validate: Callable[[], float],
+    initial_loss: Callable[[], float],
+    on_epoch: Callable[[EpochStats], None] | None = None,
+    progress: bool = False,
+    desc: str = "train",
+) -> EpochLoopResult:
+    """The epoch loop both training modes share: LR schedule, model selection, history.
+
+    Epoch 0 scores the initial weights (``validate``, then ``initial_loss``); each epoch
+    then sets the scheduled learning rate, runs ``train_epoch`` (which returns its mean
+    loss) with the module in train mode (a fully frozen LSTM stays in eval mode, so that
+    its dropout does not perturb the features the head learns from) and validates. The
+    weights of the lowest validation score are restored at the end (without validation,
+    NaN, the last epoch's), and the module is left in eval mode.
+    """
+    lstm = getattr(module, "lstm", None)
+    lstm_frozen = lstm is not None and not any(p.requires_grad for p in lstm.parameters())
+    t0 = time.perf_counter()
+    history: list[EpochStats] = []
+
+    def record(stats: EpochStats) -> None:
+        history.append(stats)
+        if on_epoch is not None:
+            on_epoch(stats)
+
+    best_val = validate()
+    best_state = copy.deepcopy(module.state_dict())
+    best_epoch = 0
+    record(EpochStats(0, initial_loss(), best_val, cfg.lr, time.perf_counter() - t0))
+    bar = tqdm(
+        range(1, cfg.epochs + 1), desc=desc, unit="epoch", file=sys.stderr, disable=not progress
+    )
+    for epoch in bar:
+        lr = cfg.lr * cfg.lr_factor(epoch)
+        for group in opt.param_groups:
+            group["lr"] = lr
+        module.train()
+        if lstm_frozen:
+            assert lstm is not None
+            lstm.eval()
+        loss = train_epoch()
+        module.eval()
+        val = validate()
+        if math.isnan(val) or not val >= best_val:
+            # Without validation (NaN) the last epoch is kept.
+            best_val, best_epoch = val, epoch
+            best_state = copy.deepcopy(module.state_dict())
+        stats = EpochStats(epoch, loss, val, lr, time.perf_counter() - t0)
+        bar.set_postfix(loss=f"{stats.train_loss:.4g}", val_mm=f"{val:.3f}")
+        record(stats)
+    bar.close()
+    module.load_state_dict(best_state)
+    module.eval()
+    return EpochLoopResult(history, best_epoch, best_val, time.perf_counter() - t0)
+
+
 def run_training(
     predictor: LSTMPredictor,
     train_windows: Windows,
@@ -434,59 +544,17 @@ def run_training(
     """
     cfg = train_config
     layout = predictor.layout
-    if cfg.augment_rotation and layout.dof not in (2, 3):
-        raise ValueError(
-            f"train.augment_rotation rotates the x-y plane; it needs 2 or 3 DoF, got {layout.dof}"
-        )
-    val_h = cfg.val_horizon or layout.horizon
-    if val_h > layout.horizon:
-        raise ValueError(f"train.val_horizon {val_h} exceeds the horizon N = {layout.horizon}")
+    val_h = validation_horizon(cfg, layout)
     module = predictor.module
-    params = [p for p in module.parameters() if p.requires_grad]
-    if not params:
-        raise ValueError("no trainable parameters (everything is frozen)")
-    lstm_frozen = not any(p.requires_grad for p in module.lstm.parameters())
-    if cfg.optimizer == "adam":
-        opt: torch.optim.Optimizer = torch.optim.Adam(
-            params, lr=cfg.lr, weight_decay=cfg.weight_decay
-        )
-    elif cfg.optimizer == "adamw":
-        opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-    else:
-        opt = torch.optim.SGD(
-            params, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay
-        )
+    params = trainable(module)
+    opt = make_optimizer(params, cfg)
     torch.manual_seed(cfg.seed)  # dropout
     gen = torch.Generator().manual_seed(cfg.seed)  # shuffling and augmentation
     feats = torch.as_tensor(train_windows.features, dtype=torch.float32)  # (M, k, 4d)
     target = torch.as_tensor(train_windows.target, dtype=torch.float32)  # (M, N, d)
     m = feats.shape[0]
-    t0 = time.perf_counter()
-    history: list[EpochStats] = []
 
-    def record(stats: EpochStats) -> None:
-        history.append(stats)
-        if on_epoch is not None:
-            on_epoch(stats)
-
-    best_val = _validation_error_mm(predictor, val_windows, val_h)
-    best_state = copy.deepcopy(module.state_dict())
-    best_epoch = 0
-    record(
-        EpochStats(
-            0, _train_loss(module, feats, target), best_val, cfg.lr, time.perf_counter() - t0
-        )
-    )
-    bar = tqdm(
-        range(1, cfg.epochs + 1), desc="train", unit="epoch", file=sys.stderr, disable=not progress
-    )
-    for epoch in bar:
-        lr = cfg.lr * cfg.lr_factor(epoch)
-        for group in opt.param_groups:
-            group["lr"] = lr
-        module.train()
-        if lstm_frozen:
-            module.lstm.eval()
+    def train_epoch() -> float:
         order = torch.randperm(m, generator=gen)
         total = 0.0
         for i in range(0, m, cfg.batch_size):
@@ -504,18 +572,20 @@ def run_training(
                 torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
             opt.step()
             total += float(loss.detach()) * idx.numel()
-        val = _validation_error_mm(predictor, val_windows, val_h)
-        if math.isnan(val) or not val >= best_val:
-            # Without validation (NaN) the last epoch is kept.
-            best_val, best_epoch = val, epoch
-            best_state = copy.deepcopy(module.state_dict())
-        stats = EpochStats(epoch, total / m, val, lr, time.perf_counter() - t0)
-        bar.set_postfix(loss=f"{stats.train_loss:.4g}", val_mm=f"{val:.3f}")
-        record(stats)
-    bar.close()
-    module.load_state_dict(best_state)
-    module.eval()
-    wall = time.perf_counter() - t0
+        return total / m
+
+    loop = epoch_loop(
+        module,
+        opt,
+        cfg,
+        train_epoch=train_epoch,
+        validate=lambda: _validation_error_mm(predictor, val_windows, val_h),
+        initial_loss=lambda: _train_loss(module, feats, target),
+        on_epoch=on_epoch,
+        progress=progress,
+        desc="train",
+    )
+    history, best_epoch, best_val, wall = loop.history, loop.best_epoch, loop.best_val, loop.wall_s
     predictor.provenance = {
         **(provenance or {}),
         "train_config": cfg.to_dict(),

@@ -380,6 +380,7 @@ def build_server(
     reference_index: int = 19,
     flush_every: int = 0,
     backend: str = "torch",
+    memory_path: str | Path | None = None,
 ) -> ForecastServer:
     """Load the model and build the handler; a model that does not load is kept as an error.
 
@@ -391,6 +392,9 @@ def build_server(
         flush_every: Write the episode in progress every this many samples (0: off).
         backend: ``torch`` (the checkpoint's PyTorch model) or ``onnx`` (exported to
             ONNX Runtime at start-up, one thread; several times faster per step).
+        memory_path: A task memory (``.npz``, :mod:`phri_intent.predict.memory`) fitted on
+            this model, added to its forecasts; None: none. One that does not load or was
+            fitted on another model is a load error like a bad checkpoint.
 
     Raises:
         FileExistsError: The record folder already holds a dataset.
@@ -404,10 +408,20 @@ def build_server(
     load_error: str | None = None
     try:
         predictor = load_predictor(model_path)
+        memory = None
+        if memory_path is not None:
+            from phri_intent.predict.memory import TaskMemory, check_fitted_on
+
+            memory = TaskMemory.load(memory_path)
+            check_fitted_on(memory, predictor, str(memory_path))
         if backend == "onnx":
             from phri_intent.runtime.onnx_backend import to_onnx
 
             predictor = to_onnx(predictor, threads=1)
+        if memory is not None:
+            from phri_intent.predict.memory import with_memory
+
+            predictor = with_memory(predictor, memory)
         online = OnlinePredictor(predictor, fallback=fallback, reference_index=reference_index)
     except Exception as exc:  # reported to every client instead of crashing the robot side
         load_error = f"{model_path}: {exc}"
@@ -443,6 +457,7 @@ def serve(
     backend: str = "torch",
     threads: int = 1,
     poll_ms: int = 100,
+    memory_path: str | Path | None = None,
 ) -> ServeSummary:
     """Serve forecasts on ``endpoint`` until ``stop_event`` is set (or KeyboardInterrupt).
 
@@ -459,6 +474,7 @@ def serve(
         backend: ``torch`` or ``onnx`` (see :func:`build_server`).
         threads: torch intra-op threads (1: the deterministic, low-jitter choice).
         poll_ms: How often the stop event is checked (ms).
+        memory_path: Task memory added to the model (see :func:`build_server`).
 
     Returns:
         What the session did.
@@ -474,6 +490,7 @@ def serve(
         reference_index=reference_index,
         flush_every=flush_every,
         backend=backend,
+        memory_path=memory_path,
     )
     ctx: zmq.Context[zmq.Socket[bytes]] = zmq.Context.instance()
     sock = ctx.socket(zmq.REP)

@@ -1,0 +1,282 @@
+"""Task memory: a nearest-neighbour correction learnt from one person's own trials.
+
+A person who repeats a task (the same path around the same obstacle) deviates from the
+nominal plan at the same places. A model that sees only the last second of relative motion
+cannot know where those places are; a memory of the person's earlier trials can. The
+memory stores, for every window of the fitting trials, the state at the window's end
+(position ``x_T`` and velocity ``xd_T`` scaled by ``tau`` seconds, so both are in metres)
+and the fitted predictor's error over the next N steps there (measured future minus its
+forecast). At run time it looks up the ``k`` stored states nearest the current one and adds
+their mean error to the predictor's forecast, weighted by ``exp(-(d / radius)^2)``, ``d``
+the RMS distance to those neighbours: far from anything it has seen (another path, another
+part of the workspace) the correction fades to zero and the predictor is left as it is.
+
+It is fitted in seconds, without gradient steps, on the same few trials as fine-tuning, and
+works over any :class:`~phri_intent.predict.base.Predictor` (learned or baseline). It is not
+part of the paper.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from phri_intent.data.episode import Episode
+from phri_intent.data.layout import FeatureLayout
+from phri_intent.data.windows import make_windows
+from phri_intent.predict.base import Predictor
+
+#: Format tag of saved memories.
+FORMAT = "phri-intent-task-memory/1"
+
+
+def state_keys(samples: np.ndarray, layout: FeatureLayout, tau: float) -> np.ndarray:
+    """(B, 4*dof) current samples -> (B, 2*dof) keys ``[x_T, tau * xd_T]`` (m)."""
+    last = samples
+    return np.concatenate(
+        [last[:, layout.group("x")], tau * last[:, layout.group("xd")]], axis=1
+    ).astype(np.float64)
+
+
+@dataclass(frozen=True)
+class TaskMemory:
+    """Stored states and the predictor's errors there.
+
+    Attributes:
+        layout: Window layout of the predictor it was fitted on.
+        keys: (M, 2*dof) stored states ``[x_T, tau * xd_T]`` (m).
+        errors: (M, N, dof) measured future minus the predictor's forecast (m).
+        k: Neighbours averaged per query.
+        tau: Seconds that scale velocity into the key (m/s -> m).
+        radius: Distance (m) at which the correction's weight falls to 1/e.
+        predictor: Name of the predictor it was fitted on.
+    """
+
+    layout: FeatureLayout
+    keys: np.ndarray
+    errors: np.ndarray
+    k: int = 20
+    tau: float = 1.0
+    radius: float = 0.05
+    predictor: str = ""
+
+    def __post_init__(self) -> None:
+        d, n = self.layout.dof, self.layout.horizon
+        if self.keys.ndim != 2 or self.keys.shape[1] != 2 * d:
+            raise ValueError(f"memory keys: expected shape (M, {2 * d}), got {self.keys.shape}")
+        if self.errors.shape != (len(self.keys), n, d):
+            raise ValueError(
+                f"memory errors: expected shape ({len(self.keys)}, {n}, {d}), "
+                f"got {self.errors.shape}"
+            )
+        if len(self.keys) == 0:
+            raise ValueError("memory holds no state: fit it on at least one window")
+        if not (np.isfinite(self.keys).all() and np.isfinite(self.errors).all()):
+            raise ValueError("memory keys/errors hold NaN or infinite values")
+        if self.k < 1:
+            raise ValueError(f"memory k must be >= 1, got {self.k}")
+        if not (self.tau > 0 and self.radius > 0):
+            raise ValueError(
+                f"memory tau and radius must be positive, got {self.tau} and {self.radius}"
+            )
+        object.__setattr__(self, "_tree", cKDTree(self.keys))
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    @classmethod
+    def fit(
+        cls,
+        predictor: Predictor,
+        episodes: Sequence[Episode],
+        *,
+        stride: int = 2,
+        k: int = 20,
+        tau: float = 1.0,
+        radius: float = 0.05,
+    ) -> TaskMemory:
+        """Store the predictor's errors over every ``stride``-th window of ``episodes``.
+
+        Raises:
+            ValueError: No episode, or no episode long enough for one window.
+        """
+        if not episodes:
+            raise ValueError("TaskMemory.fit needs at least one episode")
+        layout = predictor.layout
+        w = make_windows(list(episodes), layout, stride=stride)
+        if len(w) == 0:
+            raise ValueError(
+                f"no episode is long enough for a window of {layout.window} + {layout.horizon}"
+                " samples"
+            )
+        pred = predictor.predict(w.features, w.ref_future)
+        return cls(
+            layout=layout,
+            keys=state_keys(w.features[:, -1, :], layout, tau),
+            errors=np.asarray(w.target, dtype=np.float64) - pred,
+            k=k,
+            tau=tau,
+            radius=radius,
+            predictor=predictor.name,
+        )
+
+    def with_settings(self, *, k: int | None = None, radius: float | None = None) -> TaskMemory:
+        """The same stored states with another ``k`` or ``radius`` (``tau`` is in the keys)."""
+        return TaskMemory(
+            self.layout,
+            self.keys,
+            self.errors,
+            k=self.k if k is None else k,
+            tau=self.tau,
+            radius=self.radius if radius is None else radius,
+            predictor=self.predictor,
+        )
+
+    def correction(self, features: np.ndarray) -> np.ndarray:
+        """(B, k, 4*dof) windows -> (B, N, dof) correction to add to the forecast (m)."""
+        features = np.asarray(features)
+        if features.ndim != 3 or features.shape[2] != self.layout.n_features:
+            raise ValueError(
+                f"windows: expected shape (B, k, {self.layout.n_features}), got {features.shape}"
+            )
+        return self.correction_at(features[:, -1, :])
+
+    def correction_at(self, samples: np.ndarray) -> np.ndarray:
+        """(B, 4*dof) current samples -> (B, N, dof) correction (m); O(log M) per sample."""
+        samples = np.asarray(samples)
+        if samples.ndim != 2 or samples.shape[1] != self.layout.n_features:
+            raise ValueError(
+                f"samples: expected shape (B, {self.layout.n_features}), got {samples.shape}"
+            )
+        q = state_keys(samples, self.layout, self.tau)
+        k = min(self.k, len(self))
+        dist, idx = self._tree.query(q, k=k)  # type: ignore[attr-defined]
+        dist = dist.reshape(len(q), k)
+        idx = idx.reshape(len(q), k)
+        d = np.sqrt(np.mean(dist**2, axis=1))
+        weight = np.exp(-((d / self.radius) ** 2))
+        return weight[:, None, None] * self.errors[idx].mean(axis=1)
+
+    def save(self, path: Path | str) -> None:
+        """Write the memory to ``path`` (``.npz``), atomically."""
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "wb") as fh:
+            np.savez(
+                fh,
+                format=np.array(FORMAT),
+                layout=np.array(
+                    [self.layout.window, self.layout.horizon, self.layout.dof, self.layout.dt]
+                ),
+                keys=self.keys,
+                errors=self.errors,
+                settings=np.array([self.k, self.tau, self.radius]),
+                predictor=np.array(self.predictor),
+            )
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: Path | str) -> TaskMemory:
+        """Read a memory written by :meth:`save`.
+
+        Raises:
+            ValueError: Not a task memory, or a field is missing or malformed (the message
+                names the file and the field).
+        """
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                data = {name: z[name] for name in z.files}
+        except (OSError, ValueError, EOFError) as exc:
+            raise ValueError(f"{path}: not a readable task memory (.npz): {exc}") from exc
+        for name in ("format", "layout", "keys", "errors", "settings", "predictor"):
+            if name not in data:
+                raise ValueError(f"{path}: task memory lacks the field {name!r}")
+        if str(data["format"]) != FORMAT:
+            raise ValueError(
+                f"{path}: field 'format' is {str(data['format'])!r}, expected {FORMAT!r}"
+            )
+        lay, st = data["layout"], data["settings"]
+        if lay.shape != (4,) or st.shape != (3,):
+            raise ValueError(
+                f"{path}: fields 'layout' and 'settings' must hold 4 and 3 numbers, "
+                f"got shapes {lay.shape} and {st.shape}"
+            )
+        layout = FeatureLayout(
+            window=int(lay[0]), horizon=int(lay[1]), dof=int(lay[2]), dt=float(lay[3])
+        )
+        try:
+            return cls(
+                layout,
+                data["keys"].astype(np.float64),
+                data["errors"].astype(np.float64),
+                k=int(st[0]),
+                tau=float(st[1]),
+                radius=float(st[2]),
+                predictor=str(data["predictor"]),
+            )
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from exc
+
+
+class MemoryPredictor:
+    """A predictor whose forecast is corrected by a :class:`TaskMemory`.
+
+    Attributes:
+        name: ``<base name>+memory``.
+        layout: The base predictor's layout.
+    """
+
+    def __init__(self, base: Predictor, memory: TaskMemory) -> None:
+        if memory.layout != base.layout:
+            raise ValueError(
+                f"memory layout {memory.layout} does not match predictor {base.name!r}'s "
+                f"{base.layout}"
+            )
+        self.base = base
+        self.memory = memory
+        self.name = f"{base.name}+memory"
+        self.layout = base.layout
+
+    def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
+        """Base forecast plus the memory's correction (m)."""
+        return self.base.predict(features, ref_future) + self.memory.correction(features)
+
+
+class StreamingMemoryPredictor(MemoryPredictor):
+    """A :class:`MemoryPredictor` over a streaming predictor: ``reset`` / ``step`` too.
+
+    The memory needs only the current sample, so a step stays O(1) in the window length.
+    """
+
+    def reset(self, batch: int = 1) -> None:
+        """Start ``batch`` new episodes (the base predictor's recurrent state)."""
+        self.base.reset(batch)  # type: ignore[attr-defined]
+
+    def step(self, features_t: np.ndarray) -> np.ndarray:
+        """Base forecast for the current samples (B, 4*dof) plus the correction (m)."""
+        out = self.base.step(features_t)  # type: ignore[attr-defined]
+        return np.asarray(out, dtype=np.float64) + self.memory.correction_at(features_t)
+
+
+def check_fitted_on(memory: TaskMemory, predictor: Predictor, source: str = "memory") -> None:
+    """Refuse a memory fitted on another predictor: its stored errors are that one's.
+
+    Raises:
+        ValueError: The names differ (the message names ``source``, e.g. the file).
+    """
+    if memory.predictor != predictor.name:
+        raise ValueError(
+            f"{source}: the memory was fitted on predictor {memory.predictor!r}, not on "
+            f"{predictor.name!r}: its stored errors are that predictor's"
+        )
+
+
+def with_memory(base: Predictor, memory: TaskMemory) -> MemoryPredictor:
+    """``base`` corrected by ``memory``; streaming when ``base`` is (``reset``/``step``)."""
+    streaming = callable(getattr(base, "step", None)) and callable(getattr(base, "reset", None))
+    return (StreamingMemoryPredictor if streaming else MemoryPredictor)(base, memory)
