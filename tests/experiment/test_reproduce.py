@@ -13,6 +13,7 @@ torch = pytest.importorskip("torch")
 from phri_intent.experiment.config import ExperimentConfig, experiment_preset  # noqa: E402
 from phri_intent.experiment.reproduce import (  # noqa: E402
     ReproduceError,
+    _kept_epoch_note,
     prepare_out_dir,
     run_reproduce,
 )
@@ -40,6 +41,9 @@ def test_results_json_schema(tiny_run: tuple[Path, dict]) -> None:
         assert all(it["e_max_mm"][h] >= it["e_rms_mm"][h] for h in it["e_rms_mm"])
     for case in ("case_I", "case_II", "case_III"):
         assert {"before", "after"} <= set(on_disk["transfer"][case])
+    tiny_epochs = experiment_preset("tiny").transfer_epochs
+    assert 0 <= on_disk["transfer"]["case_I"]["best_epoch"] <= tiny_epochs
+    assert on_disk["transfer"]["case_I"]["epochs"] == tiny_epochs
     f = on_disk["controllers"]["f_rms_n"]
     assert len(f["mg"]) == len(f["imp"]) == len(f["cgt_tl"]) == 2 * 2
     assert all(v > 0 for v in f["mg"])
@@ -90,3 +94,14 @@ def test_bad_config_values(field: str, value: object) -> None:
 def test_unknown_preset() -> None:
     with pytest.raises(ValueError, match="allowed"):
         experiment_preset("huge")
+
+
+def test_kept_epoch_note_says_when_transfer_kept_the_base_weights() -> None:
+    stuck = {"best_epoch": 0, "epochs": 8}
+    assert "kept M_K's weights (epoch 0)" in _kept_epoch_note(stuck)
+    assert "epoch 3 of 8" in _kept_epoch_note({"best_epoch": 3, "epochs": 8})
+    several = {"subjects": {"a": stuck, "b": {"best_epoch": 2, "epochs": 8}}}
+    assert "1 of 2 fine-tuned models kept" in _kept_epoch_note(several)
+    fine = {"best_epoch": 2, "epochs": 8}
+    assert _kept_epoch_note({"subjects": {"a": fine, "b": fine}}) == ""
+    assert _kept_epoch_note({}) == ""  # a stage cached before the epoch was recorded

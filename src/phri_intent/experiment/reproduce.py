@@ -199,6 +199,8 @@ def _transfer_dict(rec: TransferRecord) -> dict[str, Any]:
         "baselines": {k: _summary(v) for k, v in rec.baselines.items()},
         "collect_robot_s": rec.collect_robot_s,
         "train_wall_s": rec.train_wall_s,
+        "best_epoch": rec.best_epoch,
+        "epochs": rec.epochs,
     }
 
 
@@ -312,6 +314,8 @@ def _case(stage: dict[str, Any]) -> dict[str, Any]:
             "before": r["before"],
             "after": r["after"],
             "baselines": r["baselines"],
+            "best_epoch": r.get("best_epoch", -1),
+            "epochs": r.get("epochs", 0),
         }
 
     # Several subjects: per-subject entries plus the mean over subjects.
@@ -329,7 +333,13 @@ def _case(stage: dict[str, Any]) -> dict[str, Any]:
             "e_max_mm": mean_of("after", "e_max_mm"),
         },
         "subjects": {
-            r["label"]: {"before": r["before"], "after": r["after"], "baselines": r["baselines"]}
+            r["label"]: {
+                "before": r["before"],
+                "after": r["after"],
+                "baselines": r["baselines"],
+                "best_epoch": r.get("best_epoch", -1),
+                "epochs": r.get("epochs", 0),
+            }
             for r in runs
         },
     }
@@ -369,6 +379,28 @@ def assemble_results(stages: dict[str, dict[str, Any]], config: ExperimentConfig
 
 def _fmt(d: dict[str, float]) -> str:
     return ", ".join(f"H{h} {v:.2f}" for h, v in d.items())
+
+
+def _kept_epoch_note(case: dict[str, Any]) -> str:
+    """Which fine-tuning epoch M_TL kept, where the record has it (epoch 0 is M_K)."""
+    runs = list(case["subjects"].values()) if "subjects" in case else [case]
+    if any(r.get("best_epoch", -1) < 0 for r in runs):
+        return ""  # a stage cached before the epoch was recorded
+    stuck = sum(r["best_epoch"] == 0 for r in runs)
+    if len(runs) == 1:
+        r = runs[0]
+        if r["best_epoch"] == 0:
+            return (
+                f"; no fine-tuning epoch (of {r['epochs']}) beat M_K on D_TL's validation "
+                "episodes, so M_TL kept M_K's weights (epoch 0)"
+            )
+        return f"; M_TL is fine-tuning epoch {r['best_epoch']} of {r['epochs']}"
+    return (
+        f"; {stuck} of {len(runs)} fine-tuned models kept M_K's weights (no epoch beat it on "
+        "validation)"
+        if stuck
+        else ""
+    )
 
 
 def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
@@ -428,6 +460,7 @@ def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
                 for s in c["subjects"].values()
             )
             ev += f"; lower for {better} of {len(c['subjects'])} subjects"
+        ev += _kept_epoch_note(c)
         add(f"transfer_{case}", text, a < b, ev)
         if case == "case_I":
             bm, am = c["before"]["e_max_mm"]["50"], c["after"]["e_max_mm"]["50"]
@@ -435,7 +468,7 @@ def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
                 "transfer_case_I_emax",
                 "Transfer lowers the maximum error on the new trajectory (Case I, e_MAX).",
                 am < bm,
-                f"e_MAX H50 before {bm:.2f} mm, after {am:.2f} mm",
+                f"e_MAX H50 before {bm:.2f} mm, after {am:.2f} mm" + _kept_epoch_note(c),
             )
     t = results["timing_s"]
     it_total = t["iteration_collect"] + t["iteration_train"]

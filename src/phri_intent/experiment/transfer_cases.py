@@ -42,6 +42,9 @@ class TransferRecord:
         train_wall_s: Fine-tuning wall time (s).
         predictor: M_TL.
         test: The held-out repetitions.
+        best_epoch: Fine-tuning epoch M_TL holds, chosen on D_TL's validation episodes
+            (0: no epoch beat M_K there, so M_TL is M_K).
+        epochs: Fine-tuning epochs run.
     """
 
     case: str
@@ -53,6 +56,8 @@ class TransferRecord:
     train_wall_s: float
     predictor: LSTMPredictor
     test: list[Episode]
+    best_epoch: int = -1
+    epochs: int = 0
 
 
 def record_transfer_data(
@@ -108,6 +113,8 @@ def transfer(
         train_wall_s=wall,
         predictor=result.predictor,
         test=data.test,
+        best_epoch=result.best_epoch,
+        epochs=len(result.history) - 1,
     )
     on_stage(
         case,
