@@ -194,6 +194,25 @@ def test_train_evaluate_predict_finetune_export(
         "40",
     )
     assert code == 0 and tl.exists()
+    # 3 episodes: validation blocks are cut out of every one, so all of them train.
+    assert "2 block(s) of 25% cut from each of 3 trials" in out
+    code, out, _ = run(
+        capsys,
+        "finetune",
+        "--model",
+        str(model),
+        "--data",
+        str(sim_data),
+        "--out",
+        str(tmp_path / "tl2.pt"),
+        "--epochs",
+        "1",
+        "--stride",
+        "40",
+        "--validation",
+        "episodes",
+    )
+    assert code == 0 and "1 of 3 episodes held out" in out
 
     pytest.importorskip("onnxruntime")
     onnx = tmp_path / "m.onnx"
@@ -276,3 +295,46 @@ def test_memory_fit_then_evaluate_with_it(
         str(tmp_path / "m.txt"),
     )
     assert code == 2 and ".npz" in err
+
+
+def test_memory_radius_auto_is_cross_fitted(
+    sim_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, out, err = run(
+        capsys,
+        "memory",
+        "--baseline",
+        "constant-velocity",
+        "--data",
+        str(sim_data),
+        "--out",
+        str(tmp_path / "auto.npz"),
+    )
+    assert code == 0, err
+    assert "by cross-fitting" in out
+    code, _, err = run(
+        capsys,
+        "memory",
+        "--baseline",
+        "hold",
+        "--data",
+        str(sim_data),
+        "--out",
+        str(tmp_path / "x.npz"),
+        "--radius",
+        "wide",
+    )
+    assert code == 2 and "--radius" in err
+
+
+def test_sim_base_refuses_to_overwrite_and_bad_epochs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    existing = tmp_path / "base.pt"
+    existing.write_bytes(b"keep me")
+    code, _, err = run(capsys, "sim-base", "--out", str(existing))
+    assert code == 2 and "--force" in err
+    assert existing.read_bytes() == b"keep me"
+    code, _, err = run(capsys, "sim-base", "--out", str(tmp_path / "new.pt"), "--epochs", "0")
+    assert code == 2 and "pretrain_epochs" in err
+    assert not (tmp_path / "new.pt").exists()

@@ -219,7 +219,8 @@ def _predictor(a: argparse.Namespace) -> Any:
 
 def cmd_memory(a: argparse.Namespace) -> None:
     """Fit a task memory: the predictor's errors over a person's own trials."""
-    from phri_intent.predict.memory import TaskMemory
+    from phri_intent.data.windows import split_validation
+    from phri_intent.predict.memory import RADII, TaskMemory, cross_fit
 
     _set_threads(a.threads)
     a.memory = None
@@ -230,12 +231,31 @@ def cmd_memory(a: argparse.Namespace) -> None:
     if out.suffix != ".npz":
         raise CLIError(f"--out must end in .npz, got {out}")
     t0 = time.perf_counter()
-    memory = TaskMemory.fit(predictor, episodes, stride=a.stride, k=a.k, tau=a.tau, radius=a.radius)
+    how = ""
+    if a.radius == "auto" and len(episodes) >= 2:
+        try:
+            _, blocks = split_validation(episodes, 0.25, lay, 2)
+        except ValueError as exc:
+            raise CLIError(f"{exc}; pass --radius R (m)") from exc
+        memory, score = cross_fit(
+            predictor, episodes, blocks, radii=RADII, k=a.k, tau=a.tau, stride=a.stride
+        )
+        how = f", chosen among {list(RADII)} m by cross-fitting ({score:.2f} mm at H{lay.horizon})"
+    else:
+        try:
+            radius = RADII[0] if a.radius == "auto" else float(a.radius)
+        except ValueError as exc:
+            raise CLIError(f"--radius must be 'auto' or a distance in m, got {a.radius!r}") from exc
+        memory = TaskMemory.fit(
+            predictor, episodes, stride=a.stride, k=a.k, tau=a.tau, radius=radius
+        )
+        if a.radius == "auto":
+            how = " (one episode: nothing to cross-fit, the default radius)"
     memory.save(out)
     print(
         f"stored {len(memory)} states of {len(episodes)} episodes with the errors of "
         f"{predictor.name!r} in {time.perf_counter() - t0:.1f} s (k {memory.k}, tau "
-        f"{memory.tau:g} s, radius {memory.radius:g} m); wrote {out}"
+        f"{memory.tau:g} s, radius {memory.radius:g} m{how}); wrote {out}"
     )
 
 
@@ -285,13 +305,56 @@ def cmd_predict(a: argparse.Namespace) -> None:
     )
 
 
+# ---------------------------------------------------------------- sim-base
+def cmd_sim_base(a: argparse.Namespace) -> None:
+    """Simulate the domain-randomised base dataset and pre-train the model on it."""
+    from phri_intent.data.storage import save_dataset
+    from phri_intent.experiment.sim_to_real import SimToRealConfig, pretrain, simulate_base
+    from phri_intent.predict.checkpoint import save_checkpoint
+
+    _set_threads(a.threads)
+    out = Path(a.out)
+    if out.exists() and not a.force:
+        raise CLIError(f"{out} exists: pass --force to replace it")
+    changes: dict[str, Any] = {"seed": a.seed, "preset": a.preset}
+    if a.epochs is not None:
+        changes["pretrain_epochs"] = a.epochs
+    config = SimToRealConfig(**changes)
+    t0 = time.perf_counter()
+    episodes = simulate_base(config)
+    robot_min = sum(e.duration for e in episodes) / 60
+    print(
+        f"simulated {len(episodes)} episodes ({robot_min:.0f} min of robot time) in "
+        f"{time.perf_counter() - t0:.0f} s",
+        file=sys.stderr,
+        flush=True,
+    )
+    if a.save_data:
+        save_dataset(episodes, a.save_data, overwrite=a.force)
+    result = pretrain(episodes, config, progress=True)
+    path = save_checkpoint(out, result.predictor)
+    best = result.history[result.best_epoch]
+    print(
+        f"pre-trained on {len(episodes)} simulated episodes in {result.wall_s:.0f} s (best "
+        f"epoch {result.best_epoch} of {config.pretrain_epochs}, validation e_RMS "
+        f"{best.val_e_rms_mm:.2f} mm on held-out simulated episodes); wrote {path}"
+        + (f" and the dataset {a.save_data}" if a.save_data else "")
+    )
+
+
 # ---------------------------------------------------------------- finetune
 def cmd_finetune(a: argparse.Namespace) -> None:
     """Transfer learning: freeze the LSTM, fine-tune the FC layers."""
-    from phri_intent.data.windows import split_by_episode
+    from phri_intent.data.windows import split_by_episode, split_validation
     from phri_intent.predict.checkpoint import load_predictor, save_checkpoint
     from phri_intent.predict.train import load_preset
-    from phri_intent.predict.transfer import finetune
+    from phri_intent.predict.transfer import (
+        FINETUNE_EPOCHS,
+        FINETUNE_LR,
+        FINETUNE_STRIDE,
+        FINETUNE_VAL_FRACTION,
+        finetune,
+    )
 
     _set_threads(a.threads)
     from phri_intent.predict.model import LSTMPredictor
@@ -301,22 +364,40 @@ def cmd_finetune(a: argparse.Namespace) -> None:
         raise CLIError(f"{a.model}: finetune needs a window LSTM+FC checkpoint, got {base.name!r}")
     lay = base.layout
     episodes = _load(a.data, min_length=lay.window + lay.horizon)
-    tr, va, _ = split_by_episode(len(episodes), val_fraction=a.val_fraction, seed=a.split_seed)
-    train_eps = [episodes[i] for i in tr]
-    val_eps = [episodes[i] for i in va]
+    mode = a.validation
+    if mode == "auto":
+        mode = "blocks" if len(episodes) < 5 else "episodes"
+    if mode == "blocks":
+        frac = FINETUNE_VAL_FRACTION if a.val_fraction is None else a.val_fraction
+        try:
+            train_eps, val_eps = split_validation(episodes, frac, lay, a.val_blocks)
+        except ValueError as exc:
+            raise CLIError(f"{exc}; pass --validation episodes") from exc
+        where = f"{a.val_blocks} block(s) of {frac:.0%} cut from each of {len(episodes)} trials"
+    else:
+        frac = 0.2 if a.val_fraction is None else a.val_fraction
+        tr, va, _ = split_by_episode(len(episodes), val_fraction=frac, seed=a.split_seed)
+        train_eps = [episodes[i] for i in tr]
+        val_eps = [episodes[i] for i in va]
+        where = f"{len(val_eps)} of {len(episodes)} episodes held out"
     _, train_config = load_preset(a.preset)
-    changes: dict[str, Any] = {"epochs": a.epochs}
-    if a.stride is not None:
-        changes["stride"] = a.stride
-    train_config = replace(train_config, **changes)
+    train_config = replace(
+        train_config,
+        epochs=FINETUNE_EPOCHS if a.epochs is None else a.epochs,
+        lr=FINETUNE_LR[a.freeze] if a.lr is None else a.lr,
+        stride=FINETUNE_STRIDE if a.stride is None else a.stride,
+        val_stride=FINETUNE_STRIDE if a.stride is None else a.stride,
+    )
     result = finetune(
         base, train_eps, val_eps, train_config=train_config, freeze=a.freeze, progress=True
     )
     path = save_checkpoint(a.out, result.predictor)
     best = result.history[result.best_epoch]
+    layers = "FC layers" if a.freeze == "lstm" else "all layers"
     print(
-        f"fine-tuned the FC layers on {len(train_eps)} episodes in {result.wall_s:.0f} s "
-        f"(val e_RMS {best.val_e_rms_mm:.2f} mm); wrote {path}"
+        f"fine-tuned the {layers} for {train_config.epochs} epochs (lr {train_config.lr:g}) in "
+        f"{result.wall_s:.0f} s; validation on {where}: e_RMS {best.val_e_rms_mm:.2f} mm at "
+        f"epoch {result.best_epoch} (epoch 0 is the base model); wrote {path}"
     )
 
 
@@ -552,21 +633,58 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--stride", type=int, default=2, help="step between stored windows")
     m.add_argument("--k", type=int, default=40, help="neighbours averaged per query")
     m.add_argument("--tau", type=float, default=1.0, help="velocity scale of the key (s)")
-    m.add_argument("--radius", type=float, default=0.05, help="fade distance (m)")
+    m.add_argument(
+        "--radius",
+        default="auto",
+        help="fade distance (m), or auto: cross-fitted on validation blocks of the episodes",
+    )
     threads(m)
     m.set_defaults(func=cmd_memory)
+
+    sb = sub.add_parser(
+        "sim-base",
+        help="simulate the randomised base dataset (6 subjects, 3 trajectories, 36 robots) "
+        "and pre-train on it: the starting point for fine-tuning to a real person",
+    )
+    sb.add_argument("--out", required=True, help="checkpoint file to write (.pt)")
+    sb.add_argument("--epochs", type=int, default=None, help="pre-training epochs (default 40)")
+    sb.add_argument("--preset", default="quick", help="model / training preset")
+    sb.add_argument("--seed", type=int, default=0)
+    sb.add_argument("--save-data", default=None, metavar="DIR", help="also save the episodes")
+    sb.add_argument("--force", action="store_true", help="replace an existing output")
+    threads(sb, default=2)
+    sb.set_defaults(func=cmd_sim_base)
 
     f = sub.add_parser("finetune", help="transfer learning: freeze the LSTM, fine-tune the FC")
     f.add_argument("--model", required=True)
     data_args(f)
     f.add_argument("--out", required=True)
-    f.add_argument("--epochs", type=int, default=10)
+    f.add_argument("--epochs", type=int, default=None, help="default 20")
+    f.add_argument(
+        "--lr", type=float, default=None, help="default 2e-3 (--freeze lstm), 3e-4 (none)"
+    )
     f.add_argument("--preset", default="quick", help="training preset for the optimiser settings")
-    f.add_argument("--stride", type=int, default=None)
+    f.add_argument("--stride", type=int, default=None, help="window stride, default 8")
     f.add_argument(
         "--freeze", choices=("lstm", "none"), default="lstm", help="lstm: the paper's TL"
     )
-    f.add_argument("--val-fraction", type=float, default=0.2)
+    f.add_argument(
+        "--validation",
+        choices=("auto", "blocks", "episodes"),
+        default="auto",
+        help="blocks: cut validation blocks out of every trial (all trials train); episodes: "
+        "hold whole episodes out; auto: blocks with fewer than 5 episodes",
+    )
+    f.add_argument(
+        "--val-blocks", type=int, default=2, help="blocks per trial (--validation blocks)"
+    )
+    f.add_argument(
+        "--val-fraction",
+        type=float,
+        default=None,
+        help="share of each trial in its blocks (default 0.25), or of the episodes held out "
+        "(default 0.2)",
+    )
     f.add_argument("--split-seed", type=int, default=0)
     threads(f)
     f.set_defaults(func=cmd_finetune)

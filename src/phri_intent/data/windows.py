@@ -136,3 +136,64 @@ def split_by_episode(
     val = np.sort(order[n_test : n_test + n_val])
     train = np.sort(order[n_test + n_val :])
     return train, val, test
+
+
+def split_validation(
+    trials: Sequence[Episode], val_fraction: float, layout: FeatureLayout, blocks: int = 1
+) -> tuple[list[Episode], list[Episode]]:
+    """Cut ``blocks`` validation blocks, ``val_fraction`` of each trial in all, out of it.
+
+    Block ``i`` of ``k`` is centred at ``(i + 1/2) / k`` of the trial: one block is the
+    middle, two are centred at a quarter and three quarters, and so on. Not the tail: the
+    real trials end (and start) with seconds at rest, where every model is near-perfect, so
+    a tail would select nothing. Spread blocks sample a trial's phases better than the
+    middle alone (adriano's middle is the pause at the far end of his there-and-back path).
+    The training pieces between the blocks are separate episodes, so no training window
+    overlaps a validation one.
+
+    Args:
+        trials: Trials to cut (e.g. all the training trials of a person).
+        val_fraction: Fraction of each trial's samples in its validation blocks, in (0, 0.5).
+        layout: Window layout; every piece must hold at least k + N samples.
+        blocks: Number of validation blocks per trial (>= 1).
+
+    Returns:
+        ``(train_pieces, val_blocks)``: with one block the ids are ``<id>[head]``,
+        ``<id>[rest]`` and ``<id>[val]``; with more, ``<id>[train<j>]`` and ``<id>[val<i>]``.
+
+    Raises:
+        ValueError: A trial too short to keep >= k + N samples in every piece.
+    """
+    if isinstance(blocks, bool) or not isinstance(blocks, int) or blocks < 1:
+        raise ValueError(f"split_validation: blocks must be an integer >= 1, got {blocks!r}")
+    if not 0.0 < val_fraction < 1.0:
+        raise ValueError(f"split_validation: val_fraction must be in (0, 1), got {val_fraction!r}")
+    need = layout.window + layout.horizon
+    train, val = [], []
+    for ep in trials:
+        n = len(ep)
+        half = val_fraction / (2 * blocks)
+        cuts = [
+            (
+                int(round(n * ((i + 0.5) / blocks - half))),
+                int(round(n * ((i + 0.5) / blocks + half))),
+            )
+            for i in range(blocks)
+        ]
+        edges = [0, *(c for ab in cuts for c in ab), n]
+        if min(b - a for a, b in zip(edges[:-1], edges[1:], strict=True)) < need:
+            raise ValueError(
+                f"trial {ep.meta.episode_id!r} has {n} samples: too short to cut out "
+                f"{blocks} validation block(s) of {val_fraction:.0%} in all and keep >= "
+                f"{need} samples in every piece"
+            )
+        name = ep.meta.episode_id
+        starts = [0, *(b for _, b in cuts)]
+        ends = [*(a for a, _ in cuts), n]
+        for j, (a, b) in enumerate(zip(starts, ends, strict=True)):
+            label = ("head" if j == 0 else "rest") if blocks == 1 else f"train{j}"
+            train.append(ep.slice(a, b).with_meta(episode_id=f"{name}[{label}]"))
+        for i, (a, b) in enumerate(cuts):
+            label = "val" if blocks == 1 else f"val{i}"
+            val.append(ep.slice(a, b).with_meta(episode_id=f"{name}[{label}]"))
+    return train, val

@@ -38,17 +38,23 @@ import numpy as np
 
 from phri_intent.control import CGTConfig
 from phri_intent.data.episode import Episode
-from phri_intent.data.layout import FeatureLayout
-from phri_intent.data.windows import split_by_episode
+from phri_intent.data.windows import split_by_episode, split_validation
 from phri_intent.metrics import HORIZONS, mean_std
 from phri_intent.operator import SubjectProfile, get_subject
 from phri_intent.predict.baselines import make_baseline
 from phri_intent.predict.checkpoint import load_predictor, save_checkpoint
 from phri_intent.predict.evaluate import EvalResult, evaluate
-from phri_intent.predict.memory import MemoryPredictor, TaskMemory
+from phri_intent.predict.memory import RADII, MemoryPredictor, cross_fit
 from phri_intent.predict.model import LSTMPredictor, ModelConfig
 from phri_intent.predict.train import TrainConfig, TrainResult, load_preset, train_model
-from phri_intent.predict.transfer import finetune
+from phri_intent.predict.transfer import (
+    FINETUNE_EPOCHS,
+    FINETUNE_LR,
+    FINETUNE_STRIDE,
+    FINETUNE_VAL_BLOCKS,
+    FINETUNE_VAL_FRACTION,
+    finetune,
+)
 from phri_intent.robot import ImpedanceParams
 from phri_intent.sim import SimConfig, simulate_many
 from phri_intent.tasks import TRAJECTORIES
@@ -304,17 +310,17 @@ class SimToRealConfig:
     preset: str = "quick"
     pretrain_epochs: int = 40
     pretrain_stride: int = 24
-    finetune_epochs: int = 20
-    finetune_lr: float = 2e-3
-    finetune_all_lr: float = 3e-4
+    finetune_epochs: int = FINETUNE_EPOCHS
+    finetune_lr: float = FINETUNE_LR["lstm"]
+    finetune_all_lr: float = FINETUNE_LR["none"]
     scratch_epochs: int = 30
-    real_stride: int = 8
-    val_fraction: float = 0.25
-    val_blocks: int = 2
+    real_stride: int = FINETUNE_STRIDE
+    val_fraction: float = FINETUNE_VAL_FRACTION
+    val_blocks: int = FINETUNE_VAL_BLOCKS
     eval_stride: int = 1
     memory_k: int = 40
     memory_tau: float = 1.0
-    memory_radii: tuple[float, ...] = (0.05, 0.02, 0.1, 0.2, 0.5)
+    memory_radii: tuple[float, ...] = RADII
     memory_stride: int = 2
     seed: int = 0
 
@@ -512,65 +518,6 @@ def pretrain(
     return result
 
 
-def split_validation(
-    trials: Sequence[Episode], val_fraction: float, layout: FeatureLayout, blocks: int = 1
-) -> tuple[list[Episode], list[Episode]]:
-    """Cut ``blocks`` validation blocks, ``val_fraction`` of each trial in all, out of it.
-
-    Block ``i`` of ``k`` is centred at ``(i + 1/2) / k`` of the trial: one block is the
-    middle, two are centred at a quarter and three quarters, and so on. Not the tail: the
-    real trials end (and start) with seconds at rest, where every model is near-perfect, so
-    a tail would select nothing. Spread blocks sample a trial's phases better than the
-    middle alone (adriano's middle is the pause at the far end of his there-and-back path).
-    The training pieces between the blocks are separate episodes, so no training window
-    overlaps a validation one.
-
-    Args:
-        trials: Real trials (all of them training trials of the fold).
-        val_fraction: Fraction of each trial's samples in its validation blocks, in (0, 0.5).
-        layout: Window layout; every piece must hold at least k + N samples.
-        blocks: Number of validation blocks per trial (>= 1).
-
-    Returns:
-        ``(train_pieces, val_blocks)``: with one block the ids are ``<id>[head]``,
-        ``<id>[rest]`` and ``<id>[val]``; with more, ``<id>[train<j>]`` and ``<id>[val<i>]``.
-
-    Raises:
-        ValueError: A trial too short to keep >= k + N samples in every piece.
-    """
-    if isinstance(blocks, bool) or not isinstance(blocks, int) or blocks < 1:
-        raise ValueError(f"split_validation: blocks must be an integer >= 1, got {blocks!r}")
-    need = layout.window + layout.horizon
-    train, val = [], []
-    for ep in trials:
-        n = len(ep)
-        half = val_fraction / (2 * blocks)
-        cuts = [
-            (
-                int(round(n * ((i + 0.5) / blocks - half))),
-                int(round(n * ((i + 0.5) / blocks + half))),
-            )
-            for i in range(blocks)
-        ]
-        edges = [0, *(c for ab in cuts for c in ab), n]
-        if min(b - a for a, b in zip(edges[:-1], edges[1:], strict=True)) < need:
-            raise ValueError(
-                f"trial {ep.meta.episode_id!r} has {n} samples: too short to cut out "
-                f"{blocks} validation block(s) of {val_fraction:.0%} in all and keep >= "
-                f"{need} samples in every piece"
-            )
-        name = ep.meta.episode_id
-        starts = [0, *(b for _, b in cuts)]
-        ends = [*(a for a, _ in cuts), n]
-        for j, (a, b) in enumerate(zip(starts, ends, strict=True)):
-            label = ("head" if j == 0 else "rest") if blocks == 1 else f"train{j}"
-            train.append(ep.slice(a, b).with_meta(episode_id=f"{name}[{label}]"))
-        for i, (a, b) in enumerate(cuts):
-            label = "val" if blocks == 1 else f"val{i}"
-            val.append(ep.slice(a, b).with_meta(episode_id=f"{name}[{label}]"))
-    return train, val
-
-
 @dataclass
 class FoldResult:
     """One held-out trial.
@@ -698,46 +645,25 @@ def fit_task_memory(
     val_blocks: Sequence[Episode],
     config: SimToRealConfig,
 ) -> tuple[MemoryPredictor, float, float]:
-    """A task memory of ``model`` over the whole training trials, its radius cross-fitted.
+    """A task memory of ``model`` over the whole training trials, radius cross-fitted.
 
-    The memory holds the whole training trials: it has no epoch to pick, and the
-    validation blocks of the trials sit at the same phases of the same path, so a memory of
-    the pieces between them would have a hole exactly where the held-out trial is scored
-    too. The radius is picked by cross-fitting: for each training trial, a memory of the
-    *other* training trials is scored on that trial's validation blocks (which neither that
-    memory nor the model trained on); the radius with the lowest mean e_RMS at H50 wins.
-    With a single training trial there is nothing to cross-fit: the first radius, and a
-    NaN score.
+    The radius is chosen among ``config.memory_radii`` by
+    :func:`phri_intent.predict.memory.cross_fit`.
 
     Returns:
         ``(model + memory, radius (m), cross-fitted validation e_RMS at H50 (mm))``.
     """
-
-    def fit(trials: Sequence[Episode]) -> TaskMemory:
-        return TaskMemory.fit(
-            model,
-            trials,
-            stride=config.memory_stride,
-            k=config.memory_k,
-            tau=config.memory_tau,
-            radius=config.memory_radii[0],
-        )
-
-    i_best, best_val = 0, float("nan")
-    if len(train_trials) >= 2:
-        per_radius = np.zeros(len(config.memory_radii))
-        for trial in train_trials:
-            tid = trial.meta.episode_id
-            blocks = [v for v in val_blocks if v.meta.episode_id.startswith(tid + "[")]
-            inner = fit([e for e in train_trials if e is not trial])
-            for i, r in enumerate(config.memory_radii):
-                cand = MemoryPredictor(model, inner.with_settings(radius=r))
-                res = evaluate(cand, blocks, horizons=(50,), stride=config.real_stride)
-                per_radius[i] += res.e_rms(50)[0] / len(train_trials)
-        i_best = int(np.argmin(per_radius))
-        best_val = float(per_radius[i_best])
-    r_best = config.memory_radii[i_best]
-    return MemoryPredictor(model, fit(train_trials).with_settings(radius=r_best)), r_best, best_val
+    memory, score = cross_fit(
+        model,
+        train_trials,
+        val_blocks,
+        radii=config.memory_radii,
+        k=config.memory_k,
+        tau=config.memory_tau,
+        stride=config.memory_stride,
+        val_stride=config.real_stride,
+    )
+    return MemoryPredictor(model, memory), memory.radius, score
 
 
 def person_folds(real: Sequence[Episode]) -> list[tuple[list[Episode], Episode]]:

@@ -223,6 +223,66 @@ class TaskMemory:
             raise ValueError(f"{path}: {exc}") from exc
 
 
+#: Radii (m) :func:`cross_fit` chooses among by default (the first is the fallback).
+RADII: tuple[float, ...] = (0.05, 0.02, 0.1, 0.2, 0.5)
+
+
+def cross_fit(
+    predictor: Predictor,
+    trials: Sequence[Episode],
+    val_blocks: Sequence[Episode],
+    *,
+    radii: Sequence[float] = RADII,
+    k: int = 40,
+    tau: float = 1.0,
+    stride: int = 2,
+    val_stride: int = 8,
+) -> tuple[TaskMemory, float]:
+    """A memory of ``predictor`` over the whole ``trials``, its radius cross-fitted.
+
+    For each trial, a memory of the *other* trials is scored (e_RMS at H = N) on that
+    trial's validation blocks (``val_blocks`` whose id starts with ``<trial id>[``, as
+    :func:`phri_intent.data.windows.split_validation` names them), which neither that
+    memory nor, if it was trained on the pieces around them, the predictor has seen; the
+    radius with the lowest mean score wins. The memory itself holds the whole trials: the
+    blocks of repeated trials sit at the same phases of the same path, so a memory of the
+    pieces alone would have a hole exactly there. With a single trial nothing can be
+    cross-fitted: the first radius, and a NaN score.
+
+    Returns:
+        ``(memory, cross-fitted validation e_RMS at H = N (mm))``.
+
+    Raises:
+        ValueError: No trial, no radius, or a radius that is not positive.
+    """
+    from phri_intent.predict.evaluate import evaluate
+
+    radii = tuple(float(r) for r in radii)
+    if not radii or not all(np.isfinite(r) and r > 0 for r in radii):
+        raise ValueError(f"radii must be positive numbers, got {list(radii)}")
+
+    def fit(eps: Sequence[Episode]) -> TaskMemory:
+        return TaskMemory.fit(predictor, eps, stride=stride, k=k, tau=tau, radius=radii[0])
+
+    best, score = 0, float("nan")
+    if len(trials) >= 2:
+        n = predictor.layout.horizon
+        per_radius = np.zeros(len(radii))
+        for trial in trials:
+            tid = trial.meta.episode_id
+            blocks = [v for v in val_blocks if v.meta.episode_id.startswith(tid + "[")]
+            if not blocks:
+                raise ValueError(f"no validation block of trial {tid!r} among val_blocks")
+            inner = fit([e for e in trials if e is not trial])
+            for i, r in enumerate(radii):
+                cand = MemoryPredictor(predictor, inner.with_settings(radius=r))
+                res = evaluate(cand, blocks, horizons=(n,), stride=val_stride)
+                per_radius[i] += res.e_rms(n)[0] / len(trials)
+        best = int(np.argmin(per_radius))
+        score = float(per_radius[best])
+    return fit(trials).with_settings(radius=radii[best]), score
+
+
 class MemoryPredictor:
     """A predictor whose forecast is corrected by a :class:`TaskMemory`.
 

@@ -25,6 +25,15 @@ from phri_intent.predict.train import (
 #: What :func:`finetune` can freeze: the LSTM (the paper) or nothing (full fine-tuning).
 FREEZE = ("lstm", "none")
 
+#: The fine-tuning recipe measured on the real recordings (``bench/sim_to_real.py``,
+#: docs/results-sim-to-real.md): learning rate per ``freeze``, epochs, window stride, and
+#: validation blocks cut from every trial (their number and their share of each trial).
+FINETUNE_LR = {"lstm": 2e-3, "none": 3e-4}
+FINETUNE_EPOCHS = 20
+FINETUNE_STRIDE = 8
+FINETUNE_VAL_BLOCKS = 2
+FINETUNE_VAL_FRACTION = 0.25
+
 
 def finetune(
     predictor: LSTMPredictor,
