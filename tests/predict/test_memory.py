@@ -34,6 +34,12 @@ def test_correction_fades_far_from_the_stored_states() -> None:
     c_near, c_far = mem.correction(near), mem.correction(far)
     assert np.abs(c_near).max() > 1e-4
     assert np.abs(c_far).max() < 1e-12
+    # A non-finite state gets no correction (and does not break the others).
+    bad = near[:3].copy()
+    bad[1, -1, 0] = np.nan
+    c_bad = mem.correction(bad)
+    assert np.all(c_bad[1] == 0.0)
+    np.testing.assert_array_equal(c_bad[[0, 2]], c_near[[0, 2]])
 
 
 def test_memory_helps_on_another_repetition_of_the_same_path() -> None:

@@ -36,9 +36,8 @@ FORMAT = "phri-intent-task-memory/1"
 
 def state_keys(samples: np.ndarray, layout: FeatureLayout, tau: float) -> np.ndarray:
     """(B, 4*dof) current samples -> (B, 2*dof) keys ``[x_T, tau * xd_T]`` (m)."""
-    last = samples
     return np.concatenate(
-        [last[:, layout.group("x")], tau * last[:, layout.group("xd")]], axis=1
+        [samples[:, layout.group("x")], tau * samples[:, layout.group("xd")]], axis=1
     ).astype(np.float64)
 
 
@@ -153,13 +152,18 @@ class TaskMemory:
                 f"samples: expected shape (B, {self.layout.n_features}), got {samples.shape}"
             )
         q = state_keys(samples, self.layout, self.tau)
+        out = np.zeros((len(q), self.layout.horizon, self.layout.dof))
+        ok = np.isfinite(q).all(axis=1)  # a non-finite state gets no correction
+        if not ok.any():
+            return out
         k = min(self.k, len(self))
-        dist, idx = self._tree.query(q, k=k)  # type: ignore[attr-defined]
-        dist = dist.reshape(len(q), k)
-        idx = idx.reshape(len(q), k)
+        dist, idx = self._tree.query(q[ok], k=k)  # type: ignore[attr-defined]
+        dist = dist.reshape(-1, k)
+        idx = idx.reshape(-1, k)
         d = np.sqrt(np.mean(dist**2, axis=1))
         weight = np.exp(-((d / self.radius) ** 2))
-        return weight[:, None, None] * self.errors[idx].mean(axis=1)
+        out[ok] = weight[:, None, None] * self.errors[idx].mean(axis=1)
+        return out
 
     def save(self, path: Path | str) -> None:
         """Write the memory to ``path`` (``.npz``), atomically."""
