@@ -221,6 +221,7 @@ def cmd_memory(a: argparse.Namespace) -> None:
     """Fit a task memory: the predictor's errors over a person's own trials."""
     from phri_intent.data.windows import split_validation
     from phri_intent.predict.memory import RADII, TaskMemory, cross_fit
+    from phri_intent.predict.transfer import FINETUNE_VAL_BLOCKS, FINETUNE_VAL_FRACTION
 
     _set_threads(a.threads)
     a.memory = None
@@ -234,7 +235,8 @@ def cmd_memory(a: argparse.Namespace) -> None:
     how = ""
     if a.radius == "auto" and len(episodes) >= 2:
         try:
-            _, blocks = split_validation(episodes, 0.25, lay, 2)
+            # The blocks `finetune` validates on by default: unseen by the model too.
+            _, blocks = split_validation(episodes, FINETUNE_VAL_FRACTION, lay, FINETUNE_VAL_BLOCKS)
         except ValueError as exc:
             raise CLIError(f"{exc}; pass --radius R (m)") from exc
         memory, score = cross_fit(
@@ -314,8 +316,9 @@ def cmd_sim_base(a: argparse.Namespace) -> None:
 
     _set_threads(a.threads)
     out = Path(a.out)
-    if out.exists() and not a.force:
-        raise CLIError(f"{out} exists: pass --force to replace it")
+    for path in (out, Path(a.save_data) if a.save_data else None):
+        if path is not None and path.exists() and not a.force:
+            raise CLIError(f"{path} exists: pass --force to replace it")
     changes: dict[str, Any] = {"seed": a.seed, "preset": a.preset}
     if a.epochs is not None:
         changes["pretrain_epochs"] = a.epochs
