@@ -179,38 +179,14 @@ def test_train_evaluate_predict_finetune_export(
         assert np.all(np.isfinite(z["ep0_pred"]))
 
     tl = tmp_path / "tl.pt"
-    code, out, _ = run(
-        capsys,
-        "finetune",
-        "--model",
-        str(model),
-        "--data",
-        str(sim_data),
-        "--out",
-        str(tl),
-        "--epochs",
-        "1",
-        "--stride",
-        "40",
-    )
+    finetune = ("finetune", "--model", str(model), "--data", str(sim_data))
+    quick = ("--epochs", "1", "--stride", "40")
+    code, out, _ = run(capsys, *finetune, "--out", str(tl), *quick)
     assert code == 0 and tl.exists()
     # 3 episodes: validation blocks are cut out of every one, so all of them train.
     assert "2 block(s) of 25% cut from each of 3 trials" in out
     code, out, _ = run(
-        capsys,
-        "finetune",
-        "--model",
-        str(model),
-        "--data",
-        str(sim_data),
-        "--out",
-        str(tmp_path / "tl2.pt"),
-        "--epochs",
-        "1",
-        "--stride",
-        "40",
-        "--validation",
-        "episodes",
+        capsys, *finetune, "--out", str(tmp_path / "tl2.pt"), *quick, "--validation", "episodes"
     )
     assert code == 0 and "1 of 3 episodes held out" in out
 

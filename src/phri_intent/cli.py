@@ -224,7 +224,6 @@ def cmd_memory(a: argparse.Namespace) -> None:
     from phri_intent.predict.transfer import FINETUNE_VAL_BLOCKS, FINETUNE_VAL_FRACTION
 
     _set_threads(a.threads)
-    a.memory = None
     predictor = _predictor(a)
     lay = predictor.layout
     episodes = _load(a.data, min_length=lay.window + lay.horizon)

@@ -153,7 +153,8 @@ def split_validation(
 
     Args:
         trials: Trials to cut (e.g. all the training trials of a person).
-        val_fraction: Fraction of each trial's samples in its validation blocks, in (0, 0.5).
+        val_fraction: Fraction of each trial's samples in its validation blocks, in (0, 1)
+            (the pieces around the blocks must still hold k + N samples each).
         layout: Window layout; every piece must hold at least k + N samples.
         blocks: Number of validation blocks per trial (>= 1).
 

@@ -44,7 +44,7 @@ from phri_intent.operator import SubjectProfile, get_subject
 from phri_intent.predict.baselines import make_baseline
 from phri_intent.predict.checkpoint import load_predictor, save_checkpoint
 from phri_intent.predict.evaluate import EvalResult, evaluate
-from phri_intent.predict.memory import RADII, MemoryPredictor, cross_fit
+from phri_intent.predict.memory import RADII, MemoryPredictor, check_radii, cross_fit
 from phri_intent.predict.model import LSTMPredictor, ModelConfig
 from phri_intent.predict.train import TrainConfig, TrainResult, load_preset, train_model
 from phri_intent.predict.transfer import (
@@ -293,7 +293,7 @@ class SimToRealConfig:
         memory_tau: Seconds that scale velocity in the memory's state key.
         memory_radii: Radii (m) a task memory's weight may fade over; each fold keeps, per
             row, the one with the lowest cross-fitted validation e_RMS at H50 (see
-            :func:`run_fold`); the first where a fold has a single training trial.
+            :func:`fit_task_memory`); the first where a fold has a single training trial.
         memory_stride: Step between the training windows a task memory stores (samples).
         seed: Seed of the simulation, the weight initialisation and the shuffling.
     """
@@ -331,12 +331,9 @@ class SimToRealConfig:
         object.__setattr__(self, "scales", tuple(float(v) for v in self.scales))
         object.__setattr__(self, "intermittency", tuple(self.intermittency))
         object.__setattr__(self, "burst_s", tuple(self.burst_s))
-        object.__setattr__(self, "memory_radii", tuple(float(v) for v in self.memory_radii))
-        if not self.memory_radii or not all(np.isfinite(v) and v > 0 for v in self.memory_radii):
-            raise ValueError(
-                "SimToRealConfig.memory_radii must be positive numbers, got "
-                f"{list(self.memory_radii)}"
-            )
+        object.__setattr__(
+            self, "memory_radii", check_radii(self.memory_radii, "SimToRealConfig.memory_radii")
+        )
         if not (np.isfinite(self.memory_tau) and self.memory_tau > 0):
             raise ValueError(
                 f"SimToRealConfig.memory_tau must be a positive number, got {self.memory_tau!r}"
@@ -531,7 +528,8 @@ class FoldResult:
             may be chosen by.
         best_epoch: Per learned row, the epoch kept.
         wall_s: Per learned row, training wall time (s).
-        memory_radius: Per ``+mem`` row, the radius (m) kept on the validation blocks.
+        memory_radius: Per ``+mem`` row, the radius (m) kept by cross-fitting on the
+            validation blocks (:func:`fit_task_memory`).
     """
 
     person: str

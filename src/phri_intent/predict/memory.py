@@ -231,6 +231,18 @@ class TaskMemory:
 RADII: tuple[float, ...] = (0.05, 0.02, 0.1, 0.2, 0.5)
 
 
+def check_radii(radii: Sequence[float], where: str = "radii") -> tuple[float, ...]:
+    """``radii`` as a tuple of floats.
+
+    Raises:
+        ValueError: No radius, or one that is not a positive finite number.
+    """
+    out = tuple(float(r) for r in radii)
+    if not out or not all(np.isfinite(r) and r > 0 for r in out):
+        raise ValueError(f"{where} must be positive numbers, got {list(out)}")
+    return out
+
+
 def cross_fit(
     predictor: Predictor,
     trials: Sequence[Episode],
@@ -261,9 +273,7 @@ def cross_fit(
     """
     from phri_intent.predict.evaluate import evaluate
 
-    radii = tuple(float(r) for r in radii)
-    if not radii or not all(np.isfinite(r) and r > 0 for r in radii):
-        raise ValueError(f"radii must be positive numbers, got {list(radii)}")
+    radii = check_radii(radii)
 
     def fit(eps: Sequence[Episode]) -> TaskMemory:
         return TaskMemory.fit(predictor, eps, stride=stride, k=k, tau=tau, radius=radii[0])
