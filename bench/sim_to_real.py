@@ -124,6 +124,13 @@ def render_markdown(record: dict[str, Any], notes: str) -> str:
         if intermittent
         else ""
     )
+    wide = c.get("wide_fraction", 0.0)
+    if wide:
+        lo, hi = c["wide_obstacle"]
+        operators += (
+            f"; in {wide:.0%} of the batches the obstacle is wide (half-width {lo:g}-{hi:g} m "
+            "instead of 0.02-0.04 m)"
+        )
     out = [
         "# Sim-to-real transfer on the real UR5 recordings",
         "",
@@ -238,6 +245,14 @@ def _log(f: FoldResult) -> None:
     )
 
 
+def _floats(text: str, flag: str) -> tuple[float, ...]:
+    """Comma-separated numbers of a command-line flag; SystemExit naming the flag if not."""
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise SystemExit(f"{flag} must be comma-separated numbers, got {text!r}") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Parse arguments, run the comparison, write JSON / markdown."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -281,6 +296,17 @@ def main(argv: list[str] | None = None) -> int:
         type=float,
         default=d.intermittent_fraction,
         help="fraction of simulated batches whose subject moves in stop-and-go bursts",
+    )
+    p.add_argument(
+        "--wide-fraction",
+        type=float,
+        default=d.wide_fraction,
+        help="fraction of simulated batches whose obstacle is wide (half-width --wide-obstacle)",
+    )
+    p.add_argument(
+        "--wide-obstacle",
+        default=",".join(f"{v:g}" for v in d.wide_obstacle),
+        help="range (m) of a wide obstacle's half-width: LOW,HIGH",
     )
     p.add_argument(
         "--val-blocks",
@@ -331,6 +357,8 @@ def main(argv: list[str] | None = None) -> int:
         ),
         scales=tuple(float(v) for v in args.scales.split(",")),
         intermittent_fraction=args.intermittent_fraction,
+        wide_fraction=args.wide_fraction,
+        wide_obstacle=_floats(args.wide_obstacle, "--wide-obstacle"),
         val_blocks=args.val_blocks,
     )
     t0 = time.perf_counter()

@@ -50,6 +50,27 @@ def test_simulate_writes_a_dataset(sim_data: Path) -> None:
     assert (sim_data / "episodes.parquet").stat().st_size > 0
 
 
+def test_simulate_obstacle_size_widens_the_detours(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from phri_intent.data.storage import load_dataset
+
+    args = ["simulate", "--trajectory", "linear", "--episodes", "2", "--threads", "1"]
+    dev = {}
+    for size in ("small", "wide", "0.3,0.3"):
+        out = tmp_path / size
+        code, _, _ = run(capsys, *args, "--obstacle-size", size, "--out", str(out))
+        assert code == 0
+        dev[size] = max(
+            float(np.abs(e.x_ref_h - e.x_ref_r)[:, :2].max()) for e in load_dataset(out)
+        )
+    assert dev["small"] < 0.15 < dev["0.3,0.3"]
+    assert dev["small"] < dev["wide"]
+    code, _, err = run(capsys, *args, "--obstacle-size", "0.5,0.1", "--out", str(tmp_path / "x"))
+    assert code != 0 and "--obstacle-size must be small, wide or LOW,HIGH" in err
+    assert not (tmp_path / "x").exists()
+
+
 def test_simulate_random_robots_records_each_episodes_robot(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -313,4 +334,9 @@ def test_sim_base_refuses_to_overwrite_and_bad_epochs(
     assert existing.read_bytes() == b"keep me"
     code, _, err = run(capsys, "sim-base", "--out", str(tmp_path / "new.pt"), "--epochs", "0")
     assert code == 2 and "pretrain_epochs" in err
+    assert not (tmp_path / "new.pt").exists()
+    code, _, err = run(
+        capsys, "sim-base", "--out", str(tmp_path / "new.pt"), "--wide-fraction", "2"
+    )
+    assert code == 2 and "wide_fraction must be in [0, 1]" in err
     assert not (tmp_path / "new.pt").exists()

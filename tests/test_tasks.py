@@ -3,7 +3,9 @@ import pytest
 
 from phri_intent.tasks import (
     EXTRA_AXES,
+    OBSTACLE_SIZE,
     TRAJECTORIES,
+    WIDE_OBSTACLE_SIZE,
     TaskInstance,
     make_task,
     minimum_jerk,
@@ -127,6 +129,37 @@ def test_obstacle_on_the_path_seen_before_it_is_reached(name):
     # obstacles appear at different times and places
     times = {round(_task("linear", s).obstacle.t_pass, 2) for s in range(8)}
     assert len(times) > 4
+
+
+@pytest.mark.parametrize("name", TRAJECTORIES)
+def test_wide_obstacles_are_drawn_from_their_range_and_seen_earlier(name):
+    """The size range changes only the obstacle's width and when it shows; the path is kept."""
+    for seed in range(8):
+        small = _task(name, seed)
+        wide = _task(name, seed, obstacle_size=WIDE_OBSTACLE_SIZE)
+        np.testing.assert_array_equal(small.x_ref_r, wide.x_ref_r)
+        a, b = small.obstacle, wide.obstacle
+        assert a is not None and b is not None
+        assert WIDE_OBSTACLE_SIZE[0] <= b.half_size <= WIDE_OBSTACLE_SIZE[1]
+        assert b.t_pass == a.t_pass and b.offset == a.offset
+        np.testing.assert_array_equal(b.center, a.center)
+        # the same draw, mapped onto the wider range
+        u = (a.half_size - OBSTACLE_SIZE[0]) / (OBSTACLE_SIZE[1] - OBSTACLE_SIZE[0])
+        assert b.half_size == pytest.approx(
+            WIDE_OBSTACLE_SIZE[0] + u * (WIDE_OBSTACLE_SIZE[1] - WIDE_OBSTACLE_SIZE[0])
+        )
+        assert small.start_pause <= b.t_appear <= a.t_appear
+        assert b.t_appear <= b.t_pass - 1.0
+    # a range at or under the small obstacles' top keeps the appearance time as it was
+    same = _task("linear", 3, obstacle_size=(0.03, 0.03))
+    assert same.obstacle.t_appear == _task("linear", 3).obstacle.t_appear
+    assert same.obstacle.half_size == 0.03
+
+
+@pytest.mark.parametrize("bad", [(0.0, 0.1), (0.2, 0.1), (0.1, 2.0), (0.1,), "wide", (np.nan, 0.1)])
+def test_bad_obstacle_size_is_refused_naming_the_range(bad):
+    with pytest.raises(ValueError, match="obstacle_size must be"):
+        _task("linear", 0, obstacle_size=bad)
 
 
 def test_pad_task_holds_the_last_sample():

@@ -60,6 +60,24 @@ def _progress_bar(desc: str) -> tuple[Callable[[int, int], None], Callable[[], N
 
 
 # ---------------------------------------------------------------- simulate
+def _obstacle_size(text: str) -> tuple[float, float]:
+    """``small``, ``wide`` or ``LOW,HIGH`` (m) of --obstacle-size; CLIError if neither."""
+    from phri_intent.tasks import OBSTACLE_SIZE, WIDE_OBSTACLE_SIZE, check_obstacle_size
+
+    named = {"small": OBSTACLE_SIZE, "wide": WIDE_OBSTACLE_SIZE}
+    if text in named:
+        return named[text]
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+        check_obstacle_size((lo, hi))
+    except ValueError:
+        raise CLIError(
+            f"--obstacle-size must be small, wide or LOW,HIGH in m with 0 < LOW <= HIGH <= 1, "
+            f"got {text!r}"
+        ) from None
+    return lo, hi
+
+
 def cmd_simulate(a: argparse.Namespace) -> None:
     """Simulate episodes and write them as a dataset."""
     from phri_intent.data.storage import save_dataset
@@ -77,6 +95,7 @@ def cmd_simulate(a: argparse.Namespace) -> None:
         obj=a.object,
         episodes=a.episodes,
         seed=a.seed,
+        obstacle_size=_obstacle_size(a.obstacle_size),
     )
     predictor = None
     if a.model:
@@ -321,6 +340,8 @@ def cmd_sim_base(a: argparse.Namespace) -> None:
     changes: dict[str, Any] = {"seed": a.seed, "preset": a.preset}
     if a.epochs is not None:
         changes["pretrain_epochs"] = a.epochs
+    if a.wide_fraction is not None:
+        changes["wide_fraction"] = a.wide_fraction
     config = SimToRealConfig(**changes)
     t0 = time.perf_counter()
     episodes = simulate_base(config)
@@ -572,6 +593,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="dataset folder to write")
     s.add_argument("--force", action="store_true", help="replace an existing dataset")
     s.add_argument(
+        "--obstacle-size",
+        default="small",
+        help="half-width range of the obstacle: small (0.02-0.04 m), wide (0.05-0.4 m, the "
+        "detours of adriano's logs) or LOW,HIGH in m",
+    )
+    s.add_argument(
         "--random-robots",
         action="store_true",
         help="domain randomisation: each episode on its own robot (CGT or MG, inertia, "
@@ -645,12 +672,20 @@ def build_parser() -> argparse.ArgumentParser:
 
     sb = sub.add_parser(
         "sim-base",
-        help="simulate the randomised base dataset (6 subjects, 3 trajectories, 36 robots) "
-        "and pre-train on it: the starting point for fine-tuning to a real person",
+        help="simulate the randomised base dataset (6 subjects, 3 trajectories, 36 robots, "
+        "75 %% of the tasks with a wide obstacle) and pre-train on it: the starting point for "
+        "fine-tuning to a real person",
     )
     sb.add_argument("--out", required=True, help="checkpoint file to write (.pt)")
     sb.add_argument("--epochs", type=int, default=None, help="pre-training epochs (default 40)")
     sb.add_argument("--preset", default="quick", help="model / training preset")
+    sb.add_argument(
+        "--wide-fraction",
+        type=float,
+        default=None,
+        help="fraction of the simulated batches with a wide obstacle (0.05-0.4 m half-width; "
+        "default: the measured recipe's)",
+    )
     sb.add_argument("--seed", type=int, default=0)
     sb.add_argument("--save-data", default=None, metavar="DIR", help="also save the episodes")
     sb.add_argument("--force", action="store_true", help="replace an existing output")

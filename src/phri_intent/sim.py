@@ -65,6 +65,8 @@ class SimConfig:
         window: k, past samples the predictor needs before it is consulted.
         horizon: N, samples it predicts.
         obstacle: Whether each task has an obstacle (the paper's always do).
+        obstacle_size: Range of the obstacle's half-width (m), see
+            :func:`phri_intent.tasks.make_task`.
         controller_config: :class:`CGTConfig` / :class:`IMPConfig` for the controller, or
             None for the paper's values.
         impedance: Base inertia and damping of the robot (None: the paper's).
@@ -82,11 +84,14 @@ class SimConfig:
     window: int = 125
     horizon: int = 50
     obstacle: bool = True
+    obstacle_size: tuple[float, float] = tasks.OBSTACLE_SIZE
     controller_config: CGTConfig | IMPConfig | None = None
     impedance: ImpedanceParams | None = None
 
     def __post_init__(self) -> None:
         tasks.check_name(self.trajectory)
+        tasks.check_obstacle_size(self.obstacle_size, "SimConfig.obstacle_size")
+        object.__setattr__(self, "obstacle_size", tuple(float(v) for v in self.obstacle_size))
         if isinstance(self.subject, str):
             operator_model.get_subject(self.subject)
         elif not isinstance(self.subject, operator_model.SubjectProfile):
@@ -276,7 +281,9 @@ def _run(
             members.append((c, b, r_task, r_op))
     B = len(members)
     task_list = [
-        tasks.make_task(c.trajectory, r_task, dof=d, dt=dt, obstacle=c.obstacle)
+        tasks.make_task(
+            c.trajectory, r_task, dof=d, dt=dt, obstacle=c.obstacle, obstacle_size=c.obstacle_size
+        )
         for c, _, r_task, _ in members
     ]
     subjects = [

@@ -35,6 +35,14 @@ TRAJECTORIES: tuple[str, ...] = ("linear", "curved", "sine", "eval")
 #: of the real recordings (0.078 m).
 EXTRA_AXES: tuple[float, ...] = (0.078, 0.0, 0.0, 0.0)
 
+#: Range of an obstacle's half-width across the path (m): davide's small obstacles.
+OBSTACLE_SIZE: tuple[float, float] = (0.02, 0.04)
+#: A wide obstacle (m): with the person's margin, detours of 0.07-0.5 m. The recordings'
+#: people deviate from the nominal path by 35 to 520 mm (shared/data/README.md); adriano's
+#: path runs 0.17-0.23 m off the reference in the median, the small obstacles give at most
+#: about 0.15 m.
+WIDE_OBSTACLE_SIZE: tuple[float, float] = (0.05, 0.4)
+
 #: Dense samples per path leg used to compute arc length and derivatives.
 _PATH_SAMPLES = 4001
 
@@ -149,6 +157,18 @@ class TaskInstance:
     def duration(self) -> float:
         """Length of the task (s)."""
         return float(self.t[-1])
+
+
+def check_obstacle_size(size: tuple[float, float], where: str = "obstacle_size") -> None:
+    """Raise ValueError unless ``size`` is a (low, high) range with 0 < low <= high <= 1 m."""
+    ok = False
+    try:
+        lo, hi = (float(v) for v in size)
+        ok = bool(np.isfinite(lo) and np.isfinite(hi) and 0.0 < lo <= hi <= 1.0)
+    except (TypeError, ValueError):
+        pass
+    if not ok:
+        raise ValueError(f"{where} must be (low, high) m with 0 < low <= high <= 1, got {size!r}")
 
 
 def check_name(name: str) -> str:
@@ -288,6 +308,7 @@ def make_task(
     dof: int = 2,
     dt: float = DT,
     obstacle: bool = True,
+    obstacle_size: tuple[float, float] = OBSTACLE_SIZE,
 ) -> TaskInstance:
     """Draw one nominal task of the given trajectory.
 
@@ -295,8 +316,8 @@ def make_task(
     +-2 cm, length 0.45-0.55 m along x, mean speed along the path 0.05-0.07 m/s (so
     10-16 s of motion) with ramps over 30-45 % of each leg's time, start pause 0.5-2 s,
     still end 1-3 s. The obstacle sits on the path (+-1 cm across it) at 30-75 % of the
-    motion time, is 2-4 cm wide each side, and appears 1.5-3.5 s before the reference
-    reaches it.
+    motion time, is 2-4 cm wide each side (``obstacle_size``), and appears 1.5-3.5 s before
+    the reference reaches it.
 
     Args:
         name: One of :data:`TRAJECTORIES`.
@@ -304,14 +325,20 @@ def make_task(
         dof: Cartesian degrees of freedom (>= 2); axes beyond x, y stay constant.
         dt: Sample period (s).
         obstacle: Whether the task has an obstacle.
+        obstacle_size: Range (m) its half-width across the path is drawn from, uniformly
+            (the draw takes one number from ``rng`` whatever the range). The default is
+            davide's small obstacles; :data:`WIDE_OBSTACLE_SIZE` gives detours of the size
+            adriano's logs show (his path runs 0.1-0.5 m off the reference).
 
     Returns:
         The task.
 
     Raises:
-        ValueError: Unknown name, dof < 2 or > 6, or dt not positive.
+        ValueError: Unknown name, dof < 2 or > 6, dt not positive, or ``obstacle_size`` not
+            a range 0 < low <= high <= 1 m.
     """
     check_name(name)
+    check_obstacle_size(obstacle_size)
     if not 2 <= dof <= 6:
         raise ValueError(f"dof must be between 2 and 6 for a planar task, got {dof!r}")
     if not dt > 0:
@@ -351,7 +378,11 @@ def make_task(
     xdd_ref = np.zeros((n, dof))
     xdd_ref[:, :2] = axy
 
-    obs = _draw_obstacle(rng, t, x_ref, xd_ref, start_pause, motion_time) if obstacle else None
+    obs = (
+        _draw_obstacle(rng, t, x_ref, xd_ref, start_pause, motion_time, obstacle_size)
+        if obstacle
+        else None
+    )
     return TaskInstance(
         name=name,
         t=t,
@@ -371,6 +402,7 @@ def _draw_obstacle(
     xd_ref: np.ndarray,
     start_pause: float,
     motion_time: float,
+    size: tuple[float, float],
 ) -> Obstacle:
     """An obstacle on the path, placed where the reference moves (not at a zig-zag corner)."""
     t_pass = start_pause + motion_time * rng.uniform(0.3, 0.75)
@@ -384,8 +416,11 @@ def _draw_obstacle(
     normal = np.zeros(x_ref.shape[1])
     normal[:2] = (-tangent[1], tangent[0])
     offset = float(rng.uniform(-0.01, 0.01))
-    half_size = float(rng.uniform(0.02, 0.04))
-    t_appear = max(start_pause + 0.5, t_pass - rng.uniform(1.5, 3.5))
+    half_size = float(rng.uniform(*size))
+    # a wide obstacle is seen earlier, by the time the reference takes to cover twice its
+    # width beyond the small ones': the person then has time to bend around it smoothly
+    early = 2.0 * max(0.0, half_size - OBSTACLE_SIZE[1]) / float(speed[i])
+    t_appear = max(start_pause + 0.5, t_pass - rng.uniform(1.5, 3.5) - early)
     t_appear = min(t_appear, t_pass - 1.0)
     return Obstacle(
         center=x_ref[i] + offset * normal,

@@ -99,6 +99,10 @@ def test_config_rejects_bad_values_naming_them() -> None:
         SimRobot("x", controller="imp")
     with pytest.raises(ValueError, match="duplicate"):
         SimToRealConfig(robots=(SimRobot("x"), SimRobot("x")))
+    with pytest.raises(ValueError, match="wide_fraction"):
+        SimToRealConfig(wide_fraction=1.5)
+    with pytest.raises(ValueError, match="wide_obstacle"):
+        SimToRealConfig(wide_obstacle=(0.3, 0.1))
 
 
 def test_real_pull_robot_pulls_like_the_fitted_robot() -> None:
@@ -155,6 +159,27 @@ def test_simulate_base_is_seeded_and_has_unique_ids() -> None:
     # The light mass-damper has no pull: its episodes stray further from the reference.
     dev = [float(np.abs(e.x - e.x_ref_r).max()) for e in a]
     assert max(dev[2:]) > max(dev[:2])
+
+
+def test_wide_obstacles_take_the_operators_further_off_the_reference() -> None:
+    """wide_fraction draws from its own stream: 0 leaves the dataset as it was."""
+    cfg = SimToRealConfig(
+        trajectories=("linear", "sine"),
+        subjects=("base", "gentle"),
+        robots=(SimRobot("m", "mg", M=3.0, C=60.0),),
+        wide_fraction=0.0,
+    )
+    plain = simulate_base(cfg)
+    off = simulate_base(replace(cfg, wide_fraction=0.0, wide_obstacle=(0.2, 0.3)))
+    wide = simulate_base(replace(cfg, wide_fraction=1.0, wide_obstacle=(0.2, 0.3)))
+    for a, b in zip(plain, off, strict=True):
+        np.testing.assert_array_equal(a.x, b.x)
+    dev = [
+        [float(np.linalg.norm(e.x[:, :2] - e.x_ref_r[:, :2], axis=1).max()) for e in eps]
+        for eps in (plain, wide)
+    ]
+    assert max(dev[0]) < 0.2 < min(dev[1])
+    assert SimToRealConfig().to_dict()["wide_obstacle"] == [0.05, 0.4]
 
 
 def test_run_fold_scores_every_row_and_untrained_model_equals_constant_velocity(

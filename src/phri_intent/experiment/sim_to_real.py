@@ -8,7 +8,9 @@ The procedure (issue "Experiments", item 2):
    inertia, damping, pull and a force logged early, over ranges that span the paper's
    robot and both real ones (davide's pulled with ~310 N/m, adriano's barely pulled and
    logged his force ~0.13 s early; ``docs/calibration.md``). Half of the batches' subjects
-   move intermittently, in stop-and-go bursts, as adriano does (operator randomisation).
+   move intermittently, in stop-and-go bursts, as adriano does, and three quarters of the
+   batches have a wide obstacle (0.05-0.4 m half-width), whose detours take the person as
+   far off the reference as adriano goes (operator randomisation).
 2. Pre-train the window LSTM+FC on it (:func:`pretrain`).
 3. For each real person and each of their trials held out in turn (leave-one-trial-out
    inside the person, :func:`run_fold`), compare on the held-out trial: the pre-trained
@@ -57,7 +59,12 @@ from phri_intent.predict.transfer import (
 )
 from phri_intent.robot import ImpedanceParams
 from phri_intent.sim import SimConfig, simulate_many
-from phri_intent.tasks import TRAJECTORIES
+from phri_intent.tasks import (
+    OBSTACLE_SIZE,
+    TRAJECTORIES,
+    WIDE_OBSTACLE_SIZE,
+    check_obstacle_size,
+)
 
 #: Rows of the comparison, in table order. ``+mem`` rows add a task memory
 #: (:class:`~phri_intent.predict.memory.TaskMemory`) fitted on the same training trials.
@@ -274,6 +281,12 @@ class SimToRealConfig:
             smooth simulated follower shows.
         intermittency: Range of the drawn intermittency.
         burst_s: Range of the drawn burst duration (s).
+        wide_fraction: Fraction of the batches whose tasks have a wide obstacle, with a
+            half-width drawn from ``wide_obstacle`` instead of the small obstacles'
+            2-4 cm (operator randomisation: the recordings' people deviate from the nominal
+            path by 35 to 520 mm; adriano runs 0.17-0.23 m off it in the median). Drawn
+            from its own stream, so 0 gives the same dataset as before it existed.
+        wide_obstacle: Range of a wide obstacle's half-width (m).
         episodes: Episodes per (trajectory, subject, robot).
         sim_val_fraction: Fraction of the simulated episodes held out to pick the
             pre-training epoch.
@@ -305,6 +318,8 @@ class SimToRealConfig:
     intermittent_fraction: float = 0.5
     intermittency: tuple[float, float] = (0.5, 1.0)
     burst_s: tuple[float, float] = (0.4, 0.9)
+    wide_fraction: float = 0.75
+    wide_obstacle: tuple[float, float] = WIDE_OBSTACLE_SIZE
     episodes: int = 1
     sim_val_fraction: float = 0.15
     preset: str = "quick"
@@ -331,6 +346,8 @@ class SimToRealConfig:
         object.__setattr__(self, "scales", tuple(float(v) for v in self.scales))
         object.__setattr__(self, "intermittency", tuple(self.intermittency))
         object.__setattr__(self, "burst_s", tuple(self.burst_s))
+        check_obstacle_size(self.wide_obstacle, "SimToRealConfig.wide_obstacle")
+        object.__setattr__(self, "wide_obstacle", tuple(float(v) for v in self.wide_obstacle))
         object.__setattr__(
             self, "memory_radii", check_radii(self.memory_radii, "SimToRealConfig.memory_radii")
         )
@@ -338,11 +355,10 @@ class SimToRealConfig:
             raise ValueError(
                 f"SimToRealConfig.memory_tau must be a positive number, got {self.memory_tau!r}"
             )
-        if not 0.0 <= self.intermittent_fraction <= 1.0:
-            raise ValueError(
-                "SimToRealConfig.intermittent_fraction must be in [0, 1], got "
-                f"{self.intermittent_fraction!r}"
-            )
+        for name in ("intermittent_fraction", "wide_fraction"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 <= v <= 1.0:
+                raise ValueError(f"SimToRealConfig.{name} must be in [0, 1], got {v!r}")
         for name, (lo_ok, hi_ok) in (("intermittency", (0.0, 1.0)), ("burst_s", (0.1, 5.0))):
             rng_ = getattr(self, name)
             if len(rng_) != 2 or not lo_ok <= rng_[0] <= rng_[1] <= hi_ok:
@@ -413,6 +429,7 @@ class SimToRealConfig:
         d["scales"] = list(self.scales)
         d["intermittency"] = list(self.intermittency)
         d["burst_s"] = list(self.burst_s)
+        d["wide_obstacle"] = list(self.wide_obstacle)
         d["memory_radii"] = list(self.memory_radii)
         return d
 
@@ -431,6 +448,7 @@ def simulate_base(config: SimToRealConfig) -> list[Episode]:
     logs: list[SimRobot] = []
     n = 0
     draws = np.random.default_rng([config.seed, 7])  # the operator randomisation
+    wide_draws = np.random.default_rng([config.seed, 8])  # the wide obstacles
     for robot in config.robots:
         kw = robot.sim_kwargs()
         for traj in config.trajectories:
@@ -443,12 +461,14 @@ def simulate_base(config: SimToRealConfig) -> list[Episode]:
                 person: str | SubjectProfile = subject
                 if u < config.intermittent_fraction:
                     person = replace(get_subject(subject), intermittency=amount, burst_s=burst)
+                wide = wide_draws.random() < config.wide_fraction
                 sims.append(
                     SimConfig(
                         trajectory=traj,
                         subject=person,
                         episodes=config.episodes,
                         seed=config.seed * 1000 + n,
+                        obstacle_size=config.wide_obstacle if wide else OBSTACLE_SIZE,
                         **kw,
                     )
                 )
