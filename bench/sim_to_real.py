@@ -131,6 +131,13 @@ def render_markdown(record: dict[str, Any], notes: str) -> str:
             f"; in {wide:.0%} of the batches the obstacle is wide (half-width {lo:g}-{hi:g} m "
             "instead of 0.02-0.04 m)"
         )
+    pace = c.get("pace_fraction", 0.0)
+    if pace:
+        lo, hi = c["pace"]
+        operators += (
+            f"; in {pace:.0%} of the batches the subject's speed is scaled by {lo:g}-{hi:g} "
+            "(log-uniform)"
+        )
     out = [
         "# Sim-to-real transfer on the real UR5 recordings",
         "",
@@ -309,6 +316,17 @@ def main(argv: list[str] | None = None) -> int:
         help="range (m) of a wide obstacle's half-width: LOW,HIGH",
     )
     p.add_argument(
+        "--pace-fraction",
+        type=float,
+        default=d.pace_fraction,
+        help="fraction of simulated batches whose subject's speed is scaled (by --pace)",
+    )
+    p.add_argument(
+        "--pace",
+        default=",".join(f"{v:g}" for v in d.pace),
+        help="range of that speed factor, drawn log-uniformly: LOW,HIGH",
+    )
+    p.add_argument(
         "--val-blocks",
         type=int,
         default=d.val_blocks,
@@ -359,6 +377,8 @@ def main(argv: list[str] | None = None) -> int:
         intermittent_fraction=args.intermittent_fraction,
         wide_fraction=args.wide_fraction,
         wide_obstacle=_floats(args.wide_obstacle, "--wide-obstacle"),
+        pace_fraction=args.pace_fraction,
+        pace=_floats(args.pace, "--pace"),
         val_blocks=args.val_blocks,
     )
     t0 = time.perf_counter()

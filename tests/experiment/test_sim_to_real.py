@@ -182,6 +182,31 @@ def test_wide_obstacles_take_the_operators_further_off_the_reference() -> None:
     assert SimToRealConfig().to_dict()["wide_obstacle"] == [0.05, 0.4]
 
 
+def test_pace_randomisation_slows_the_subjects_down() -> None:
+    """pace_fraction scales speed_factor from its own stream: 0 leaves the dataset as it was."""
+    cfg = SimToRealConfig(
+        trajectories=("linear",),
+        subjects=("base", "hasty"),
+        robots=(SimRobot("p", "cgt", r_r=5e-4),),
+        wide_fraction=0.0,
+        pace_fraction=0.0,
+    )
+    plain = simulate_base(cfg)
+    same = simulate_base(replace(cfg, pace=(0.3, 0.3)))
+    slow = simulate_base(replace(cfg, pace_fraction=1.0, pace=(0.5, 0.5)))
+    for a, b in zip(plain, same, strict=True):
+        np.testing.assert_array_equal(a.x, b.x)
+    for a, b in zip(plain, slow, strict=True):
+        # half the speed: the person needs longer, and the episode runs on until they arrive
+        assert b.duration > a.duration + 3.0
+        speed = [float(np.percentile(np.linalg.norm(e.xd[:, :2], axis=1), 95)) for e in (a, b)]
+        assert speed[1] < 0.8 * speed[0]
+    with pytest.raises(ValueError, match="pace_fraction"):
+        SimToRealConfig(pace_fraction=-0.1)
+    with pytest.raises(ValueError, match="pace"):
+        SimToRealConfig(pace=(0.1, 1.0))
+
+
 def test_run_fold_scores_every_row_and_untrained_model_equals_constant_velocity(
     tmp_path: Path,
 ) -> None:

@@ -287,6 +287,11 @@ class SimToRealConfig:
             path by 35 to 520 mm; adriano runs 0.17-0.23 m off it in the median). Drawn
             from its own stream, so 0 gives the same dataset as before it existed.
         wide_obstacle: Range of a wide obstacle's half-width (m).
+        pace_fraction: Fraction of the batches whose subject's ``speed_factor`` is
+            multiplied by a factor drawn log-uniformly from ``pace`` (operator
+            randomisation of the timing: adriano takes about twice as long as his reference
+            over each leg). Drawn from its own stream, like ``wide_fraction``.
+        pace: Range of that factor.
         episodes: Episodes per (trajectory, subject, robot).
         sim_val_fraction: Fraction of the simulated episodes held out to pick the
             pre-training epoch.
@@ -320,6 +325,8 @@ class SimToRealConfig:
     burst_s: tuple[float, float] = (0.4, 0.9)
     wide_fraction: float = 0.75
     wide_obstacle: tuple[float, float] = WIDE_OBSTACLE_SIZE
+    pace_fraction: float = 0.0
+    pace: tuple[float, float] = (0.4, 1.0)
     episodes: int = 1
     sim_val_fraction: float = 0.15
     preset: str = "quick"
@@ -355,11 +362,16 @@ class SimToRealConfig:
             raise ValueError(
                 f"SimToRealConfig.memory_tau must be a positive number, got {self.memory_tau!r}"
             )
-        for name in ("intermittent_fraction", "wide_fraction"):
+        object.__setattr__(self, "pace", tuple(self.pace))
+        for name in ("intermittent_fraction", "wide_fraction", "pace_fraction"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 <= v <= 1.0:
                 raise ValueError(f"SimToRealConfig.{name} must be in [0, 1], got {v!r}")
-        for name, (lo_ok, hi_ok) in (("intermittency", (0.0, 1.0)), ("burst_s", (0.1, 5.0))):
+        for name, (lo_ok, hi_ok) in (
+            ("intermittency", (0.0, 1.0)),
+            ("burst_s", (0.1, 5.0)),
+            ("pace", (0.2, 3.0)),
+        ):
             rng_ = getattr(self, name)
             if len(rng_) != 2 or not lo_ok <= rng_[0] <= rng_[1] <= hi_ok:
                 raise ValueError(
@@ -430,6 +442,7 @@ class SimToRealConfig:
         d["intermittency"] = list(self.intermittency)
         d["burst_s"] = list(self.burst_s)
         d["wide_obstacle"] = list(self.wide_obstacle)
+        d["pace"] = list(self.pace)
         d["memory_radii"] = list(self.memory_radii)
         return d
 
@@ -449,6 +462,7 @@ def simulate_base(config: SimToRealConfig) -> list[Episode]:
     n = 0
     draws = np.random.default_rng([config.seed, 7])  # the operator randomisation
     wide_draws = np.random.default_rng([config.seed, 8])  # the wide obstacles
+    pace_draws = np.random.default_rng([config.seed, 9])  # the subjects' pace
     for robot in config.robots:
         kw = robot.sim_kwargs()
         for traj in config.trajectories:
@@ -462,6 +476,11 @@ def simulate_base(config: SimToRealConfig) -> list[Episode]:
                 if u < config.intermittent_fraction:
                     person = replace(get_subject(subject), intermittency=amount, burst_s=burst)
                 wide = wide_draws.random() < config.wide_fraction
+                v, factor = pace_draws.random(), np.exp(pace_draws.uniform(*np.log(config.pace)))
+                if v < config.pace_fraction:
+                    profile = person if isinstance(person, SubjectProfile) else get_subject(person)
+                    speed = float(np.clip(profile.speed_factor * factor, 0.2, 3.0))
+                    person = replace(profile, speed_factor=speed)
                 sims.append(
                     SimConfig(
                         trajectory=traj,
