@@ -124,20 +124,17 @@ def render_markdown(record: dict[str, Any], notes: str) -> str:
         if intermittent
         else ""
     )
-    wide = c.get("wide_fraction", 0.0)
-    if wide:
-        lo, hi = c["wide_obstacle"]
-        operators += (
-            f"; in {wide:.0%} of the batches the obstacle is wide (half-width {lo:g}-{hi:g} m "
-            "instead of 0.02-0.04 m)"
-        )
-    pace = c.get("pace_fraction", 0.0)
-    if pace:
-        lo, hi = c["pace"]
-        operators += (
-            f"; in {pace:.0%} of the batches the subject's speed is scaled by {lo:g}-{hi:g} "
-            "(log-uniform)"
-        )
+    for key, range_key, text in (
+        (
+            "wide_fraction",
+            "wide_obstacle",
+            "the obstacle is wide (half-width {} m instead of 0.02-0.04 m)",
+        ),
+        ("pace_fraction", "pace", "the subject's speed is scaled by {} (log-uniform)"),
+    ):
+        if c.get(key, 0.0):
+            span = "-".join(f"{v:g}" for v in c[range_key])
+            operators += f"; in {c[key]:.0%} of the batches " + text.format(span)
     out = [
         "# Sim-to-real transfer on the real UR5 recordings",
         "",
@@ -304,28 +301,22 @@ def main(argv: list[str] | None = None) -> int:
         default=d.intermittent_fraction,
         help="fraction of simulated batches whose subject moves in stop-and-go bursts",
     )
-    p.add_argument(
-        "--wide-fraction",
-        type=float,
-        default=d.wide_fraction,
-        help="fraction of simulated batches whose obstacle is wide (half-width --wide-obstacle)",
-    )
-    p.add_argument(
-        "--wide-obstacle",
-        default=",".join(f"{v:g}" for v in d.wide_obstacle),
-        help="range (m) of a wide obstacle's half-width: LOW,HIGH",
-    )
-    p.add_argument(
-        "--pace-fraction",
-        type=float,
-        default=d.pace_fraction,
-        help="fraction of simulated batches whose subject's speed is scaled (by --pace)",
-    )
-    p.add_argument(
-        "--pace",
-        default=",".join(f"{v:g}" for v in d.pace),
-        help="range of that speed factor, drawn log-uniformly: LOW,HIGH",
-    )
+    # operator randomisations drawn per batch: a fraction of the batches, and a range
+    for flag, what, range_flag, range_help in (
+        ("wide", "obstacle is wide", "wide-obstacle", "range (m) of a wide obstacle's half-width"),
+        ("pace", "subject's speed is scaled", "pace", "range of that speed factor (log-uniform)"),
+    ):
+        p.add_argument(
+            f"--{flag}-fraction",
+            type=float,
+            default=getattr(d, f"{flag}_fraction"),
+            help=f"fraction of simulated batches whose {what} (by --{range_flag})",
+        )
+        p.add_argument(
+            f"--{range_flag}",
+            default=",".join(f"{v:g}" for v in getattr(d, range_flag.replace("-", "_"))),
+            help=f"{range_help}: LOW,HIGH",
+        )
     p.add_argument(
         "--val-blocks",
         type=int,

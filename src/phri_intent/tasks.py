@@ -39,8 +39,8 @@ EXTRA_AXES: tuple[float, ...] = (0.078, 0.0, 0.0, 0.0)
 OBSTACLE_SIZE: tuple[float, float] = (0.02, 0.04)
 #: A wide obstacle (m): with the person's margin, detours of 0.07-0.5 m. The recordings'
 #: people deviate from the nominal path by 35 to 520 mm (shared/data/README.md); adriano's
-#: path runs 0.17-0.23 m off the reference in the median, the small obstacles give at most
-#: about 0.15 m.
+#: path runs 0.17-0.23 m off the reference in the median; a detour around a small obstacle
+#: is at most about 0.15 m.
 WIDE_OBSTACLE_SIZE: tuple[float, float] = (0.05, 0.4)
 
 #: Dense samples per path leg used to compute arc length and derivatives.
@@ -328,7 +328,7 @@ def make_task(
         obstacle_size: Range (m) its half-width across the path is drawn from, uniformly
             (the draw takes one number from ``rng`` whatever the range). The default is
             davide's small obstacles; :data:`WIDE_OBSTACLE_SIZE` gives detours of the size
-            adriano's logs show (his path runs 0.1-0.5 m off the reference).
+            adriano's logs show (his path runs up to 0.5 m off the reference).
 
     Returns:
         The task.
