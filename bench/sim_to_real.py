@@ -364,7 +364,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.robots == "random"
             else ROBOT_SETS[args.robots]
         ),
-        scales=tuple(float(v) for v in args.scales.split(",")),
+        scales=_floats(args.scales, "--scales"),
         intermittent_fraction=args.intermittent_fraction,
         wide_fraction=args.wide_fraction,
         wide_obstacle=_floats(args.wide_obstacle, "--wide-obstacle"),
