@@ -135,6 +135,11 @@ def render_markdown(record: dict[str, Any], notes: str) -> str:
         if c.get(key, 0.0):
             span = "-".join(f"{v:g}" for v in c[range_key])
             operators += f"; in {c[key]:.0%} of the batches " + text.format(span)
+    if c.get("round_trip_fraction", 0.0):
+        operators += (
+            f"; in {c['round_trip_fraction']:.0%} of the batches the task goes there and back "
+            "(a longer, faster path with a 3-10 s wait at the far end)"
+        )
     out = [
         "# Sim-to-real transfer on the real UR5 recordings",
         "",
@@ -318,6 +323,12 @@ def main(argv: list[str] | None = None) -> int:
             help=f"{range_help}: LOW,HIGH",
         )
     p.add_argument(
+        "--round-trip-fraction",
+        type=float,
+        default=d.round_trip_fraction,
+        help="fraction of simulated batches whose tasks go there and back (adriano's kind)",
+    )
+    p.add_argument(
         "--val-blocks",
         type=int,
         default=d.val_blocks,
@@ -370,6 +381,7 @@ def main(argv: list[str] | None = None) -> int:
         wide_obstacle=_floats(args.wide_obstacle, "--wide-obstacle"),
         pace_fraction=args.pace_fraction,
         pace=_floats(args.pace, "--pace"),
+        round_trip_fraction=args.round_trip_fraction,
         val_blocks=args.val_blocks,
     )
     t0 = time.perf_counter()

@@ -71,6 +71,22 @@ def test_simulate_obstacle_size_widens_the_detours(
     assert not (tmp_path / "x").exists()
 
 
+def test_simulate_round_trip_goes_there_and_back(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from phri_intent.data.storage import load_dataset
+
+    out = tmp_path / "trip"
+    args = ["simulate", "--trajectory", "curved", "--episodes", "1", "--threads", "1"]
+    assert run(capsys, *args, "--round-trip", "--out", str(out))[0] == 0
+    (e,) = load_dataset(out)
+    x = e.x_ref_r[:, 0]
+    # the reference goes out at least 0.45 m and comes back to where it started
+    assert x.max() - x[0] > 0.44 and abs(x[-1] - x[0]) < 1e-6
+    assert abs(e.x[-1, 0] - x[0]) < 0.05  # and so does the person
+    assert json.loads((out / "metadata.json").read_text())["extra"]["simulate"]["round_trip"]
+
+
 def test_simulate_random_robots_records_each_episodes_robot(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

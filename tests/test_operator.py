@@ -512,3 +512,28 @@ def test_base_subject_stays_calibrated_to_davide(real_data_dir):
         assert 0.6 < ratio < 1.6, (q, p, ratio)
     ratio = sim_d["max_deviation"]["p50"] / real_d["max_deviation"]["p50"]
     assert 0.6 < ratio < 1.6
+
+
+def test_round_trip_person_waits_for_the_reference_at_the_far_end_or_turns_back_late():
+    """Ahead of the reference, a person waits at the far end until it sets off back; a
+    laggard arriving after it left turns back after a short dwell (adriano's return)."""
+    task = make_task("linear", np.random.default_rng(2), round_trip=True, obstacle=False)
+    ((stop, go),) = task.holds
+    leg = stop - task.start_pause
+    # slow enough to reach the far end only after the reference has left it
+    slow, fast = _ideal(speed_factor=0.8 * leg / (go - task.start_pause)), _ideal(speed_factor=1.3)
+    T = int(np.ceil(max(required_duration(p, task) for p in (slow, fast)) / task.dt)) + 1
+    padded = pad_task(task, T)
+    ops = _batch([slow, fast], [padded] * 2, [0, 1])
+    t, far = padded.t, task.x_ref_r[int(np.searchsorted(task.t, stop)), 0]
+    x_h = ops.x_ref_h[:, :, 0]
+    # the fast person is at the far end before the reference stops and leaves after it goes
+    at_far = np.abs(x_h[1] - far) < 1e-6
+    assert t[at_far][0] < stop and go <= t[at_far][-1] <= go + 0.6 + 1e-9
+    # the slow one arrives after the reference has left, dwells at most 1.5 s, comes back
+    at_far = np.abs(x_h[0] - far) < 1e-6
+    assert t[at_far][0] > go and t[at_far][-1] - t[at_far][0] <= 1.5 + 1e-9
+    # both end where they started, in the padded time
+    np.testing.assert_allclose(x_h[:, -1], task.x_ref_r[0, 0], atol=1e-6)
+    num = np.gradient(ops.x_ref_h, padded.dt, axis=1)
+    assert np.abs(num - ops.xd_ref_h)[:, 1:-1].max() < 0.02

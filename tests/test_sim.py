@@ -324,6 +324,7 @@ def test_object_name_passed_to_operator(fake_operator):
         ),
         ({"subject": 3}, "subject must be a subject name or a SubjectProfile"),
         ({"obstacle_size": (0.3, 0.1)}, r"SimConfig.obstacle_size must be \(low, high\)"),
+        ({"round_trip": "yes"}, "SimConfig.round_trip must be true or false"),
     ],
 )
 def test_bad_config_rejected(fake_operator, kw, match):

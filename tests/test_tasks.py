@@ -196,3 +196,56 @@ def test_minimum_jerk_end_conditions():
     np.testing.assert_allclose(s, [0, 0, 0.5, 1, 1])
     np.testing.assert_allclose(sd, [0, 0, 1.875, 0, 0])
     np.testing.assert_allclose(sdd, [0, 0, 0, 0, 0], atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["linear", "curved", "sine"])
+def test_round_trip_goes_there_waits_and_comes_back(name):
+    from phri_intent.tasks import ROUND_TRIP_HOLD, ROUND_TRIP_SPEED, ROUND_TRIP_STRETCH
+
+    for seed in range(4):
+        one_way = _task(name, seed, obstacle=False)
+        trip = _task(name, seed, round_trip=True)
+        assert one_way.holds == ()
+        ((stop, go),) = trip.holds
+        assert ROUND_TRIP_HOLD[0] - 1e-9 <= go - stop <= ROUND_TRIP_HOLD[1] + 1e-9
+        assert trip.start_pause == one_way.start_pause
+        x, t = trip.x_ref_r, trip.t
+        # out along the one-way path stretched about its start, back to the start
+        far = one_way.x_ref_r[-1] - one_way.x_ref_r[0]
+        i_stop = int(np.searchsorted(t, stop))
+        ratio = np.linalg.norm(x[i_stop] - x[0]) / np.linalg.norm(far)
+        assert ROUND_TRIP_STRETCH[0] - 1e-3 <= ratio <= ROUND_TRIP_STRETCH[1] + 1e-3
+        np.testing.assert_allclose(x[-1], x[0], atol=1e-9)
+        waiting = (t > stop + 1e-6) & (t < go - 1e-6)
+        assert np.all(np.linalg.norm(trip.xd_ref_r[waiting], axis=1) < 1e-12)
+        # the two legs run at the mean speed of the range, with 3 s to 12 s each
+        leg = stop - trip.start_pause
+        assert 3.0 - 1e-9 <= leg <= 12.0 + 1e-9
+        assert trip.motion_end - go == pytest.approx(leg)
+        mean_speed = np.linalg.norm(np.diff(x[t <= stop], axis=0), axis=1).sum() / leg
+        assert ROUND_TRIP_SPEED[0] * 0.99 <= mean_speed or leg == pytest.approx(12.0)
+        assert mean_speed <= ROUND_TRIP_SPEED[1] * 1.01 or leg == pytest.approx(3.0)
+        # the obstacle is passed while the reference moves, not during the wait
+        obs = trip.obstacle
+        assert obs is not None and not stop < obs.t_pass < go
+        assert np.linalg.norm(trip.xd_ref_r[int(round(obs.t_pass / trip.dt))]) > 0.0
+    # the derivatives still match the positions
+    task = _task(name, 9, round_trip=True)
+    v_num = np.gradient(task.x_ref_r, task.t, axis=0)
+    assert np.abs(v_num - task.xd_ref_r).max() < 0.01 * np.abs(task.xd_ref_r).max()
+
+
+def test_holds_are_checked():
+    task = _task("linear", 0)
+    with pytest.raises(ValueError, match="holds"):
+        TaskInstance(
+            name="linear",
+            t=task.t,
+            x_ref_r=task.x_ref_r,
+            xd_ref_r=task.xd_ref_r,
+            xdd_ref_r=task.xdd_ref_r,
+            obstacle=None,
+            start_pause=task.start_pause,
+            motion_end=task.motion_end,
+            holds=((task.motion_end - 1.0, task.motion_end + 5.0),),
+        )

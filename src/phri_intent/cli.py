@@ -96,6 +96,7 @@ def cmd_simulate(a: argparse.Namespace) -> None:
         episodes=a.episodes,
         seed=a.seed,
         obstacle_size=_obstacle_size(a.obstacle_size),
+        round_trip=a.round_trip,
     )
     predictor = None
     if a.model:
@@ -597,6 +598,12 @@ def build_parser() -> argparse.ArgumentParser:
         default="small",
         help="half-width range of the obstacle: small (0.02-0.04 m), wide (0.05-0.4 m, the "
         "detours of adriano's logs) or LOW,HIGH in m",
+    )
+    s.add_argument(
+        "--round-trip",
+        action="store_true",
+        help="there and back, like adriano's trials: a longer, faster path, a 3-10 s wait at "
+        "the far end, and back along it",
     )
     s.add_argument(
         "--random-robots",

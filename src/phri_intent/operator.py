@@ -351,11 +351,18 @@ def required_duration(subject: SubjectProfile, task: TaskInstance) -> float:
 
     A subject slower than the reference (``speed_factor < 1``) finishes after the task's
     reference does; pad the task (:func:`phri_intent.tasks.pad_task`) to this length to see
-    them arrive.
+    them arrive. At a wait of the reference (``task.holds``, a round trip's far end) the
+    person's delay there is counted at its longest (dwell or reaction).
     """
     still = task.duration - task.motion_end
-    moving = (task.motion_end - task.start_pause) / subject.speed_factor
-    return max(task.duration, task.start_pause + subject.start_lag + moving + still)
+    t_end = task.start_pause + subject.start_lag
+    last = task.start_pause
+    for stop, go in task.holds:  # a wait of the reference: the person syncs there
+        t_end = max(
+            go + _HOLD_REACTION[1], t_end + (stop - last) / subject.speed_factor + _HOLD_DWELL[1]
+        )
+        last = go
+    return max(task.duration, t_end + (task.motion_end - last) / subject.speed_factor + still)
 
 
 class OperatorModel(Protocol):
@@ -450,6 +457,41 @@ class _Trial:
     sensor: np.ndarray  # (T, dof)
 
 
+#: A person who reaches the far end of a round trip after the reference has left it stays
+#: there this long (s) before they come back ...
+_HOLD_DWELL: tuple[float, float] = (0.3, 1.5)
+#: ... and one who is there first leaves this long (s) after the reference does.
+_HOLD_REACTION: tuple[float, float] = (0.1, 0.6)
+
+
+def _sync_at_holds(
+    task: TaskInstance,
+    tau: np.ndarray,
+    rate: np.ndarray,
+    integral: np.ndarray,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The person's clock around the reference's waits (a round trip's far end).
+
+    A person waits at the far end until the reference sets off back (plus a reaction), or,
+    if they arrive after it has left, for a short dwell; then their own clock runs on from
+    the reference's departure. So a laggard catches up at the turn, as adriano does (he
+    arrives 6-7 s after his reference and leaves with it).
+    """
+    t = task.t
+    for stop, go in task.holds:
+        dwell, reaction = rng.uniform(*_HOLD_DWELL), rng.uniform(*_HOLD_REACTION)
+        if tau[-1] < stop:
+            break
+        t_arrive = float(t[int(np.argmax(tau >= stop))])
+        t_resume = max(go + reaction, t_arrive + dwell)
+        after = go + np.maximum(0.0, integral - np.interp(t_resume, t, integral))
+        waiting = (t >= t_arrive) & (t < t_resume)
+        tau = np.where(t < t_arrive, tau, np.where(waiting, stop, after))
+        rate = np.where(waiting, 0.0, rate)
+    return tau, rate
+
+
 def _draw_trial(
     subject: SubjectProfile, task: TaskInstance, rng: np.random.Generator, obj: CarriedObject | None
 ) -> _Trial:
@@ -490,6 +532,8 @@ def _draw_trial(
     progress_time = np.maximum(0.0, integral - np.interp(t_go, t, integral))
     tau = np.minimum(t, task.start_pause) + progress_time
     rate = np.where(t >= t_go, rate, np.where(t < task.start_pause, 1.0, 0.0))
+    if task.holds:
+        tau, rate = _sync_at_holds(task, tau, rate, integral, rng.spawn(1)[0])
     x_plan = np.stack([np.interp(tau, t, task.x_ref_r[:, j]) for j in range(dof)], axis=1)
     xd_plan = np.stack([np.interp(tau, t, task.xd_ref_r[:, j]) for j in range(dof)], axis=1)
     xd_plan *= rate[:, None]

@@ -67,6 +67,8 @@ class SimConfig:
         obstacle: Whether each task has an obstacle (the paper's always do).
         obstacle_size: Range of the obstacle's half-width (m), see
             :func:`phri_intent.tasks.make_task`.
+        round_trip: Whether each task goes there and back, with a wait at the far end
+            (adriano's kind of task, see :func:`phri_intent.tasks.make_task`).
         controller_config: :class:`CGTConfig` / :class:`IMPConfig` for the controller, or
             None for the paper's values.
         impedance: Base inertia and damping of the robot (None: the paper's).
@@ -85,12 +87,15 @@ class SimConfig:
     horizon: int = 50
     obstacle: bool = True
     obstacle_size: tuple[float, float] = tasks.OBSTACLE_SIZE
+    round_trip: bool = False
     controller_config: CGTConfig | IMPConfig | None = None
     impedance: ImpedanceParams | None = None
 
     def __post_init__(self) -> None:
         tasks.check_name(self.trajectory)
         tasks.check_obstacle_size(self.obstacle_size, "SimConfig.obstacle_size")
+        if not isinstance(self.round_trip, bool):
+            raise ValueError(f"SimConfig.round_trip must be true or false, got {self.round_trip!r}")
         object.__setattr__(self, "obstacle_size", tuple(float(v) for v in self.obstacle_size))
         if isinstance(self.subject, str):
             operator_model.get_subject(self.subject)
@@ -282,7 +287,13 @@ def _run(
     B = len(members)
     task_list = [
         tasks.make_task(
-            c.trajectory, r_task, dof=d, dt=dt, obstacle=c.obstacle, obstacle_size=c.obstacle_size
+            c.trajectory,
+            r_task,
+            dof=d,
+            dt=dt,
+            obstacle=c.obstacle,
+            obstacle_size=c.obstacle_size,
+            round_trip=c.round_trip,
         )
         for c, _, r_task, _ in members
     ]

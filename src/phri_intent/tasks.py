@@ -17,6 +17,11 @@ profile (minimum-jerk ramps over 30-45 % of the time at each end; davide's refer
 * ``eval``: a zig-zag (three straight legs, +-0.06-0.10 m in y) with a full stop at each
   corner; it is used in no training set (Case I).
 
+Any of the training trajectories can also be drawn as a **round trip**
+(``make_task(round_trip=True)``), the kind of task adriano's trials are: the path stretched
+by 1-1.8 about its start, run out at 0.08-0.2 m/s mean speed (3-12 s), a 3-10 s wait at the
+far end (``TaskInstance.holds``), and back along the same path.
+
 For ``dof > 2`` the extra axes (z, roll, pitch, yaw) stay constant.
 """
 
@@ -42,6 +47,15 @@ OBSTACLE_SIZE: tuple[float, float] = (0.02, 0.04)
 #: path runs 0.17-0.23 m off the reference in the median; a detour around a small obstacle
 #: is at most about 0.15 m.
 WIDE_OBSTACLE_SIZE: tuple[float, float] = (0.05, 0.4)
+
+#: A round trip (``make_task(round_trip=True)``, adriano's kind of task: a 1.9 m
+#: there-and-back path, ~5 s per leg, a ~10 s wait at the far end): the drawn path is
+#: stretched by a factor from this range about its start ...
+ROUND_TRIP_STRETCH: tuple[float, float] = (1.0, 1.8)
+#: ... each leg runs at a mean speed (m/s) from this range ...
+ROUND_TRIP_SPEED: tuple[float, float] = (0.08, 0.2)
+#: ... and the reference waits this long (s) at the far end before it comes back.
+ROUND_TRIP_HOLD: tuple[float, float] = (3.0, 10.0)
 
 #: Dense samples per path leg used to compute arc length and derivatives.
 _PATH_SAMPLES = 4001
@@ -103,6 +117,8 @@ class TaskInstance:
         obstacle: The obstacle the person avoids, or None.
         start_pause: Time the reference waits before it moves (s).
         motion_end: Time at which the reference stops for good (s).
+        holds: Waits of the reference inside the motion, as ``(stop, go)`` times (s): a
+            round trip waits at its far end. Empty for a one-way task.
     """
 
     name: str
@@ -113,9 +129,20 @@ class TaskInstance:
     obstacle: Obstacle | None
     start_pause: float
     motion_end: float
+    holds: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
         check_name(self.name)
+        holds = tuple((float(stop), float(go)) for stop, go in self.holds)
+        last = float(self.start_pause)
+        for stop, go in holds:
+            if not last <= stop <= go <= float(self.motion_end):
+                raise ValueError(
+                    f"TaskInstance.holds must be ordered (stop, go) times between start_pause "
+                    f"{self.start_pause} and motion_end {self.motion_end}, got {list(holds)}"
+                )
+            last = go
+        object.__setattr__(self, "holds", holds)
         t = np.asarray(self.t, dtype=np.float64)
         if t.ndim != 1 or t.size < 2 or t[0] != 0.0 or np.any(np.diff(t) <= 0):
             raise ValueError(
@@ -250,6 +277,21 @@ class _Leg:
         ddp = np.gradient(dp, ds, axis=0, edge_order=2)
         return cls(p=p, dp=dp, ddp=ddp, length=length)
 
+    def reversed(self) -> _Leg:
+        """The same leg run backwards."""
+        return _Leg(
+            p=self.p[::-1].copy(), dp=-self.dp[::-1], ddp=self.ddp[::-1].copy(), length=self.length
+        )
+
+    def stretched(self, factor: float, origin: np.ndarray) -> _Leg:
+        """The leg scaled by ``factor`` about ``origin`` (2,)."""
+        return _Leg(
+            p=origin + factor * (self.p - origin),
+            dp=factor * self.dp,
+            ddp=factor * self.ddp,
+            length=factor * self.length,
+        )
+
     def at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position, first and second derivative in s at phases ``s`` (n,): three (n, 2)."""
         grid = np.linspace(0.0, 1.0, _PATH_SAMPLES)
@@ -309,6 +351,7 @@ def make_task(
     dt: float = DT,
     obstacle: bool = True,
     obstacle_size: tuple[float, float] = OBSTACLE_SIZE,
+    round_trip: bool = False,
 ) -> TaskInstance:
     """Draw one nominal task of the given trajectory.
 
@@ -329,6 +372,12 @@ def make_task(
             (the draw takes one number from ``rng`` whatever the range). The default is
             davide's small obstacles; :data:`WIDE_OBSTACLE_SIZE` gives detours of the size
             adriano's logs show (his path runs up to 0.5 m off the reference).
+        round_trip: There and back, like adriano's trials: the drawn path is stretched by
+            :data:`ROUND_TRIP_STRETCH` about its start, each leg runs at a mean speed from
+            :data:`ROUND_TRIP_SPEED` (3-12 s), the reference waits
+            :data:`ROUND_TRIP_HOLD` at the far end (``TaskInstance.holds``) and comes back
+            along the same path. The draws of a one-way task come first and are the same;
+            the obstacle is on one of the two passes.
 
     Returns:
         The task.
@@ -349,25 +398,46 @@ def make_task(
     ramp = float(rng.uniform(0.3, 0.45))
     start_pause = float(rng.uniform(0.5, 2.0))
     still_end = float(rng.uniform(1.0, 3.0))
+    # (leg, start time, duration) of each leg of the reference
+    plan: list[tuple[_Leg, float, float]] = []
+    holds: tuple[tuple[float, float], ...] = ()
+    t_leg = start_pause
+    if round_trip:
+        stretch = float(rng.uniform(*ROUND_TRIP_STRETCH))
+        origin = legs[0].p[0].copy()
+        legs = [leg.stretched(stretch, origin) for leg in legs]
+        total *= stretch
+        leg_time = float(np.clip(total / rng.uniform(*ROUND_TRIP_SPEED), 3.0, 12.0))
+        hold = float(rng.uniform(*ROUND_TRIP_HOLD))
+        for leg in legs:
+            plan.append((leg, t_leg, leg_time * leg.length / total))
+            t_leg += plan[-1][2]
+        holds = ((t_leg, t_leg + hold),)
+        t_leg += hold
+        for leg in reversed(legs):
+            plan.append((leg.reversed(), t_leg, leg_time * leg.length / total))
+            t_leg += plan[-1][2]
+        motion_time = t_leg - start_pause
+    else:
+        for leg in legs:
+            plan.append((leg, t_leg, motion_time * leg.length / total))
+            t_leg += plan[-1][2]
     n = int(round((start_pause + motion_time + still_end) / dt)) + 1
     t = np.arange(n) * dt
 
     xy = np.empty((n, 2))
     vxy = np.zeros((n, 2))
     axy = np.zeros((n, 2))
-    t_leg = start_pause
     xy[:] = legs[0].p[0]
-    for leg in legs:
-        dur = motion_time * leg.length / total
-        mask = t >= t_leg
-        s, sd, sdd = smooth_trapezoid((t[mask] - t_leg) / dur, ramp)
+    for leg, t0, dur in plan:
+        mask = t >= t0
+        s, sd, sdd = smooth_trapezoid((t[mask] - t0) / dur, ramp)
         p, dp, ddp = leg.at(s)
         sd = sd / dur
         sdd = sdd / dur**2
         xy[mask] = p
         vxy[mask] = dp * sd[:, None]
         axy[mask] = ddp * sd[:, None] ** 2 + dp * sdd[:, None]
-        t_leg += dur
     motion_end = start_pause + motion_time
 
     x_ref = np.empty((n, dof))
@@ -379,7 +449,7 @@ def make_task(
     xdd_ref[:, :2] = axy
 
     obs = (
-        _draw_obstacle(rng, t, x_ref, xd_ref, start_pause, motion_time, obstacle_size)
+        _draw_obstacle(rng, t, x_ref, xd_ref, start_pause, motion_time, obstacle_size, holds)
         if obstacle
         else None
     )
@@ -392,6 +462,7 @@ def make_task(
         obstacle=obs,
         start_pause=start_pause,
         motion_end=motion_end,
+        holds=holds,
     )
 
 
@@ -403,9 +474,18 @@ def _draw_obstacle(
     start_pause: float,
     motion_time: float,
     size: tuple[float, float],
+    holds: tuple[tuple[float, float], ...] = (),
 ) -> Obstacle:
-    """An obstacle on the path, placed where the reference moves (not at a zig-zag corner)."""
-    t_pass = start_pause + motion_time * rng.uniform(0.3, 0.75)
+    """An obstacle on the path, placed where the reference moves (not at a zig-zag corner).
+
+    It is passed at 30-75 % of the time the reference moves (the waits of ``holds`` not
+    counted).
+    """
+    waits = sum(b - a for a, b in holds)
+    t_pass = start_pause + (motion_time - waits) * rng.uniform(0.3, 0.75)
+    for a, b in holds:
+        if t_pass >= a:
+            t_pass += b - a
     i = int(np.searchsorted(t, t_pass))
     speed = np.linalg.norm(xd_ref[:, :2], axis=1)
     # a corner of the zig-zag has no direction: move to the nearest sample that has one

@@ -207,6 +207,26 @@ def test_pace_randomisation_slows_the_subjects_down() -> None:
         SimToRealConfig(pace=(0.1, 1.0))
 
 
+def test_round_trips_come_from_their_own_stream() -> None:
+    """round_trip_fraction: 0 leaves the dataset as it was; 1 makes every task a round trip."""
+    cfg = SimToRealConfig(
+        trajectories=("linear",),
+        subjects=("base", "laggard"),
+        robots=(SimRobot("m", "mg", M=3.0, C=60.0),),
+        wide_fraction=0.0,
+    )
+    plain = simulate_base(cfg)
+    trips = simulate_base(replace(cfg, round_trip_fraction=1.0))
+    for a, b in zip(plain, simulate_base(replace(cfg, round_trip_fraction=0.0)), strict=True):
+        np.testing.assert_array_equal(a.x, b.x)
+    for a, b in zip(plain, trips, strict=True):
+        # one-way: the person ends ~0.5 m from the start; a round trip brings them back
+        assert abs(a.x[-1, 0] - a.x[0, 0]) > 0.4
+        assert abs(b.x[-1, 0] - b.x[0, 0]) < 0.05 and b.x[:, 0].max() - b.x[0, 0] > 0.4
+    with pytest.raises(ValueError, match="round_trip_fraction"):
+        SimToRealConfig(round_trip_fraction=2.0)
+
+
 def test_run_fold_scores_every_row_and_untrained_model_equals_constant_velocity(
     tmp_path: Path,
 ) -> None:

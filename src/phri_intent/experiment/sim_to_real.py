@@ -292,6 +292,10 @@ class SimToRealConfig:
             randomisation of the timing: adriano takes about twice as long as his reference
             over each leg). Drawn from its own stream, like ``wide_fraction``.
         pace: Range of that factor.
+        round_trip_fraction: Fraction of the batches whose tasks go there and back
+            (``make_task(round_trip=True)``: adriano's kind of task, a longer and faster
+            path with a wait at the far end). Drawn from its own stream, like
+            ``wide_fraction``.
         episodes: Episodes per (trajectory, subject, robot).
         sim_val_fraction: Fraction of the simulated episodes held out to pick the
             pre-training epoch.
@@ -327,6 +331,7 @@ class SimToRealConfig:
     wide_obstacle: tuple[float, float] = WIDE_OBSTACLE_SIZE
     pace_fraction: float = 0.0
     pace: tuple[float, float] = (0.4, 1.0)
+    round_trip_fraction: float = 0.0
     episodes: int = 1
     sim_val_fraction: float = 0.15
     preset: str = "quick"
@@ -363,7 +368,12 @@ class SimToRealConfig:
                 f"SimToRealConfig.memory_tau must be a positive number, got {self.memory_tau!r}"
             )
         object.__setattr__(self, "pace", tuple(self.pace))
-        for name in ("intermittent_fraction", "wide_fraction", "pace_fraction"):
+        for name in (
+            "intermittent_fraction",
+            "wide_fraction",
+            "pace_fraction",
+            "round_trip_fraction",
+        ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 <= v <= 1.0:
                 raise ValueError(f"SimToRealConfig.{name} must be in [0, 1], got {v!r}")
@@ -463,6 +473,7 @@ def simulate_base(config: SimToRealConfig) -> list[Episode]:
     draws = np.random.default_rng([config.seed, 7])  # the operator randomisation
     wide_draws = np.random.default_rng([config.seed, 8])  # the wide obstacles
     pace_draws = np.random.default_rng([config.seed, 9])  # the subjects' pace
+    trip_draws = np.random.default_rng([config.seed, 10])  # the round trips
     for robot in config.robots:
         kw = robot.sim_kwargs()
         for traj in config.trajectories:
@@ -481,6 +492,7 @@ def simulate_base(config: SimToRealConfig) -> list[Episode]:
                     profile = person if isinstance(person, SubjectProfile) else get_subject(person)
                     speed = float(np.clip(profile.speed_factor * factor, 0.2, 3.0))
                     person = replace(profile, speed_factor=speed)
+                round_trip = bool(trip_draws.random() < config.round_trip_fraction)
                 sims.append(
                     SimConfig(
                         trajectory=traj,
@@ -488,6 +500,7 @@ def simulate_base(config: SimToRealConfig) -> list[Episode]:
                         episodes=config.episodes,
                         seed=config.seed * 1000 + n,
                         obstacle_size=config.wide_obstacle if wide else OBSTACLE_SIZE,
+                        round_trip=round_trip,
                         **kw,
                     )
                 )

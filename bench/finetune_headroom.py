@@ -1,0 +1,94 @@
+"""How far fine-tuning a sim-pretrained model can go on a real trial: fitted on the trial itself.
+
+A reference point for the sim-to-real bench (docs/results-sim-to-real.md). For each real
+trial, the bench's fine-tuning recipes (FC head only, and all layers) and its real-only
+model are trained **on that very trial** (in-sample, last epoch kept) and scored on it.
+No held-out score can honestly beat these, so they bound what more or better fine-tuning
+data could buy with a given pre-trained model. They are not results: the held-out rows of
+the sim-to-real bench are.
+
+    python bench/sim_to_real.py --save-base base.pt --json run.json   # or phri-intent sim-base
+    python bench/finetune_headroom.py --base base.pt --json bench/results/finetune_headroom.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from phri_intent.data.io import load_episodes
+from phri_intent.experiment.sim_to_real import SimToRealConfig, load_base
+from phri_intent.predict.baselines import make_baseline
+from phri_intent.predict.evaluate import evaluate
+from phri_intent.predict.train import train_model
+from phri_intent.predict.transfer import finetune
+from shared_data import real_data_dir
+
+ROWS = ("in-sample ft-fc", "in-sample ft-all", "in-sample real-only", "sim-only", "cv")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Fit and score each trial on itself; print per trial and person; optionally JSON."""
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--base", required=True, help="sim-pretrained checkpoint (sim-base, bench)")
+    p.add_argument("--data", default=None, help="folder of real trials (default: shared data)")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--json", default=None)
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    data = real_data_dir(args.data)
+    if not data.is_dir():
+        raise SystemExit(f"real recordings not found at {data}: pass --data")
+    base = load_base(args.base)
+    cfg = SimToRealConfig()  # the sim-to-real bench's recipes
+    _, train_config = cfg.configs()
+    real_cfg = replace(train_config, stride=cfg.real_stride, val_stride=cfg.real_stride)
+    cv = make_baseline("constant-velocity", base.layout)
+    t0 = time.perf_counter()
+    trials: list[dict[str, Any]] = []
+    for ep in load_episodes(data):
+        models: dict[str, Any] = {"sim-only": base, "cv": cv}
+        for row, freeze, lr in (
+            ("in-sample ft-fc", "lstm", cfg.finetune_lr),
+            ("in-sample ft-all", "none", cfg.finetune_all_lr),
+        ):
+            tc = replace(real_cfg, epochs=cfg.finetune_epochs, lr=lr)
+            models[row] = finetune(base, [ep], [], train_config=tc, freeze=freeze).predictor
+        models["in-sample real-only"] = train_model(
+            [ep],
+            [],
+            model_config=base.config,
+            train_config=replace(real_cfg, epochs=cfg.scratch_epochs),
+            layout=base.layout,
+        ).predictor
+        h50 = {row: float(evaluate(models[row], [ep]).e_rms(50)[0]) for row in ROWS}
+        trials.append({"person": ep.meta.subject, "trial": ep.meta.episode_id, "e_rms_h50_mm": h50})
+        print(ep.meta.episode_id + ": " + ", ".join(f"{k} {v:.2f}" for k, v in h50.items()))
+    summary = {}
+    for person in sorted({t["person"] for t in trials}):
+        mine = [t["e_rms_h50_mm"] for t in trials if t["person"] == person]
+        summary[person] = {row: float(np.mean([m[row] for m in mine])) for row in ROWS}
+        print(f"{person}: " + ", ".join(f"{k} {v:.2f}" for k, v in summary[person].items()))
+    if args.json:
+        record = {
+            "bench": "finetune_headroom",
+            "command": "python bench/finetune_headroom.py " + " ".join(sys.argv[1:]),
+            "base": str(args.base),
+            "wall_s": time.perf_counter() - t0,
+            "trials": trials,
+            "summary": summary,
+        }
+        Path(args.json).write_text(json.dumps(record, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
