@@ -376,8 +376,9 @@ def make_task(
             :data:`ROUND_TRIP_STRETCH` about its start, each leg runs at a mean speed from
             :data:`ROUND_TRIP_SPEED` (3-12 s), the reference waits
             :data:`ROUND_TRIP_HOLD` at the far end (``TaskInstance.holds``) and comes back
-            along the same path. The draws of a one-way task come first and are the same;
-            the obstacle is on one of the two passes.
+            along the same path. The path, ramps and pauses are the one-way task's draws
+            (three more follow for the round trip); the obstacle is on one of the two
+            passes, at 30-75 % of the moving time.
 
     Returns:
         The task.
