@@ -17,7 +17,6 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -25,13 +24,13 @@ import numpy as np
 import torch
 
 from phri_intent.data.io import load_episodes
-from phri_intent.experiment.sim_to_real import SimToRealConfig, load_base
+from phri_intent.experiment.sim_to_real import SimToRealConfig, fit_learned_rows, load_base
 from phri_intent.predict.baselines import make_baseline
 from phri_intent.predict.evaluate import evaluate
-from phri_intent.predict.train import train_model
-from phri_intent.predict.transfer import finetune
 from shared_data import real_data_dir
 
+#: The sim-to-real bench's learned rows, and their names here.
+IN_SAMPLE = {"sim+ft-fc": "ft-fc", "sim+ft-all": "ft-all", "real-only": "real-only"}
 ROWS = ("in-sample ft-fc", "in-sample ft-all", "in-sample real-only", "sim-only", "cv")
 
 
@@ -49,26 +48,13 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"real recordings not found at {data}: pass --data")
     base = load_base(args.base)
     cfg = SimToRealConfig()  # the sim-to-real bench's recipes
-    _, train_config = cfg.configs()
-    real_cfg = replace(train_config, stride=cfg.real_stride, val_stride=cfg.real_stride)
     cv = make_baseline("constant-velocity", base.layout)
     t0 = time.perf_counter()
     trials: list[dict[str, Any]] = []
     for ep in load_episodes(data):
+        learned, _, _ = fit_learned_rows(base, [ep], [], cfg)  # in-sample: last epoch kept
         models: dict[str, Any] = {"sim-only": base, "cv": cv}
-        for row, freeze, lr in (
-            ("in-sample ft-fc", "lstm", cfg.finetune_lr),
-            ("in-sample ft-all", "none", cfg.finetune_all_lr),
-        ):
-            tc = replace(real_cfg, epochs=cfg.finetune_epochs, lr=lr)
-            models[row] = finetune(base, [ep], [], train_config=tc, freeze=freeze).predictor
-        models["in-sample real-only"] = train_model(
-            [ep],
-            [],
-            model_config=base.config,
-            train_config=replace(real_cfg, epochs=cfg.scratch_epochs),
-            layout=base.layout,
-        ).predictor
+        models.update({f"in-sample {IN_SAMPLE[row]}": m for row, m in learned.items()})
         h50 = {row: float(evaluate(models[row], [ep]).e_rms(50)[0]) for row in ROWS}
         trials.append({"person": ep.meta.subject, "trial": ep.meta.episode_id, "e_rms_h50_mm": h50})
         print(ep.meta.episode_id + ": " + ", ".join(f"{k} {v:.2f}" for k, v in h50.items()))

@@ -4,6 +4,9 @@ import pytest
 from phri_intent.tasks import (
     EXTRA_AXES,
     OBSTACLE_SIZE,
+    ROUND_TRIP_HOLD,
+    ROUND_TRIP_SPEED,
+    ROUND_TRIP_STRETCH,
     TRAJECTORIES,
     WIDE_OBSTACLE_SIZE,
     TaskInstance,
@@ -200,8 +203,6 @@ def test_minimum_jerk_end_conditions():
 
 @pytest.mark.parametrize("name", ["linear", "curved", "sine"])
 def test_round_trip_goes_there_waits_and_comes_back(name):
-    from phri_intent.tasks import ROUND_TRIP_HOLD, ROUND_TRIP_SPEED, ROUND_TRIP_STRETCH
-
     for seed in range(4):
         one_way = _task(name, seed, obstacle=False)
         trip = _task(name, seed, round_trip=True)

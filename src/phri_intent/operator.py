@@ -346,6 +346,13 @@ def get_subject(name: str) -> SubjectProfile:
     return SUBJECTS[name]
 
 
+#: A person who reaches the far end of a round trip after the reference has left it stays
+#: there this long (s) before they come back ...
+_HOLD_DWELL: tuple[float, float] = (0.3, 1.5)
+#: ... and one who is there first leaves this long (s) after the reference does.
+_HOLD_REACTION: tuple[float, float] = (0.1, 0.6)
+
+
 def required_duration(subject: SubjectProfile, task: TaskInstance) -> float:
     """Time (s) this subject needs, at their nominal speed, to finish ``task`` and rest.
 
@@ -455,13 +462,6 @@ class _Trial:
     detour: np.ndarray  # (dof,)
     motor: np.ndarray  # (T, dof)
     sensor: np.ndarray  # (T, dof)
-
-
-#: A person who reaches the far end of a round trip after the reference has left it stays
-#: there this long (s) before they come back ...
-_HOLD_DWELL: tuple[float, float] = (0.3, 1.5)
-#: ... and one who is there first leaves this long (s) after the reference does.
-_HOLD_REACTION: tuple[float, float] = (0.1, 0.6)
 
 
 def _sync_at_holds(

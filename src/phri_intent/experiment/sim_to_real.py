@@ -594,6 +594,59 @@ class FoldResult:
     memory_radius: dict[str, float] = field(default_factory=dict)
 
 
+def fit_learned_rows(
+    base: LSTMPredictor,
+    train: Sequence[Episode],
+    val: Sequence[Episode],
+    config: SimToRealConfig,
+) -> tuple[dict[str, LSTMPredictor], dict[str, int], dict[str, float]]:
+    """The learned rows' recipes: (a) FC head only, (e) all layers, and (b) real-only.
+
+    Args:
+        base: The sim-pretrained model (not modified).
+        train: Episodes to train on.
+        val: Episodes that pick the epoch (may be empty: the last epoch is kept).
+        config: Settings (epochs, learning rates, window stride).
+
+    Returns:
+        ``(models, best_epoch, wall_s)``, each keyed ``sim+ft-fc``, ``sim+ft-all``,
+        ``real-only``.
+    """
+    _, train_config = config.configs()
+    real_cfg = replace(train_config, stride=config.real_stride, val_stride=config.real_stride)
+    models: dict[str, LSTMPredictor] = {}
+    best: dict[str, int] = {}
+    wall: dict[str, float] = {}
+
+    # (a) the paper's transfer (LSTM frozen) and (e) fine-tuning every layer.
+    for row, freeze, lr in (
+        ("sim+ft-fc", "lstm", config.finetune_lr),
+        ("sim+ft-all", "none", config.finetune_all_lr),
+    ):
+        t0 = time.perf_counter()
+        res = finetune(
+            base,
+            train,
+            val,
+            train_config=replace(real_cfg, epochs=config.finetune_epochs, lr=lr),
+            freeze=freeze,
+        )
+        models[row], best[row] = res.predictor, res.best_epoch
+        wall[row] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    res = train_model(
+        train,
+        val,
+        model_config=base.config,  # the same architecture as the pre-trained model
+        train_config=replace(real_cfg, epochs=config.scratch_epochs),
+        layout=base.layout,
+    )
+    models["real-only"], best["real-only"] = res.predictor, res.best_epoch
+    wall["real-only"] = time.perf_counter() - t0
+    return models, best, wall
+
+
 def run_fold(
     base: LSTMPredictor,
     train_trials: Sequence[Episode],
@@ -623,41 +676,12 @@ def run_fold(
     pieces, val_blocks = split_validation(
         train_trials, config.val_fraction, layout, config.val_blocks
     )
-    _, train_config = config.configs()
-    real_cfg = replace(train_config, stride=config.real_stride, val_stride=config.real_stride)
-    models: dict[str, Any] = {}
-    best: dict[str, int] = {}
-    wall: dict[str, float] = {}
-
-    # (a) the paper's transfer (LSTM frozen) and (e) fine-tuning every layer.
-    for row, freeze, lr in (
-        ("sim+ft-fc", "lstm", config.finetune_lr),
-        ("sim+ft-all", "none", config.finetune_all_lr),
-    ):
-        t0 = time.perf_counter()
-        res = finetune(
-            base,
-            pieces,
-            val_blocks,
-            train_config=replace(real_cfg, epochs=config.finetune_epochs, lr=lr),
-            freeze=freeze,
-        )
-        models[row], best[row] = res.predictor, res.best_epoch
-        wall[row] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    res = train_model(
-        pieces,
-        val_blocks,
-        model_config=base.config,  # the same architecture as the pre-trained model
-        train_config=replace(real_cfg, epochs=config.scratch_epochs),
-        layout=layout,
-    )
-    models["real-only"], best["real-only"] = res.predictor, res.best_epoch
-    wall["real-only"] = time.perf_counter() - t0
-
-    models["sim-only"] = base
-    models["constant-velocity"] = make_baseline("constant-velocity", layout)
+    learned, best, wall = fit_learned_rows(base, pieces, val_blocks, config)
+    models: dict[str, Any] = {
+        **learned,
+        "sim-only": base,
+        "constant-velocity": make_baseline("constant-velocity", layout),
+    }
 
     radius: dict[str, float] = {}
     mem_val: dict[str, float] = {}
