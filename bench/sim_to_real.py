@@ -49,6 +49,7 @@ NOTES_MARK = "<!-- notes -->"
 LABELS = {
     "sim+ft-fc": "(a) sim + fine-tune FC",
     "sim+ft-all": "(e) sim + fine-tune all",
+    "sim+twin": "(f) sim + twins + fine-tune all",
     "real-only": "(b) real trials only",
     "sim-only": "(d) sim only",
     "constant-velocity": "(c) constant velocity",
@@ -148,9 +149,17 @@ def render_markdown(record: dict[str, Any], notes: str) -> str:
         "",
         f"- Command: `python bench/{record['command']}` ({record['created_utc']}, "
         f"{record['threads']} torch thread(s) on a shared 2-core machine).",
-        f"- Wall time: {record['total_wall_s'] / 60:.1f} min in total (simulation "
-        f"{w.get('simulate', 0):.0f} s, pre-training {w.get('pretrain', 0):.0f} s, "
-        f"{len(record['folds'])} folds {w['folds']:.0f} s).",
+        (
+            f"- Wall time: {record['total_wall_s'] / 60:.1f} min in total (simulation "
+            f"{w.get('simulate', 0):.0f} s, pre-training {w.get('pretrain', 0):.0f} s, "
+            f"twins {w.get('twins', 0):.0f} s, {len(record['folds'])} folds {w['folds']:.0f} s)."
+            if "simulate" in w
+            else f"- Wall time: {record['total_wall_s'] / 60:.1f} min (twins "
+            f"{w.get('twins', 0):.0f} s, {len(record['folds'])} folds {w['folds']:.0f} s): the "
+            f"pre-trained model was loaded with `--base`; "
+            + record.get("base_from", "it was not simulated or pre-trained in this run")
+            + "."
+        ),
         f"- Base dataset: {record['sim'].get('episodes', '?')} simulated episodes "
         f"({record['sim'].get('robot_time_s', 0) / 60:.0f} min of robot time): trajectories "
         f"{', '.join(c['trajectories'])}; subjects {', '.join(c['subjects'])}{operators}; "
@@ -182,6 +191,17 @@ def render_markdown(record: dict[str, Any], notes: str) -> str:
         f"{c.get('memory_k', 20)} nearest stored states is added to the forecast, faded by "
         "exp(-(d / radius)^2); each fold keeps, per row, the radius in "
         f"{c.get('memory_radii', [])} m with the lowest `val H50`.",
+        f"- Twins (row (f), `simulate_twins`): {c['twins']} simulated twins of each training "
+        "trial: its own reference, and the person's recorded path (smoothed, "
+        f"{c['twin_lead_s'][0]:g}-{c['twin_lead_s'][1]:g} s ahead) as the simulated "
+        "person's intent, on a robot and with an arm drawn from the base dataset's, at the "
+        "recording's pace; a draw is kept if its mean force is within a factor "
+        f"{c['twin_force_ratio']:g} of the trial's. The pre-trained model is fine-tuned, "
+        f"every layer, on the whole training trials plus their twins: {c['twin_epochs']} "
+        f"epochs, lr {c['twin_lr']:g}, the last kept (the twins run the validation blocks' "
+        "paths, so the blocks cannot pick the epoch, and the row's `val H50` is not a fair "
+        "score to choose by: the recipe was chosen on pairs of training trials, "
+        "`bench/twin_pairs.py`).",
         "",
     ]
     for g, group in s.items():
@@ -209,6 +229,11 @@ def render_markdown(record: dict[str, Any], notes: str) -> str:
             f"{wins['sim+ft-fc_beats_constant-velocity']}/{n}; (e) beats (b) on "
             f"{wins['sim+ft-all_beats_real-only']}/{n} and (c) on "
             f"{wins['sim+ft-all_beats_constant-velocity']}/{n}.",
+            "",
+            f"(f) twins: over (b) real-only **{gain['twin_vs_real_only']:+.1%}** "
+            f"({wins['sim+twin_beats_real-only']}/{n} trials), over (c) constant velocity "
+            f"**{gain['twin_vs_constant_velocity']:+.1%}** "
+            f"({wins['sim+twin_beats_constant-velocity']}/{n}).",
             "",
             f"With a task memory of the training trials on each: (a) + memory over (b) + memory "
             f"**{gain['mem_vs_real_only_mem']:+.1%}** ({wins['sim+ft-fc+mem_beats_real-only+mem']}"
@@ -277,6 +302,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scratch-epochs", type=int, default=d.scratch_epochs)
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--memory-k", type=int, default=d.memory_k, help="task memory neighbours")
+    p.add_argument("--twins", type=int, default=d.twins, help="simulated twins per trial")
+    p.add_argument("--twin-epochs", type=int, default=d.twin_epochs)
+    p.add_argument("--twin-lr", type=float, default=d.twin_lr)
     p.add_argument(
         "--memory-tau", type=float, default=d.memory_tau, help="task memory velocity scale (s)"
     )
@@ -369,6 +397,9 @@ def main(argv: list[str] | None = None) -> int:
         scratch_epochs=args.scratch_epochs,
         memory_k=args.memory_k,
         memory_tau=args.memory_tau,
+        twins=args.twins,
+        twin_epochs=args.twin_epochs,
+        twin_lr=args.twin_lr,
         seed=args.seed,
         robots=(
             random_robots(args.random_robots, args.robot_seed)
@@ -413,7 +444,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{g}: H50 "
             + ", ".join(f"{r} {s['rows'][r]['50']['e_rms_mm']:.2f}" for r in ROWS)
             + f" mm; (a) vs real-only {gain['vs_real_only']:+.1%}, vs constant velocity "
-            f"{gain['vs_constant_velocity']:+.1%}"
+            f"{gain['vs_constant_velocity']:+.1%}; (f) {gain['twin_vs_real_only']:+.1%}, "
+            f"{gain['twin_vs_constant_velocity']:+.1%}"
         )
     return 0
 

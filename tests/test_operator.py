@@ -537,3 +537,18 @@ def test_round_trip_person_waits_for_the_reference_at_the_far_end_or_turns_back_
     np.testing.assert_allclose(x_h[:, -1], task.x_ref_r[0, 0], atol=1e-6)
     num = np.gradient(ops.x_ref_h, padded.dt, axis=1)
     assert np.abs(num - ops.xd_ref_h)[:, 1:-1].max() < 0.02
+
+
+def test_follow_recording_keeps_the_arm_and_takes_the_recordings_clock():
+    from phri_intent.operator import follow_recording
+
+    s = dataclasses.replace(get_subject("laggard"), intermittency=0.8, burst_s=0.5)
+    f = follow_recording(s)
+    assert (f.speed_factor, f.start_lag, f.intermittency) == (1.0, 0.0, 0.0)
+    assert f.grasp_delay <= 0.1
+    assert (f.K_h, f.C_h, f.timing_jitter, f.motor_noise) == (
+        s.K_h,
+        s.C_h,
+        s.timing_jitter,
+        s.motor_noise,
+    )

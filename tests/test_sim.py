@@ -418,3 +418,42 @@ def test_simulate_many_matches_separate_runs():
         np.testing.assert_array_equal(a.x_ref_h, b.x_ref_h)
         np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-9)
         np.testing.assert_allclose(a.u_h, b.u_h, rtol=0, atol=1e-9)
+
+
+def test_a_given_task_is_run_by_every_episode_with_the_recorded_path_as_intent():
+    from phri_intent.operator import follow_recording, get_subject
+    from phri_intent.tasks import make_task, task_from_episode
+
+    drawn = simulate(SimConfig(trajectory="curved", subject="base", controller="mg", seed=1))[0]
+    task = task_from_episode(drawn)  # a "recording" whose path bends around its obstacle
+    cfg = SimConfig(
+        trajectory="curved",
+        subject=follow_recording(get_subject("base")),
+        controller="mg",
+        episodes=2,
+        seed=2,
+        task=task,
+    )
+    eps = simulate(cfg)
+    for ep in eps:
+        n = min(len(ep), len(task))
+        np.testing.assert_allclose(ep.x_ref_r[:n], task.x_ref_r[:n])
+        # the twin means to go where the recorded person went: its intent follows the path
+        # (give or take the arm's timing jitter and wander), not the reference
+        off_path = np.linalg.norm(ep.x_ref_h[:n, :2] - task.x_path[:n, :2], axis=1)
+        off_ref = np.linalg.norm(drawn.x_ref_h[:n, :2] - drawn.x_ref_r[:n, :2], axis=1)
+        assert np.percentile(off_path, 90) < 0.3 * off_ref.max()
+    assert not np.array_equal(eps[0].x, eps[1].x)  # each episode its own person's draws
+    other = make_task("curved", np.random.default_rng(0))
+    with pytest.raises(ValueError, match="'curved' task"):
+        SimConfig(trajectory="linear", subject="base", controller="mg", task=task)
+    with pytest.raises(ValueError, match="sampled every"):
+        SimConfig(
+            trajectory="curved",
+            subject="base",
+            controller="mg",
+            task=task_from_episode(drawn, dt=0.004),
+        )
+    with pytest.raises(ValueError, match="TaskInstance or None"):
+        SimConfig(trajectory="curved", subject="base", controller="mg", task="curved")  # type: ignore[arg-type]
+    assert other.x_path is None

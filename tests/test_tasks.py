@@ -1,9 +1,11 @@
 import numpy as np
 import pytest
 
+from phri_intent.data.episode import Episode, EpisodeError, EpisodeMeta
 from phri_intent.tasks import (
     EXTRA_AXES,
     OBSTACLE_SIZE,
+    RECORDED,
     ROUND_TRIP_HOLD,
     ROUND_TRIP_SPEED,
     ROUND_TRIP_STRETCH,
@@ -14,6 +16,7 @@ from phri_intent.tasks import (
     minimum_jerk,
     pad_task,
     smooth_trapezoid,
+    task_from_episode,
 )
 
 
@@ -250,3 +253,64 @@ def test_holds_are_checked():
             motion_end=task.motion_end,
             holds=((task.motion_end - 1.0, task.motion_end + 5.0),),
         )
+
+
+def _recording(trajectory: str = "unknown", n: int = 900) -> Episode:
+    """A recorded-looking trial: jittered sample times, the person 0.1 m off a moving reference."""
+    rng = np.random.default_rng(0)
+    t = 5.0 + np.cumsum(rng.uniform(0.007, 0.009, n))
+    s = np.clip((t - t[0] - 1.0) / 5.0, 0.0, 1.0)  # moves from 1 s to 6 s
+    ref = np.stack([-0.1 + 0.5 * s, np.full(n, -0.6)], axis=1)
+    x = ref + np.stack([np.zeros(n), 0.1 * np.sin(np.pi * s)], axis=1)
+    nan = np.full_like(x, np.nan)
+    meta = EpisodeMeta("p/trial_1", subject="p", trajectory=trajectory, source="csv")
+    return Episode(t, x, np.gradient(x, t, axis=0), 0 * x, nan, ref, nan, meta)
+
+
+def test_task_from_episode_runs_the_recorded_reference_with_the_recorded_path_as_intent():
+    ep = _recording()
+    task = task_from_episode(ep, lead_s=0.1, smooth_s=0.0)
+    assert task.name == RECORDED and task.obstacle is None and task.x_path is not None
+    assert task.dt == pytest.approx(0.008) and task.t[-1] <= ep.t[-1] - ep.t[0]
+    t_rec = ep.t - ep.t[0]
+    # resampled onto the 8 ms grid from the trial's start; the path runs lead_s ahead
+    np.testing.assert_allclose(task.x_ref_r[:, 0], np.interp(task.t, t_rec, ep.x_ref_r[:, 0]))
+    i = np.searchsorted(task.t, 3.0)
+    np.testing.assert_allclose(
+        task.x_path[i], [np.interp(task.t[i] + 0.1, t_rec, ep.x[:, j]) for j in range(2)], atol=1e-4
+    )
+    np.testing.assert_allclose(task.xd_path, np.gradient(task.x_path, 0.008, axis=0))
+    # it moves from when the reference (or the person) starts to when both have stopped
+    assert 0.8 < task.start_pause < 1.1 and 5.8 < task.motion_end < 6.1
+    assert task_from_episode(_recording("sine")).name == "sine"
+    # smoothing keeps the path's shape, and the padded task holds the path too
+    smooth = task_from_episode(ep, smooth_s=0.04)
+    assert np.abs(smooth.x_path - task_from_episode(ep, smooth_s=0.0).x_path).max() < 2e-3
+    padded = pad_task(smooth, len(smooth) + 10)
+    assert padded.x_path is not None and padded.xd_path is not None
+    np.testing.assert_array_equal(padded.x_path[-10:], np.repeat(smooth.x_path[-1:], 10, 0))
+    np.testing.assert_array_equal(padded.xd_path[-10:], 0.0)
+
+
+def test_task_from_episode_refuses_bad_input_naming_it():
+    ep = _recording()
+    with pytest.raises(ValueError, match="lead_s"):
+        task_from_episode(ep, lead_s=-0.1)
+    with pytest.raises(ValueError, match="smooth_s"):
+        task_from_episode(ep, smooth_s=float("nan"))
+    x = ep.x.copy()
+    x[10, 1] = np.nan
+    bad = Episode(ep.t, x, ep.xd, ep.u_h, ep.u_r, ep.x_ref_r, ep.x_ref_h, ep.meta)
+    with pytest.raises(EpisodeError, match=r"p/trial_1.*'x'"):
+        task_from_episode(bad)
+    still = np.zeros_like(ep.x)
+    rest = Episode(ep.t, still, still, still, ep.u_r, still, ep.x_ref_h, ep.meta)
+    with pytest.raises(ValueError, match=r"p/trial_1.*moves"):
+        task_from_episode(rest)
+    task = task_from_episode(ep)
+    with pytest.raises(ValueError, match="x_path and xd_path"):
+        TaskInstance(**{**vars(task), "xd_path": None})
+    with pytest.raises(ValueError, match="x_path"):
+        TaskInstance(**{**vars(task), "x_path": task.x_path[:-1]})
+    with pytest.raises(ValueError, match="unknown trajectory"):
+        make_task(RECORDED, np.random.default_rng(0))

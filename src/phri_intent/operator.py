@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import MISSING, asdict, dataclass, fields
+from dataclasses import MISSING, asdict, dataclass, fields, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any, Protocol
@@ -353,6 +353,23 @@ _HOLD_DWELL: tuple[float, float] = (0.3, 1.5)
 _HOLD_REACTION: tuple[float, float] = (0.1, 0.6)
 
 
+def follow_recording(subject: SubjectProfile) -> SubjectProfile:
+    """The subject as the person of a task made from a recorded trial.
+
+    A recorded path (:func:`phri_intent.tasks.task_from_episode`) already has the recorded
+    person's pace, start and stop-and-go bursts, so the simulated person runs on the
+    recording's clock (``speed_factor`` 1, no start lag, no bursts of their own), keeping
+    their arm (gains, lag, noise, timing jitter) and taking hold of the handle within 0.1 s.
+    """
+    return replace(
+        subject,
+        speed_factor=1.0,
+        start_lag=0.0,
+        intermittency=0.0,
+        grasp_delay=min(subject.grasp_delay, 0.1),
+    )
+
+
 def required_duration(subject: SubjectProfile, task: TaskInstance) -> float:
     """Time (s) this subject needs, at their nominal speed, to finish ``task`` and rest.
 
@@ -534,8 +551,11 @@ def _draw_trial(
     rate = np.where(t >= t_go, rate, np.where(t < task.start_pause, 1.0, 0.0))
     if task.holds:
         tau, rate = _sync_at_holds(task, tau, rate, integral, rng.spawn(1)[0])
-    x_plan = np.stack([np.interp(tau, t, task.x_ref_r[:, j]) for j in range(dof)], axis=1)
-    xd_plan = np.stack([np.interp(tau, t, task.xd_ref_r[:, j]) for j in range(dof)], axis=1)
+    # The person's path: the reference, or (a task made from a real trial) the recorded path.
+    path = task.x_ref_r if task.x_path is None else task.x_path
+    path_d = task.xd_ref_r if task.xd_path is None else task.xd_path
+    x_plan = np.stack([np.interp(tau, t, path[:, j]) for j in range(dof)], axis=1)
+    xd_plan = np.stack([np.interp(tau, t, path_d[:, j]) for j in range(dof)], axis=1)
     xd_plan *= rate[:, None]
 
     # Slow wander around the drawn path, faded in and out with the person's progress.

@@ -72,6 +72,10 @@ class SimConfig:
         controller_config: :class:`CGTConfig` / :class:`IMPConfig` for the controller, or
             None for the paper's values.
         impedance: Base inertia and damping of the robot (None: the paper's).
+        task: A given task instead of drawn ones (e.g. a recorded trial's,
+            :func:`phri_intent.tasks.task_from_episode`): every episode of the batch runs
+            it, each with its own person's draws. ``trajectory`` must then be its name,
+            and ``obstacle``, ``obstacle_size`` and ``round_trip`` are not read.
     """
 
     trajectory: str
@@ -90,9 +94,24 @@ class SimConfig:
     round_trip: bool = False
     controller_config: CGTConfig | IMPConfig | None = None
     impedance: ImpedanceParams | None = None
+    task: tasks.TaskInstance | None = None
 
     def __post_init__(self) -> None:
-        tasks.check_name(self.trajectory)
+        if self.task is None:
+            tasks.check_name(self.trajectory)
+        elif not isinstance(self.task, tasks.TaskInstance):
+            raise ValueError(
+                f"SimConfig.task must be a TaskInstance or None, got {type(self.task).__name__}"
+            )
+        elif self.trajectory != self.task.name or self.task.dof != self.dof:
+            raise ValueError(
+                f"SimConfig.task is a {self.task.name!r} task with dof {self.task.dof}; the "
+                f"config says trajectory {self.trajectory!r}, dof {self.dof}"
+            )
+        elif abs(self.task.dt - self.dt) > 1e-9:
+            raise ValueError(
+                f"SimConfig.task is sampled every {self.task.dt} s; the loop runs every {self.dt} s"
+            )
         tasks.check_obstacle_size(self.obstacle_size, "SimConfig.obstacle_size")
         if not isinstance(self.round_trip, bool):
             raise ValueError(f"SimConfig.round_trip must be true or false, got {self.round_trip!r}")
@@ -286,7 +305,9 @@ def _run(
             members.append((c, b, r_task, r_op))
     B = len(members)
     task_list = [
-        tasks.make_task(
+        c.task
+        if c.task is not None
+        else tasks.make_task(
             c.trajectory,
             r_task,
             dof=d,

@@ -23,6 +23,7 @@ from phri_intent.experiment.sim_to_real import (
     random_robots,
     run_fold,
     simulate_base,
+    simulate_twins,
     split_validation,
     summarize,
 )
@@ -237,7 +238,14 @@ def test_run_fold_scores_every_row_and_untrained_model_equals_constant_velocity(
         "[train]\nepochs = 2\nbatch_size = 32\nlr = 3e-3\nstride = 2\nseed = 0\n"
     )
     cfg = SimToRealConfig(
-        preset=str(preset), finetune_epochs=2, scratch_epochs=2, real_stride=2, eval_stride=2
+        preset=str(preset),
+        finetune_epochs=2,
+        scratch_epochs=2,
+        real_stride=2,
+        eval_stride=2,
+        twins=2,
+        twin_epochs=1,
+        twin_force_ratio=50.0,  # the synthetic trials' forces are no arm's
     )
     model_config, _ = cfg.configs()
     assert model_config == ModelConfig(hidden=8, layers=1, fc=(8,))
@@ -255,7 +263,9 @@ def test_run_fold_scores_every_row_and_untrained_model_equals_constant_velocity(
     val = fold.val_e_rms_h50_mm
     assert val["sim+ft-fc"] <= val["sim-only"] * (1 + 1e-5)
     assert val["sim+ft-all"] <= val["sim-only"] * (1 + 1e-5)
-    assert set(fold.best_epoch) == {"sim+ft-fc", "sim+ft-all", "real-only"}
+    assert set(fold.best_epoch) == {"sim+ft-fc", "sim+ft-all", "sim+twin", "real-only"}
+    assert fold.best_epoch["sim+twin"] == cfg.twin_epochs  # the last epoch is kept
+    assert fold.wall_s["twins"] > 0
     # Each memory row keeps one of the configured radii and is scored like the others.
     assert set(fold.memory_radius) == {f"{r}+mem" for r in MEMORY_ROWS}
     assert all(r in cfg.memory_radii for r in fold.memory_radius.values())
@@ -269,6 +279,38 @@ def test_run_fold_scores_every_row_and_untrained_model_equals_constant_velocity(
     a = s["p"]["rows"]["sim+ft-fc"]["50"]["e_rms_mm"]
     c = s["p"]["rows"]["constant-velocity"]["50"]["e_rms_mm"]
     assert s["p"]["gain_h50"]["vs_constant_velocity"] == pytest.approx(1 - a / c)
+    f = s["p"]["rows"]["sim+twin"]["50"]["e_rms_mm"]
+    assert s["p"]["gain_h50"]["twin_vs_constant_velocity"] == pytest.approx(1 - f / c)
+
+
+def test_twins_run_the_trials_reference_at_about_its_force_and_are_reproducible() -> None:
+    from phri_intent.data.episode import EpisodeMeta
+    from phri_intent.sim import SimConfig, simulate
+
+    cfg = SimToRealConfig(twins=3)
+    # A "recording" by an arm the twins' arms are like (the synthetic trials' are no arm's).
+    rec = simulate(SimConfig(trajectory="linear", subject="base", controller="mg", seed=1))[0]
+    trial = replace(rec, meta=EpisodeMeta("p/7", subject="p", trajectory="linear", source="csv"))
+    twins = simulate_twins(trial, cfg)
+    assert [e.meta.episode_id for e in twins] == [f"p/7/twin-{k:03d}" for k in range(3)]
+    force = np.mean(np.linalg.norm(trial.u_h, axis=1))
+    for ep in twins:
+        n = min(len(ep), len(trial))
+        np.testing.assert_allclose(ep.x_ref_r[:n], trial.x_ref_r[:n], atol=1e-3)
+        ratio = np.mean(np.linalg.norm(ep.u_h, axis=1)) / force
+        assert 1 / cfg.twin_force_ratio <= ratio <= cfg.twin_force_ratio
+    again = simulate_twins(trial, cfg)  # a trial has the same twins in every fold
+    for a, b in zip(twins, again, strict=True):
+        np.testing.assert_array_equal(a.x, b.x)
+    strong = replace(trial, u_h=1e4 * trial.u_h)  # no arm pushes that hard
+    with pytest.raises(ValueError, match=r"no simulated twin of trial 'p/7'"):
+        simulate_twins(strong, replace(cfg, twins=1))
+    with pytest.raises(ValueError, match="twin_force_ratio"):
+        SimToRealConfig(twin_force_ratio=1.0)
+    with pytest.raises(ValueError, match="twin_lead_s"):
+        SimToRealConfig(twin_lead_s=(0.2, 0.1))
+    with pytest.raises(ValueError, match="twins must be an integer"):
+        SimToRealConfig(twins=0)
 
 
 def test_force_lead_logs_the_force_early() -> None:

@@ -20,6 +20,14 @@ The procedure (issue "Experiments", item 2):
 4. Beyond the paper: a task memory (:mod:`phri_intent.predict.memory`) of the person's
    training trials added to the fine-tuned model, to the real-only model and to constant
    velocity (``+mem`` rows), so that the memory is compared on equal terms.
+5. Beyond the paper: simulated twins of the person's training trials
+   (:func:`simulate_twins`; the ``sim+twin`` row). Each twin runs a training trial's own
+   reference and the person's own recorded path as the simulated person's intent
+   (:func:`phri_intent.tasks.task_from_episode`), on a robot and with an arm drawn from the
+   base dataset's, at the recording's pace give or take the arm's timing jitter. The
+   pre-trained model is fine-tuned (every layer) on the real training trials plus their
+   twins: the simulator turns a person's two trials into many of the same paths, with
+   other forces, lags and timing.
 
 Model selection never sees the held-out trial: every learned row keeps the epoch with the
 lowest e_RMS on a validation split *inside the training trials* (``val_fraction`` of each
@@ -31,7 +39,8 @@ the training split (from scratch).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+import zlib
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -42,7 +51,7 @@ from phri_intent.control import CGTConfig
 from phri_intent.data.episode import Episode
 from phri_intent.data.windows import split_by_episode, split_validation
 from phri_intent.metrics import HORIZONS, mean_std
-from phri_intent.operator import SubjectProfile, get_subject
+from phri_intent.operator import SubjectProfile, follow_recording, get_subject
 from phri_intent.predict.baselines import make_baseline
 from phri_intent.predict.checkpoint import load_predictor, save_checkpoint
 from phri_intent.predict.evaluate import EvalResult, evaluate
@@ -64,6 +73,7 @@ from phri_intent.tasks import (
     TRAJECTORIES,
     WIDE_OBSTACLE_SIZE,
     check_obstacle_size,
+    task_from_episode,
 )
 
 #: Rows of the comparison, in table order. ``+mem`` rows add a task memory
@@ -71,6 +81,7 @@ from phri_intent.tasks import (
 ROWS: tuple[str, ...] = (
     "sim+ft-fc",
     "sim+ft-all",
+    "sim+twin",
     "real-only",
     "sim-only",
     "constant-velocity",
@@ -317,6 +328,15 @@ class SimToRealConfig:
             row, the one with the lowest cross-fitted validation e_RMS at H50 (see
             :func:`fit_task_memory`); the first where a fold has a single training trial.
         memory_stride: Step between the training windows a task memory stores (samples).
+        twins: Simulated twins per training trial for the ``sim+twin`` row
+            (:func:`simulate_twins`).
+        twin_lead_s: Range of how far the twin's intent runs ahead of the recorded path (s).
+        twin_force_ratio: A drawn twin is kept only if its mean force is within this
+            factor of the trial's (a robot and arm that reproduce the trial at about its
+            force); at most ``10 * twins`` are drawn.
+        twin_epochs: Epochs of the ``sim+twin`` fine-tuning (every layer; the last is kept:
+            the twins cover the validation blocks' paths, so those cannot pick it).
+        twin_lr: Its learning rate.
         seed: Seed of the simulation, the weight initialisation and the shuffling.
     """
 
@@ -349,6 +369,11 @@ class SimToRealConfig:
     memory_tau: float = 1.0
     memory_radii: tuple[float, ...] = RADII
     memory_stride: int = 2
+    twins: int = 64
+    twin_lead_s: tuple[float, float] = (0.0, 0.2)
+    twin_force_ratio: float = 2.0
+    twin_epochs: int = 8
+    twin_lr: float = 1e-3
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -368,6 +393,16 @@ class SimToRealConfig:
                 f"SimToRealConfig.memory_tau must be a positive number, got {self.memory_tau!r}"
             )
         object.__setattr__(self, "pace", tuple(self.pace))
+        object.__setattr__(self, "twin_lead_s", tuple(self.twin_lead_s))
+        lead = self.twin_lead_s
+        if len(lead) != 2 or not 0.0 <= lead[0] <= lead[1] <= 2.0:
+            raise ValueError(
+                f"SimToRealConfig.twin_lead_s must be (low, high) s with 0 <= low <= high <= 2, "
+                f"got {lead!r}"
+            )
+        r = self.twin_force_ratio
+        if isinstance(r, bool) or not isinstance(r, int | float) or not (np.isfinite(r) and r > 1):
+            raise ValueError(f"SimToRealConfig.twin_force_ratio must be a number > 1, got {r!r}")
         for name in (
             "intermittent_fraction",
             "wide_fraction",
@@ -421,6 +456,8 @@ class SimToRealConfig:
             "eval_stride",
             "memory_k",
             "memory_stride",
+            "twins",
+            "twin_epochs",
         ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -431,7 +468,7 @@ class SimToRealConfig:
             v = getattr(self, name)
             if not isinstance(v, int | float) or not 0.0 < v < 0.5:
                 raise ValueError(f"SimToRealConfig.{name} must be in (0, 0.5), got {v!r}")
-        for name in ("finetune_lr", "finetune_all_lr"):
+        for name in ("finetune_lr", "finetune_all_lr", "twin_lr"):
             v = getattr(self, name)
             if not isinstance(v, int | float) or not (np.isfinite(v) and v > 0):
                 raise ValueError(f"SimToRealConfig.{name} must be a positive number, got {v!r}")
@@ -454,6 +491,7 @@ class SimToRealConfig:
         d["wide_obstacle"] = list(self.wide_obstacle)
         d["pace"] = list(self.pace)
         d["memory_radii"] = list(self.memory_radii)
+        d["twin_lead_s"] = list(self.twin_lead_s)
         return d
 
 
@@ -594,23 +632,87 @@ class FoldResult:
     memory_radius: dict[str, float] = field(default_factory=dict)
 
 
+def simulate_twins(trial: Episode, config: SimToRealConfig) -> list[Episode]:
+    """Simulated twins of a real trial: its reference and path, other robots and arms.
+
+    Each twin runs :func:`phri_intent.tasks.task_from_episode` of the trial (its reference;
+    the person's intent is their recorded path, ``twin_lead_s`` ahead) with a robot drawn
+    from ``config.robots`` (logged as that robot logs) and an arm drawn from
+    ``config.subjects`` on the recording's clock (:func:`phri_intent.operator.
+    follow_recording`). A twin is kept only if its mean force is within
+    ``twin_force_ratio`` of the trial's, so the robot and arm are ones that reproduce the
+    trial at about its effort. The draws come from a stream of ``config.seed`` and the
+    trial's id, so a trial has the same twins in every fold.
+
+    Returns:
+        ``config.twins`` episodes, or fewer if ``10 * twins`` draws did not give as many.
+
+    Raises:
+        ValueError: No draw reproduces the trial's force.
+    """
+    n = config.twins
+    trial_id = trial.meta.episode_id
+    rng = np.random.default_rng([config.seed, 11, zlib.crc32(trial_id.encode())])
+    force = max(float(np.mean(np.linalg.norm(trial.u_h[:, :2], axis=1))), 0.1)
+    kept: list[Episode] = []
+    drawn = 0
+    while len(kept) < n and drawn < 10 * n:
+        sims: list[SimConfig] = []
+        robots: list[SimRobot] = []
+        for _ in range(min(n - len(kept), 10 * n - drawn)):
+            robot = config.robots[int(rng.integers(len(config.robots)))]
+            subject = follow_recording(
+                get_subject(config.subjects[int(rng.integers(len(config.subjects)))])
+            )
+            task = task_from_episode(trial, lead_s=float(rng.uniform(*config.twin_lead_s)))
+            seed = int(rng.integers(2**31))
+            sims.append(
+                SimConfig(
+                    trajectory=task.name,
+                    subject=subject,
+                    episodes=1,
+                    seed=seed,
+                    task=task,
+                    **robot.sim_kwargs(),
+                )
+            )
+            robots.append(robot)
+        drawn += len(sims)
+        for robot, ep in zip(robots, simulate_many(sims), strict=True):
+            ep = robot.log(ep)
+            ratio = float(np.mean(np.linalg.norm(ep.u_h[:, :2], axis=1))) / force
+            if 1.0 / config.twin_force_ratio <= ratio <= config.twin_force_ratio:
+                meta = replace(ep.meta, episode_id=f"{trial_id}/twin-{len(kept):03d}")
+                kept.append(replace(ep, meta=meta))
+    if not kept:
+        raise ValueError(
+            f"no simulated twin of trial {trial_id!r} in {drawn} draws has a mean force "
+            f"within a factor {config.twin_force_ratio} of the trial's {force:.2f} N"
+        )
+    return kept
+
+
 def fit_learned_rows(
     base: LSTMPredictor,
     train: Sequence[Episode],
     val: Sequence[Episode],
     config: SimToRealConfig,
+    twins: Sequence[Episode] = (),
 ) -> tuple[dict[str, LSTMPredictor], dict[str, int], dict[str, float]]:
-    """The learned rows' recipes: (a) FC head only, (e) all layers, and (b) real-only.
+    """The learned rows' recipes: (a) FC head only, (e) all layers, (b) real-only, (f) twins.
 
     Args:
         base: The sim-pretrained model (not modified).
         train: Episodes to train on.
         val: Episodes that pick the epoch (may be empty: the last epoch is kept).
         config: Settings (epochs, learning rates, window stride).
+        twins: Simulated twins of the training trials (:func:`simulate_twins`); with
+            any, the ``sim+twin`` row is fine-tuned (every layer) on ``train`` plus them,
+            for ``twin_epochs`` (the last is kept: the twins cover ``val``'s paths).
 
     Returns:
         ``(models, best_epoch, wall_s)``, each keyed ``sim+ft-fc``, ``sim+ft-all``,
-        ``real-only``.
+        ``real-only`` and, with twins, ``sim+twin``.
     """
     _, train_config = config.configs()
     real_cfg = replace(train_config, stride=config.real_stride, val_stride=config.real_stride)
@@ -634,6 +736,18 @@ def fit_learned_rows(
         models[row], best[row] = res.predictor, res.best_epoch
         wall[row] = time.perf_counter() - t0
 
+    if twins:
+        t0 = time.perf_counter()
+        res = finetune(
+            base,
+            [*train, *twins],
+            [],
+            train_config=replace(real_cfg, epochs=config.twin_epochs, lr=config.twin_lr),
+            freeze="none",
+        )
+        models["sim+twin"], best["sim+twin"] = res.predictor, res.best_epoch
+        wall["sim+twin"] = time.perf_counter() - t0
+
     t0 = time.perf_counter()
     res = train_model(
         train,
@@ -652,6 +766,7 @@ def run_fold(
     train_trials: Sequence[Episode],
     test_trial: Episode,
     config: SimToRealConfig,
+    twins: Mapping[str, Sequence[Episode]] | None = None,
 ) -> FoldResult:
     """Train every learned row on ``train_trials`` and score all rows on ``test_trial``.
 
@@ -660,6 +775,9 @@ def run_fold(
         train_trials: The person's other trials; the test trial must not be among them.
         test_trial: The held-out trial.
         config: Settings.
+        twins: Simulated twins (:func:`simulate_twins`) by trial id, reused across folds;
+            a training trial missing from it gets its twins simulated here. Never read
+            for the held-out trial.
 
     Returns:
         :class:`FoldResult`.
@@ -676,7 +794,16 @@ def run_fold(
     pieces, val_blocks = split_validation(
         train_trials, config.val_fraction, layout, config.val_blocks
     )
-    learned, best, wall = fit_learned_rows(base, pieces, val_blocks, config)
+    t0 = time.perf_counter()
+    twins = twins or {}
+    fold_twins = [
+        ep
+        for trial in train_trials
+        for ep in (twins.get(trial.meta.episode_id) or simulate_twins(trial, config))
+    ]
+    twin_s = time.perf_counter() - t0
+    learned, best, wall = fit_learned_rows(base, pieces, val_blocks, config, fold_twins)
+    wall["twins"] = twin_s
     models: dict[str, Any] = {
         **learned,
         "sim-only": base,
@@ -802,6 +929,10 @@ def summarize(folds: Sequence[FoldResult]) -> dict[str, Any]:
                 "ft_all_vs_constant_velocity": 1.0
                 - rows["sim+ft-all"]["50"]["e_rms_mm"]
                 / rows["constant-velocity"]["50"]["e_rms_mm"],
+                "twin_vs_real_only": 1.0
+                - rows["sim+twin"]["50"]["e_rms_mm"] / rows["real-only"]["50"]["e_rms_mm"],
+                "twin_vs_constant_velocity": 1.0
+                - rows["sim+twin"]["50"]["e_rms_mm"] / rows["constant-velocity"]["50"]["e_rms_mm"],
                 "mem_vs_real_only_mem": 1.0 - am / rows["real-only+mem"]["50"]["e_rms_mm"],
                 "mem_vs_real_only": 1.0 - am / rows["real-only"]["50"]["e_rms_mm"],
                 "mem_vs_constant_velocity": 1.0 - am / rows["constant-velocity"]["50"]["e_rms_mm"],
@@ -821,6 +952,8 @@ def summarize(folds: Sequence[FoldResult]) -> dict[str, Any]:
                     ("sim+ft-fc", "constant-velocity"),
                     ("sim+ft-all", "real-only"),
                     ("sim+ft-all", "constant-velocity"),
+                    ("sim+twin", "real-only"),
+                    ("sim+twin", "constant-velocity"),
                     ("sim+ft-fc+mem", "real-only+mem"),
                     ("sim+ft-fc+mem", "constant-velocity"),
                 )
@@ -902,9 +1035,12 @@ def run_sim_to_real(
     if save_base is not None:
         save_checkpoint(save_base, base)
     t0 = time.perf_counter()
+    twins = {ep.meta.episode_id: simulate_twins(ep, config) for ep in real}
+    wall["twins"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
     folds: list[FoldResult] = []
     for train_trials, test in folds_in:
-        f = run_fold(base, train_trials, test, config)
+        f = run_fold(base, train_trials, test, config, twins)
         folds.append(f)
         if on_fold is not None:
             on_fold(f)
