@@ -1035,7 +1035,12 @@ def run_sim_to_real(
     if save_base is not None:
         save_checkpoint(save_base, base)
     t0 = time.perf_counter()
-    twins = {ep.meta.episode_id: simulate_twins(ep, config) for ep in real}
+    # once per trial that trains some fold (a person's only trial trains none)
+    twins: dict[str, list[Episode]] = {}
+    for train_trials, _ in folds_in:
+        for ep in train_trials:
+            if ep.meta.episode_id not in twins:
+                twins[ep.meta.episode_id] = simulate_twins(ep, config)
     wall["twins"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     folds: list[FoldResult] = []
