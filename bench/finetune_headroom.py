@@ -20,14 +20,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
 from phri_intent.data.io import load_episodes
 from phri_intent.experiment.sim_to_real import SimToRealConfig, fit_learned_rows, load_base
 from phri_intent.predict.baselines import make_baseline
 from phri_intent.predict.evaluate import evaluate
-from shared_data import real_data_dir
+from shared_data import person_means, real_data_dir
 
 #: The sim-to-real bench's learned rows, and their names here.
 IN_SAMPLE = {"sim+ft-fc": "ft-fc", "sim+ft-all": "ft-all", "real-only": "real-only"}
@@ -58,11 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         h50 = {row: float(evaluate(models[row], [ep]).e_rms(50)[0]) for row in ROWS}
         trials.append({"person": ep.meta.subject, "trial": ep.meta.episode_id, "e_rms_h50_mm": h50})
         print(ep.meta.episode_id + ": " + ", ".join(f"{k} {v:.2f}" for k, v in h50.items()))
-    summary = {}
-    for person in sorted({t["person"] for t in trials}):
-        mine = [t["e_rms_h50_mm"] for t in trials if t["person"] == person]
-        summary[person] = {row: float(np.mean([m[row] for m in mine])) for row in ROWS}
-        print(f"{person}: " + ", ".join(f"{k} {v:.2f}" for k, v in summary[person].items()))
+    summary = person_means(trials, ROWS)
     if args.json:
         record = {
             "bench": "finetune_headroom",

@@ -1,9 +1,13 @@
-"""Where the benches find the real recordings (shared by the benches)."""
+"""What the real-data benches share: where the recordings are, and per-person means."""
 
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 
 def real_data_dir(arg: str | Path | None = None) -> Path:
@@ -16,3 +20,24 @@ def real_data_dir(arg: str | Path | None = None) -> Path:
         return Path(arg)
     default = Path(__file__).resolve().parents[2] / "shared" / "data"
     return Path(os.environ.get("PHRI_SHARED_DATA", default)) / "real"
+
+
+def person_means(
+    records: Sequence[Mapping[str, Any]],
+    rows: Sequence[str],
+    persons: Iterable[str] | None = None,
+) -> dict[str, dict[str, float]]:
+    """Each person's mean of every row's ``e_rms_h50_mm`` over their records, printed.
+
+    Args:
+        records: Dicts with ``person`` and ``e_rms_h50_mm`` (row -> mm).
+        rows: The rows to average.
+        persons: The persons, in print order (default: every person in ``records``, sorted).
+    """
+    order = sorted({r["person"] for r in records}) if persons is None else list(persons)
+    out: dict[str, dict[str, float]] = {}
+    for person in order:
+        mine = [r["e_rms_h50_mm"] for r in records if r["person"] == person]
+        out[person] = {row: float(np.mean([m[row] for m in mine])) for row in rows}
+        print(f"{person}: " + ", ".join(f"{k} {v:.2f}" for k, v in out[person].items()))
+    return out

@@ -21,7 +21,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
 from phri_intent.data.io import load_episodes
@@ -33,7 +32,7 @@ from phri_intent.experiment.sim_to_real import (
 )
 from phri_intent.predict.baselines import make_baseline
 from phri_intent.predict.evaluate import evaluate
-from shared_data import real_data_dir
+from shared_data import person_means, real_data_dir
 
 ROWS = ("sim+ft-fc", "sim+ft-all", "sim+twin", "real-only", "sim-only", "constant-velocity")
 
@@ -88,11 +87,7 @@ def main(argv: list[str] | None = None) -> int:
                     + ", ".join(f"{k} {v:.2f}" for k, v in h50.items()),
                     flush=True,
                 )
-    summary = {}
-    for person in persons:
-        mine = [q["e_rms_h50_mm"] for q in pairs if q["person"] == person]
-        summary[person] = {r: float(np.mean([m[r] for m in mine])) for r in ROWS}
-        print(f"{person}: " + ", ".join(f"{k} {v:.2f}" for k, v in summary[person].items()))
+    summary = person_means(pairs, ROWS, persons)
     if args.json:
         record = {
             "bench": "twin_pairs",

@@ -632,6 +632,11 @@ class FoldResult:
     memory_radius: dict[str, float] = field(default_factory=dict)
 
 
+def _mean_force(episode: Episode) -> float:
+    """Mean planar human force magnitude (N): what a twin must reproduce of its trial."""
+    return float(np.mean(np.linalg.norm(episode.u_h[:, :2], axis=1)))
+
+
 def simulate_twins(trial: Episode, config: SimToRealConfig) -> list[Episode]:
     """Simulated twins of a real trial: its reference and path, other robots and arms.
 
@@ -653,7 +658,7 @@ def simulate_twins(trial: Episode, config: SimToRealConfig) -> list[Episode]:
     n = config.twins
     trial_id = trial.meta.episode_id
     rng = np.random.default_rng([config.seed, 11, zlib.crc32(trial_id.encode())])
-    force = max(float(np.mean(np.linalg.norm(trial.u_h[:, :2], axis=1))), 0.1)
+    force = max(_mean_force(trial), 0.1)
     kept: list[Episode] = []
     drawn = 0
     while len(kept) < n and drawn < 10 * n:
@@ -680,7 +685,7 @@ def simulate_twins(trial: Episode, config: SimToRealConfig) -> list[Episode]:
         drawn += len(sims)
         for robot, ep in zip(robots, simulate_many(sims), strict=True):
             ep = robot.log(ep)
-            ratio = float(np.mean(np.linalg.norm(ep.u_h[:, :2], axis=1))) / force
+            ratio = _mean_force(ep) / force
             if 1.0 / config.twin_force_ratio <= ratio <= config.twin_force_ratio:
                 meta = replace(ep.meta, episode_id=f"{trial_id}/twin-{len(kept):03d}")
                 kept.append(replace(ep, meta=meta))
