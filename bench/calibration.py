@@ -16,9 +16,20 @@ Rows compared:
 * ``adriano`` (real; curved there-and-back) against ``laggard`` (his stand-in) on ``curved``.
 * the whole simulated population (every subject, the three training trajectories).
 
+It also puts the physical baselines' errors side by side (:func:`rollout_comparison`):
+constant velocity, constant acceleration and the impedance rollout (each episode rolled out
+with its own robot's M and C), and the two rollouts' e_RMS relative to constant velocity at
+H5 / H10 / H20 / H50, on each real person and on simulated data: ``phri-intent simulate``
+with the paper's robot, with ``--random-robots``, and the sim-to-real base dataset of
+:func:`phri_intent.experiment.sim_to_real.simulate_base` (every ``--base-every``-th robot),
+with its defaults and with the sensor low-pass and motor-noise corner turned off (as it was
+before those options). Those ratios are what a physics-based residual model is left to learn.
+
 Usage::
 
     python bench/calibration.py --json calibration.json --md docs/calibration.md
+    python bench/calibration.py --rollout-only --rollout-json \
+        bench/results/calibration_rollout.json --md docs/calibration.md
 
 The real data folder is ``$PHRI_SHARED_DATA`` or ``/work/shared/data`` (``--data``).
 """
@@ -31,6 +42,7 @@ import os
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -40,9 +52,19 @@ import torch
 
 from phri_intent.data.episode import Episode, EpisodeMeta
 from phri_intent.data.io import load_episodes
+from phri_intent.data.layout import FeatureLayout
+from phri_intent.experiment.sim_to_real import (
+    RANDOM_ROBOTS,
+    SimToRealConfig,
+    random_robots,
+    simulate_base,
+)
+from phri_intent.metrics import HORIZONS
 from phri_intent.operator import SUBJECTS, OperatorBatch, get_subject
+from phri_intent.predict.baselines import make_baseline
+from phri_intent.predict.evaluate import evaluate
 from phri_intent.robot import ImpedanceRobot
-from phri_intent.sim import SimConfig, episode_rngs, simulate
+from phri_intent.sim import SimConfig, episode_rngs, simulate, simulate_many
 from phri_intent.tasks import make_task, pad_task
 
 #: Percentiles reported for each quantity.
@@ -389,20 +411,229 @@ def _table(g: dict, phase: str) -> list[str]:
     return rows
 
 
+#: Baselines of the rollout comparison; ratios are taken to the first.
+ROLLOUT_BASELINES = ("constant-velocity", "constant-acceleration", "impedance")
+#: Trajectories of the simulated rollout rows (the training ones).
+ROLLOUT_TRAJECTORIES = ("linear", "curved", "sine")
+#: A simulated ratio within this relative distance of a real person's counts as matching.
+ROLLOUT_TOLERANCE = 0.10
+
+
+def rollout_errors(episodes: Sequence[Episode], stride: int) -> dict[str, Any]:
+    """Pooled e_RMS (mm) of the physical baselines and their ratios to constant velocity.
+
+    Each episode is rolled out with its own robot where its metadata stores one
+    (:meth:`phri_intent.predict.baselines.PhysicalRollout.for_episode`).
+
+    Args:
+        episodes: Real or simulated trials.
+        stride: Step between scored windows (samples).
+
+    Returns:
+        ``{"e_rms_mm": {baseline: {"H5": ..}}, "ratio": {baseline: {"H5": ..}}, "episodes": n,
+        "windows": n}``, ratios of ``constant-acceleration`` and ``impedance`` only.
+    """
+    layout = FeatureLayout()
+    errs: dict[str, dict[str, float]] = {}
+    windows = 0
+    for name in ROLLOUT_BASELINES:
+        res = evaluate(make_baseline(name, layout), episodes, stride=stride)
+        errs[name] = {f"H{h}": float(res.pooled_e_rms_mm[h]) for h in HORIZONS}
+        windows = res.n_windows
+    cv = errs["constant-velocity"]
+    ratio = {name: {h: errs[name][h] / cv[h] for h in cv} for name in ROLLOUT_BASELINES[1:]}
+    return {"e_rms_mm": errs, "ratio": ratio, "episodes": len(episodes), "windows": windows}
+
+
+def _simulate_rows(episodes: int, seed: int) -> dict[str, tuple[list[Episode], str]]:
+    """``phri-intent simulate``-like data: base subject, paper's robot and random robots."""
+    paper: list[Episode] = []
+    rand: list[Episode] = []
+    for n, traj in enumerate(ROLLOUT_TRAJECTORIES):
+        cfg = SimConfig(
+            trajectory=traj, subject="base", controller="cgt", episodes=episodes, seed=seed + n
+        )
+        paper.extend(simulate(cfg))
+        robots = random_robots(episodes, seed=seed + n)  # as `simulate --random-robots`
+        configs = [
+            replace(cfg, episodes=1, seed=(seed + n) * 1000 + i, **r.sim_kwargs())
+            for i, r in enumerate(robots)
+        ]
+        rand.extend(r.log(ep) for r, ep in zip(robots, simulate_many(configs), strict=True))
+    what = f"subject base on {', '.join(ROLLOUT_TRAJECTORIES)}, {episodes} episodes each"
+    return {
+        "sim simulate, paper robot": (paper, what + ", paper's CGT (M 10 kg, C 100 N s/m)"),
+        "sim simulate --random-robots": (rand, what + ", each on its own random robot"),
+    }
+
+
+def rollout_comparison(
+    data_dir: Path, episodes: int, seed: int, base_every: int, stride: int
+) -> dict[str, Any]:
+    """The physical baselines on real and simulated data (see the module docstring).
+
+    Args:
+        data_dir: Folder holding ``real/<subject>/trial_*``.
+        episodes: Simulated episodes per trajectory of the ``simulate`` rows.
+        seed: Seed of the ``simulate`` rows.
+        base_every: The base dataset rows use every ``base_every``-th of its robots
+            (1: the whole dataset ``phri-intent sim-base`` pre-trains on).
+        stride: Step between scored windows (samples).
+
+    Returns:
+        JSON-able ``{"settings", "rows": {name: rollout_errors + "what", "sim_s"},
+        "gap": {sim row: {person: {baseline: {H: sim ratio / real ratio}}}},
+        "matches": {sim row: bool}}`` (``matches``: the impedance ratio within
+        :data:`ROLLOUT_TOLERANCE` of both people's at every horizon).
+    """
+    real_dir = data_dir / "real"
+    if not real_dir.is_dir():
+        raise FileNotFoundError(
+            f"real recordings not found: {real_dir} is not a folder (set PHRI_SHARED_DATA or "
+            "--data to the folder that holds real/<subject>/trial_*)"
+        )
+    if base_every < 1:
+        raise ValueError(f"base_every must be >= 1, got {base_every}")
+    rows: dict[str, dict[str, Any]] = {}
+    people = ("davide", "adriano")
+    for person in people:
+        eps = load_episodes(real_dir / person)
+        if not eps:
+            raise ValueError(f"no trials of subject {person!r} under {real_dir}")
+        rows[f"real {person}"] = rollout_errors(eps, stride) | {
+            "what": f"{len(eps)} UR5 trials",
+            "sim_s": None,
+        }
+    for name, (eps, what) in _simulate_rows(episodes, seed).items():
+        rows[name] = rollout_errors(eps, stride) | {"what": what, "sim_s": None}
+    robots = RANDOM_ROBOTS[::base_every]
+    default = SimToRealConfig(robots=robots)
+    variants = {
+        "sim-base (defaults)": default,
+        "sim-base, no sensor low-pass, motor noise as is": replace(
+            default, sensor_lowpass_hz=0.0, motor_noise_hz_scale=1.0
+        ),
+        "sim-base, sensor low-pass only": replace(default, motor_noise_hz_scale=1.0),
+    }
+    for name, cfg in variants.items():
+        t0 = time.perf_counter()
+        eps = simulate_base(cfg)
+        sim_s = time.perf_counter() - t0
+        rows[name] = rollout_errors(eps, stride) | {
+            "what": f"{len(robots)} of the {len(RANDOM_ROBOTS)} random robots, "
+            f"sensor_lowpass_hz={cfg.sensor_lowpass_hz:g}, "
+            f"motor_noise_hz_scale={cfg.motor_noise_hz_scale:g}",
+            "sim_s": sim_s,
+        }
+    gap: dict[str, Any] = {}
+    matches: dict[str, bool] = {}
+    for name, row in rows.items():
+        if name.startswith("real"):
+            continue
+        gap[name] = {
+            p: {
+                b: {
+                    h: row["ratio"][b][h] / rows[f"real {p}"]["ratio"][b][h]
+                    for h in row["ratio"][b]
+                }
+                for b in row["ratio"]
+            }
+            for p in people
+        }
+        matches[name] = all(
+            abs(v - 1.0) <= ROLLOUT_TOLERANCE
+            for p in people
+            for v in gap[name][p]["impedance"].values()
+        )
+    return {
+        "settings": {
+            "episodes": episodes,
+            "seed": seed,
+            "base_every": base_every,
+            "stride": stride,
+            "tolerance": ROLLOUT_TOLERANCE,
+            "data": str(real_dir),
+        },
+        "rows": rows,
+        "gap": gap,
+        "matches": matches,
+    }
+
+
+def rollout_markdown(results: dict[str, Any], command: str) -> str:
+    """The "Rollout baselines" tables of docs/calibration.md from :func:`rollout_comparison`."""
+    hs = [f"H{h}" for h in HORIZONS]
+    lines = [
+        "## Rollout baselines: real against simulated",
+        "",
+        "Generated by `bench/calibration.py`; do not edit by hand. Command:",
+        "",
+        f"    {command}",
+        "",
+        "Pooled e_RMS (mm) of constant velocity (cv), constant acceleration (ca) and the "
+        "impedance rollout (imp, each episode with its own robot's M and C), windows every "
+        f"{results['settings']['stride']} samples, and the rollouts' ratios to cv. A "
+        "simulated row *matches* when its imp / cv ratio is within "
+        f"{results['settings']['tolerance']:.0%} of both people's at every horizon.",
+        "",
+        "| rows | episodes | "
+        + " | ".join(f"cv {h}" for h in hs)
+        + " | "
+        + " | ".join(f"imp/cv {h}" for h in hs)
+        + " | "
+        + " | ".join(f"ca/cv {h}" for h in hs)
+        + " | matches |",
+        "| --- | --- |" + " --- |" * (3 * len(hs) + 1),
+    ]
+    for name, row in results["rows"].items():
+        e, r = row["e_rms_mm"]["constant-velocity"], row["ratio"]
+        m = results["matches"].get(name)
+        lines.append(
+            f"| {name} | {row['episodes']} | "
+            + " | ".join(f"{e[h]:.3f}" for h in hs)
+            + " | "
+            + " | ".join(f"{r['impedance'][h]:.2f}" for h in hs)
+            + " | "
+            + " | ".join(f"{r['constant-acceleration'][h]:.2f}" for h in hs)
+            + f" | {'' if m is None else ('yes' if m else 'no')} |"
+        )
+    lines += [
+        "",
+        "Simulated imp / cv ratio over the real one (1 = equal):",
+        "",
+        "| rows | vs | " + " | ".join(hs) + " |",
+        "| --- | --- |" + " --- |" * len(hs),
+    ]
+    for name, per in results["gap"].items():
+        for p, g in per.items():
+            lines.append(
+                f"| {name} | {p} | " + " | ".join(f"{g['impedance'][h]:.2f}" for h in hs) + " |"
+            )
+    lines += ["", "Rows:", ""]
+    for name, row in results["rows"].items():
+        t = "" if row["sim_s"] is None else f" (simulated in {row['sim_s']:.0f} s)"
+        lines.append(f"* {name}: {row['what']}{t}.")
+    lines.append("")
+    return "\n".join(lines)
+
+
+ROLLOUT_BEGIN = "<!-- calibration-rollout:begin (generated by bench/calibration.py) -->"
+ROLLOUT_END = "<!-- calibration-rollout:end -->"
+
 BEGIN = "<!-- calibration:begin (generated by bench/calibration.py) -->"
 END = "<!-- calibration:end -->"
 
 
-def write_section(path: Path, text: str) -> None:
-    """Put ``text`` between the BEGIN / END markers of ``path``, keeping the rest of the page.
+def write_section(path: Path, text: str, begin: str = BEGIN, end: str = END) -> None:
+    """Put ``text`` between the ``begin`` / ``end`` markers of ``path``, keeping the rest.
 
     A page without the markers (or no page) gets the section appended.
     """
-    block = f"{BEGIN}\n{text}\n{END}\n"
+    block = f"{begin}\n{text}\n{end}\n"
     old = path.read_text(encoding="utf-8") if path.exists() else ""
-    if BEGIN in old and END in old:
-        head, rest = old.split(BEGIN, 1)
-        tail = rest.split(END, 1)[1].lstrip("\n")
+    if begin in old and end in old:
+        head, rest = old.split(begin, 1)
+        tail = rest.split(end, 1)[1].lstrip("\n")
         new = head + block + tail
     else:
         new = old + ("\n" if old and not old.endswith("\n") else "") + block
@@ -417,18 +648,53 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--md", type=Path, help="write the markdown page here")
     parser.add_argument("--episodes", type=int, default=10, help="simulated trials per row")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--rollout-json", type=Path, help="also compare the physical baselines; write them here"
+    )
+    parser.add_argument(
+        "--rollout-only", action="store_true", help="only the physical baselines' comparison"
+    )
+    parser.add_argument(
+        "--base-every",
+        type=int,
+        default=1,
+        help="base-dataset rows: every N-th of its robots (1: the whole pre-training set)",
+    )
+    parser.add_argument(
+        "--rollout-stride", type=int, default=4, help="step between scored windows (samples)"
+    )
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    if args.base_every < 1:
+        parser.error(f"--base-every must be >= 1, got {args.base_every}")
+    if args.rollout_stride < 1:
+        parser.error(f"--rollout-stride must be >= 1, got {args.rollout_stride}")
     torch.set_num_threads(1)
+    command = "python bench/calibration.py " + " ".join(
+        a for a in (argv if argv is not None else sys.argv[1:])
+    )
+    if args.rollout_only or args.rollout_json:
+        try:
+            rollout = rollout_comparison(
+                args.data, args.episodes, args.seed, args.base_every, args.rollout_stride
+            )
+        except (FileNotFoundError, ValueError) as err:
+            print(f"calibration: {err}", file=sys.stderr)
+            return 2
+        if args.rollout_json:
+            args.rollout_json.write_text(json.dumps(rollout, indent=2) + "\n", encoding="utf-8")
+        text = rollout_markdown(rollout, command)
+        if args.md:
+            write_section(args.md, text, ROLLOUT_BEGIN, ROLLOUT_END)
+        print(text)
+        if args.rollout_only:
+            return 0
     try:
         results = calibrate(args.data, args.episodes, args.seed)
     except (FileNotFoundError, ValueError) as err:
         print(f"calibration: {err}", file=sys.stderr)
         return 2
-    command = "python bench/calibration.py " + " ".join(
-        a for a in (argv if argv is not None else sys.argv[1:])
-    )
     if args.json:
         args.json.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
     text = markdown(results, command)

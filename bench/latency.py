@@ -24,6 +24,10 @@ checks, fallback logic included) and timed around ``step()`` over ``--steps`` mo
 forecasts after the warm-up. ``server_roundtrip``: a ``phri-intent`` server in a
 separate process (streaming model, ONNX backend unless ``--skip-onnx``, ``ipc://``
 endpoint) and the Python client; the time from sending a SAMPLE to decoding the FORECAST.
+
+``controller-cgt``, ``controller-mpc``, ``controller-mpc-qp`` (and ``-6dof``): one controller
+step at N = 50, batch 1 (the QP's bounds: :data:`QP_SCENARIO`), with the thread's CPU-time
+percentiles beside the wall-time ones; ``--controllers-only`` times just these.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -120,6 +125,115 @@ def time_roundtrip(ckpt: Path, layout: FeatureLayout, steps: int, backend: str) 
     return np.asarray(lat[layout.window + WARM : layout.window + WARM + steps])
 
 
+#: The constrained scenario of ``controller-mpc-qp``: a person leads the tip along a
+#: 0.1 m sine on each axis (0.3 to 0.5 Hz) with a forecast 1 cm ahead of the nominal path;
+#: the robot's effort is limited to 8 N per axis, its speed to 0.17 m/s, its tip to a
+#: +-0.1 m box. Unconstrained, |u_r| peaks at 7.4 / 9.6 N, |xd| at 0.15 / 0.19 m/s and the
+#: forecast leaves the box near the sine's peaks: each bound is active on some steps,
+#: none on all (the row records the share). OSQP at eps 1e-3, no polishing, state bounds
+#: at plan steps 1, 5, 10, .., 50 (``state_every=5``), human inputs eliminated exactly.
+QP_SCENARIO = {
+    "force_limit": 8.0,
+    "speed_limit": 0.17,
+    "workspace": 0.1,
+    "qp_eps": 1e-3,
+    "qp_polish": False,
+    "state_every": 5,
+}
+
+
+def time_controller(
+    name: str, dof: int, steps: int, *, constrained: bool = False
+) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+    """Latencies of ``steps`` controller steps at batch 1, N = 50, on a moving reference.
+
+    ``cgt`` takes the forecast's 20th point (``effort``), ``mpc`` the whole forecast
+    (``effort_trajectory``, closed form), ``constrained`` adds the bounds of
+    :data:`QP_SCENARIO` (OSQP, warm-started from the last plan shifted).
+
+    Returns:
+        Wall times (s), the thread's CPU times (s) of the same steps (they leave out the
+        time the thread waits for a core on a shared machine), and the QP's counters
+        (share of steps with an active bound, fallbacks, mean OSQP iterations; empty for
+        the unconstrained ones).
+    """
+    from phri_intent.control import MPCConfig, make_controller
+
+    n = 50
+    cfg = None
+    sc = QP_SCENARIO
+    if constrained:
+        cfg = MPCConfig(
+            force_limit=sc["force_limit"],
+            speed_limit=sc["speed_limit"],
+            workspace_lo=[-sc["workspace"]] * dof,
+            workspace_hi=[sc["workspace"]] * dof,
+            human_force="measured",
+            qp_eps=sc["qp_eps"],
+            qp_polish=bool(sc["qp_polish"]),
+            state_every=int(sc["state_every"]),
+            qp_time_budget_s=0.05,
+        )
+    ctrl = make_controller(name, dof=dof, config=cfg)
+    dt = ctrl.robot.dt
+    k = np.arange(WARM + steps + n + 1)[:, None] * dt
+    f = np.linspace(0.3, 0.5, dof)[None, :]
+    path = 0.1 * np.sin(2 * np.pi * f * k)  # (T, d) m
+    vel = np.gradient(path, dt, axis=0)
+    z = np.zeros((1, 2 * dof))
+    lat, cpu = [], []
+    active, iters = 0, 0
+    stats = getattr(ctrl, "stats", {})
+    groups = ("active_force", "active_speed", "active_workspace")
+    for i in range(WARM + steps):
+        xr, vr = path[None, i + 1 : i + n + 1], vel[None, i + 1 : i + n + 1]
+        xh, vh = xr + 0.01, vr
+        u_h = 200.0 * (xh[:, 19] - z[:, :dof]) - 20.0 * z[:, dof:]  # a person's pull (N)
+        before = sum(stats.get(g, 0) for g in groups)
+        c0 = time.thread_time()
+        t0 = time.perf_counter()
+        if name == "cgt":
+            u = ctrl.effort(z, path[None, i], vel[None, i], xh[:, 19], vh[:, 19])
+        else:
+            u = ctrl.effort_trajectory(z, xr, vr, xh, vh, u_h=u_h)
+        lat.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
+        if constrained and i >= WARM:
+            active += int(sum(stats.get(g, 0) for g in groups) > before)
+            iters += int(ctrl._qp.info.iter)  # type: ignore[attr-defined]
+        z = ctrl.robot.step(z, u_h, u)
+    extra: dict[str, float] = {}
+    if constrained:
+        extra = {
+            "active_share": active / steps,
+            "mean_osqp_iter": iters / steps,
+            "fallbacks": float(stats["fallback_qp_shift"] + stats["fallback_qp_cgt"]),
+        }
+    return np.asarray(lat[WARM:]), np.asarray(cpu[WARM:]), extra
+
+
+def controller_rows(steps: int) -> list[dict[str, object]]:
+    """Rows ``controller-cgt``, ``controller-mpc``, ``controller-mpc-qp`` (+ ``-6dof``)."""
+    rows = []
+    for dof in (2, 6):
+        suffix = "" if dof == 2 else "-6dof"
+        for mode, name, qp in (
+            ("cgt", "cgt", False),
+            ("mpc", "mpc", False),
+            ("mpc-qp", "mpc", True),
+        ):
+            desc = f"{name.upper()} dof={dof} N=50 batch 1" + (
+                ", OSQP constraints (QP_SCENARIO)" if qp else ""
+            )
+            lat, cpu, extra = time_controller(name, dof, steps, constrained=qp)
+            row = _row(f"controller-{mode}{suffix}", desc, lat)
+            row["cpu_p50_ms"] = float(np.percentile(cpu, 50) * 1e3)
+            row["cpu_p99_ms"] = float(np.percentile(cpu, 99) * 1e3)
+            row.update(extra)
+            rows.append(row)
+    return rows
+
+
 def _row(mode: str, model: str, lat: np.ndarray) -> dict[str, object]:
     ms = lat * 1e3
     return {
@@ -171,11 +285,27 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--skip-onnx", action="store_true", help="leave out window-onnx (no onnxruntime)"
     )
+    ap.add_argument(
+        "--controllers-only",
+        action="store_true",
+        help="time only the controller steps (rows controller-*), no predictor or server",
+    )
     args = ap.parse_args(argv)
     if args.steps < 1 or args.roundtrip_steps < 1:
         ap.error("--steps and --roundtrip-steps must be >= 1")
     torch.set_num_threads(1)
     torch.manual_seed(0)
+    if args.controllers_only:
+        rows = controller_rows(args.steps)
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        out = {"period_ms": PERIOD_MS, "threads": 1, "qp_scenario": QP_SCENARIO, "results": rows}
+        args.json.write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
+        for r in rows:
+            print(
+                f"{r['mode']:24s} p50 {r['p50_ms']:7.3f} ms  p99 {r['p99_ms']:7.3f} ms  "
+                f"max {r['max_ms']:7.3f} ms  cpu p99 {r['cpu_p99_ms']:7.3f} ms"
+            )
+        return 0
     layout = FeatureLayout()  # k = 125, N = 50, dof = 2, dt = 8 ms
     mcfg = ModelConfig(zero_init_head=False)  # paper size: 3 x 250, FC (250, 200)
     window = LSTMPredictor(mcfg, layout, _normalizer(layout.dof))
@@ -208,6 +338,17 @@ def main(argv: list[str] | None = None) -> int:
         results.append(
             _row("streaming-onnx", f"{desc}, streaming cell, ONNX Runtime 1 thread", lat)
         )
+        # The same cell over the impedance base (the residual over the robot's own model):
+        # the state also carries the last acc_samples velocities.
+        imp = StreamingPredictor(replace(scfg, base="impedance"), layout, _normalizer(layout.dof))
+        lat = time_online(to_onnx(imp, threads=1), layout, args.steps)
+        results.append(
+            _row(
+                "streaming-onnx-impedance",
+                f"{desc}, streaming cell over the impedance base, ONNX Runtime 1 thread",
+                lat,
+            )
+        )
     # A task memory on the streaming model: 8000 stored states (about two of adriano's
     # 33 s trials at stride 2), k = 40 neighbours, one KD-tree query per step.
     mem_data = _stream(8000, layout, seed=2)
@@ -232,6 +373,7 @@ def main(argv: list[str] | None = None) -> int:
             time_online(with_memory(fast, memory), layout, args.steps),  # type: ignore[arg-type]
         )
     )
+    results += controller_rows(args.steps)
     base = results[0]["p50_ms"]
     for r in results:
         r["speedup_vs_window_eager"] = float(base) / float(r["p50_ms"])  # type: ignore[arg-type]

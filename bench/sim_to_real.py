@@ -53,6 +53,8 @@ LABELS = {
     "real-only": "(b) real trials only",
     "sim-only": "(d) sim only",
     "constant-velocity": "(c) constant velocity",
+    "constant-acceleration": "constant acceleration",
+    "impedance": "impedance rollout (no learned parameter)",
     "sim+ft-fc+mem": "(a) + task memory",
     "real-only+mem": "(b) + task memory",
     "constant-velocity+mem": "(c) + task memory",
@@ -66,7 +68,7 @@ def _fmt(v: dict[str, float], metric: str) -> str:
 def _table(group: dict[str, Any], metric: str) -> list[str]:
     head = ["row", *(f"H{h} ({h * 8} ms)" for h in HORIZONS), "val H50"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for row in ROWS:
+    for row in (r for r in ROWS if r in group["rows"]):  # older records: fewer rows
         hz = group["rows"][row]
         cells = [LABELS[row], *(_fmt(hz[str(h)], metric) for h in HORIZONS)]
         cells.append(f"{group['val_e_rms_h50_mm'][row]:.2f}")
@@ -243,17 +245,18 @@ def render_markdown(record: dict[str, Any], notes: str) -> str:
             f"library) {gain['mem_vs_constant_velocity_mem']:+.1%}.",
             "",
         ]
+    rows = [r for r in ROWS if all(r in f["e_rms_mm"] for f in record["folds"])]
     out += [
         "## Per held-out trial, e_RMS at H50 (mm)",
         "",
-        "| held-out | " + " | ".join(LABELS[r] for r in ROWS) + " | best epochs (a / e / b) |",
-        "|" + "---|" * (len(ROWS) + 2),
+        "| held-out | " + " | ".join(LABELS[r] for r in rows) + " | best epochs (a / e / b) |",
+        "|" + "---|" * (len(rows) + 2),
     ]
     for f in record["folds"]:
         be = f["best_epoch"]
         out.append(
             f"| {f['test']} | "
-            + " | ".join(f"{f['e_rms_mm'][r]['50']:.2f}" for r in ROWS)
+            + " | ".join(f"{f['e_rms_mm'][r]['50']:.2f}" for r in rows)
             + f" | {be['sim+ft-fc']} / {be['sim+ft-all']} / {be['real-only']} |"
         )
     out += ["", NOTES_MARK, notes.strip("\n"), ""]

@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from phri_intent.predict.baselines import BASELINES
+
 HORIZONS = (5, 10, 20, 50)
 
 
@@ -34,10 +36,32 @@ def _set_threads(n: int | None) -> None:
         torch.set_num_threads(n)
 
 
-def _load(paths: Sequence[str], *, min_length: int | None = None) -> list[Any]:
+def _check_out_file(flag: str, path: str | Path, suffix: str | None = None) -> Path:
+    """An output file path that can be written: not a folder, right suffix (else CLIError).
+
+    Checked before any long work, so a bad ``--out`` fails at once.
+    """
+    out = Path(path)
+    if out.is_dir():
+        raise CLIError(f"{flag} {out} is an existing folder; expected a file path")
+    if suffix is not None and out.suffix != suffix:
+        raise CLIError(f"{flag} must end in {suffix}, got {out}")
+    if out.parent.exists() and not out.parent.is_dir():
+        raise CLIError(f"{flag} {out}: its parent {out.parent} is not a folder")
+    return out
+
+
+def _load(
+    paths: Sequence[str], *, min_length: int | None = None, allow_implausible: bool = False
+) -> list[Any]:
     from phri_intent.data.io import load_with_report
 
-    report = load_with_report(list(paths), min_length=min_length, on_short="skip")
+    report = load_with_report(
+        list(paths),
+        min_length=min_length,
+        on_short="skip",
+        allow_implausible=allow_implausible,
+    )
     for s in report.skipped:
         print(f"skipped {s}", file=sys.stderr)
     if not report.episodes:
@@ -78,6 +102,18 @@ def _obstacle_size(text: str) -> tuple[float, float]:
     return lo, hi
 
 
+def _arbitration(policy: str | None) -> Any:
+    """The ArbitrationConfig of --alpha-policy (None: the controller's fixed alpha)."""
+    if policy is None:
+        return None
+    from phri_intent.control import ArbitrationConfig
+
+    try:
+        return ArbitrationConfig(policy=policy)
+    except ValueError as exc:
+        raise CLIError(f"--alpha-policy: {exc}") from None
+
+
 def cmd_simulate(a: argparse.Namespace) -> None:
     """Simulate episodes and write them as a dataset."""
     from phri_intent.data.storage import save_dataset
@@ -97,6 +133,7 @@ def cmd_simulate(a: argparse.Namespace) -> None:
         seed=a.seed,
         obstacle_size=_obstacle_size(a.obstacle_size),
         round_trip=a.round_trip,
+        arbitration=_arbitration(a.alpha_policy),
     )
     predictor = None
     if a.model:
@@ -104,6 +141,8 @@ def cmd_simulate(a: argparse.Namespace) -> None:
 
         predictor = load_predictor(a.model)
     out = Path(a.out)
+    if out.exists() and not out.is_dir():
+        raise CLIError(f"--out {out} is an existing file; expected a dataset folder")
     if out.exists() and any(out.iterdir()) and not a.force:
         raise CLIError(f"{out} exists and is not empty; pass --force to replace it")
     extra: dict[str, Any] = {"simulate": {k: v for k, v in vars(a).items() if k != "func"}}
@@ -170,8 +209,11 @@ def cmd_train(a: argparse.Namespace) -> None:
     from phri_intent.predict.checkpoint import save_checkpoint
 
     _set_threads(a.threads)
+    _check_out_file("--out", a.out)
     layout = FeatureLayout()
-    episodes = _load(a.data, min_length=layout.window + layout.horizon)
+    episodes = _load(
+        a.data, min_length=layout.window + layout.horizon, allow_implausible=a.allow_implausible
+    )
     tr, va, _ = split_by_episode(len(episodes), val_fraction=a.val_fraction, seed=a.split_seed)
     train_eps = [episodes[i] for i in tr]
     val_eps = [episodes[i] for i in va]
@@ -182,6 +224,9 @@ def cmd_train(a: argparse.Namespace) -> None:
         model_config = None  # continuing: the checkpoint's own architecture
     init = a.from_model  # a checkpoint path: training continues from its weights
     result: Any
+    if a.mode == "ridge":
+        _train_ridge(a, train_eps, val_eps, layout)
+        return
     if a.mode == "streaming":
         from phri_intent.predict.streaming import StreamingConfig, train_streaming
 
@@ -208,13 +253,72 @@ def cmd_train(a: argparse.Namespace) -> None:
             init=init,
             progress=True,
         )
-    path = save_checkpoint(a.out, result.predictor)
+    model = result.predictor if a.mode == "streaming" else _calibrated(a, result.predictor, val_eps)
+    path = save_checkpoint(a.out, model)
     best = result.history[result.best_epoch]
     print(
         f"trained on {len(train_eps)} episodes, validated on {len(val_eps)}; best epoch "
         f"{result.best_epoch}/{len(result.history) - 1} (val e_RMS {best.val_e_rms_mm:.2f} mm) "
         f"in {result.wall_s:.0f} s; wrote {path}"
     )
+
+
+def _calibrated(a: argparse.Namespace, model: Any, val_eps: list[Any]) -> Any:
+    """``model`` with its residual calibrated on the validation episodes (unless disabled).
+
+    Prints the validation e_RMS per horizon of the physical base, the raw and the calibrated
+    model, and a warning where the model does not beat its base.
+    """
+    from phri_intent.data.windows import make_windows
+    from phri_intent.predict.calibrate import calibrate_residual, has_residual
+
+    if not getattr(a, "calibrate", True) or not val_eps or not has_residual(model):
+        return model
+    windows = make_windows(val_eps, model.layout, stride=2)
+    if len(windows) == 0:
+        return model
+    out, cal = calibrate_residual(model, windows)
+    rows = ", ".join(
+        f"H{h} {cal.base_mm[h]:.2f} / {cal.raw_mm[h]:.2f} / {cal.calibrated_mm[h]:.2f}"
+        for h in cal.base_mm
+    )
+    print(
+        f"validation e_RMS (mm), base rollout / model / calibrated: {rows}; residual weight "
+        f"per step {cal.gain.min():.2f}-{cal.gain.max():.2f}",
+        file=sys.stderr,
+    )
+    worse = [h for h in cal.base_mm if cal.calibrated_mm[h] > cal.base_mm[h]]
+    if worse:
+        print(
+            f"warning: on validation the model does not beat its physical base at "
+            f"H{', H'.join(map(str, worse))}; consider `phri-intent sim-base` + `finetune`, or "
+            "the base alone (`--baseline impedance`)",
+            file=sys.stderr,
+        )
+    return out
+
+
+def _train_ridge(
+    a: argparse.Namespace, train_eps: list[Any], val_eps: list[Any], layout: Any
+) -> None:
+    """``train --mode ridge``: the linear residual over the impedance rollout."""
+    from phri_intent.predict.checkpoint import save_checkpoint
+    from phri_intent.predict.ridge import fit_ridge
+
+    if a.from_model:
+        raise CLIError("--from continues an LSTM; a ridge model is refitted from scratch")
+    t0 = time.perf_counter()
+    fit = fit_ridge(
+        train_eps, val_eps or None, layout=layout, stride=2 if a.stride is None else a.stride
+    )
+    path = save_checkpoint(a.out, _calibrated(a, fit.predictor, val_eps))
+    alpha = fit.predictor.config.alpha
+    msg = f"fitted the linear residual on {len(train_eps)} episodes (alpha {alpha:g}"
+    if fit.val_horizons_mm:
+        base = fit.base_val_e_rms_mm
+        vs = ", ".join(f"H{h} {v:.2f} vs {base[h]:.2f}" for h, v in fit.val_horizons_mm.items())
+        msg += f", chosen on {len(val_eps)} validation episodes; e_RMS mm vs the rollout: {vs}"
+    print(f"{msg}) in {time.perf_counter() - t0:.1f} s; wrote {path}")
 
 
 # ---------------------------------------------------------------- evaluate / predict
@@ -237,6 +341,20 @@ def _predictor(a: argparse.Namespace) -> Any:
     return predictor
 
 
+def _data_for(predictor: Any, a: argparse.Namespace) -> list[Any]:
+    """The episodes of ``--data``, checked against the predictor's sample period."""
+    from phri_intent.data.plausibility import check_period
+
+    lay = predictor.layout
+    episodes = _load(
+        a.data, min_length=lay.window + lay.horizon, allow_implausible=a.allow_implausible
+    )
+    span = lay.window * lay.dt
+    what = f"{a.model or predictor.name} (window k={lay.window} samples = {span:g} s)"
+    check_period(episodes, lay.dt, what=what)
+    return episodes
+
+
 def cmd_memory(a: argparse.Namespace) -> None:
     """Fit a task memory: the predictor's errors over a person's own trials."""
     from phri_intent.data.windows import split_validation
@@ -244,12 +362,10 @@ def cmd_memory(a: argparse.Namespace) -> None:
     from phri_intent.predict.transfer import FINETUNE_VAL_BLOCKS, FINETUNE_VAL_FRACTION
 
     _set_threads(a.threads)
+    out = _check_out_file("--out", a.out, ".npz")
     predictor = _predictor(a)
     lay = predictor.layout
-    episodes = _load(a.data, min_length=lay.window + lay.horizon)
-    out = Path(a.out)
-    if out.suffix != ".npz":
-        raise CLIError(f"--out must end in .npz, got {out}")
+    episodes = _data_for(predictor, a)
     t0 = time.perf_counter()
     how = ""
     if a.radius == "auto" and len(episodes) >= 2:
@@ -286,11 +402,15 @@ def cmd_evaluate(a: argparse.Namespace) -> None:
 
     _set_threads(a.threads)
     predictor = _predictor(a)
-    episodes = _load(a.data, min_length=predictor.layout.window + predictor.layout.horizon)
+    episodes = _data_for(predictor, a)
     result = evaluate(predictor, episodes, horizons=HORIZONS, stride=a.stride)
     d = result.to_json_dict()
     if a.json:
-        print(json.dumps(d))
+        try:
+            text = json.dumps(d, allow_nan=False)
+        except ValueError:
+            raise CLIError(f"non-finite scores (NaN / inf), not valid JSON: {d}") from None
+        print(text)
         return
     print(f"{d['predictor']}: {d['n_trials']} trials, {d['n_windows']} windows")
     print(f"{'H':>4} {'e_RMS (mm)':>18} {'e_MAX (mm)':>11}")
@@ -303,20 +423,24 @@ def cmd_predict(a: argparse.Namespace) -> None:
     from phri_intent.data.windows import make_windows
 
     _set_threads(a.threads)
+    out = _check_out_file("--out", a.out, ".npz")
     predictor = _predictor(a)
     lay = predictor.layout
-    episodes = _load(a.data, min_length=lay.window + lay.horizon)
+    episodes = _data_for(predictor, a)
     arrays: dict[str, np.ndarray] = {}
     for i, ep in enumerate(episodes):
         w = make_windows([ep], lay, stride=a.stride)
         arrays[f"ep{i}_t"] = ep.t[w.step]
         arrays[f"ep{i}_step"] = w.step
-        arrays[f"ep{i}_pred"] = predictor.predict(w.features, w.ref_future)
+        pred = np.asarray(predictor.predict(w.features, w.ref_future))
+        if not np.all(np.isfinite(pred)):
+            raise CLIError(
+                f"{predictor.name!r} made {int((~np.isfinite(pred)).sum())} non-finite forecast "
+                f"values on episode {ep.meta.episode_id!r}; nothing written to {out}"
+            )
+        arrays[f"ep{i}_pred"] = pred
         arrays[f"ep{i}_x"] = ep.x
     arrays["episode_ids"] = np.array([ep.meta.episode_id for ep in episodes])
-    out = Path(a.out)
-    if out.suffix != ".npz":
-        raise CLIError(f"--out must end in .npz, got {out}")
     tmp = out.with_name(out.stem + ".tmp.npz")
     np.savez_compressed(tmp, **arrays)  # type: ignore[arg-type]
     tmp.replace(out)
@@ -334,7 +458,7 @@ def cmd_sim_base(a: argparse.Namespace) -> None:
     from phri_intent.predict.checkpoint import save_checkpoint
 
     _set_threads(a.threads)
-    out = Path(a.out)
+    out = _check_out_file("--out", a.out)
     for path in (out, Path(a.save_data) if a.save_data else None):
         if path is not None and path.exists() and not a.force:
             raise CLIError(f"{path} exists: pass --force to replace it")
@@ -374,6 +498,7 @@ def cmd_finetune(a: argparse.Namespace) -> None:
     from phri_intent.predict.train import load_preset
     from phri_intent.predict.transfer import (
         FINETUNE_EPOCHS,
+        FINETUNE_FREEZE,
         FINETUNE_LR,
         FINETUNE_STRIDE,
         FINETUNE_VAL_FRACTION,
@@ -383,11 +508,12 @@ def cmd_finetune(a: argparse.Namespace) -> None:
     _set_threads(a.threads)
     from phri_intent.predict.model import LSTMPredictor
 
+    _check_out_file("--out", a.out)
     base = load_predictor(a.model)
     if not isinstance(base, LSTMPredictor):
         raise CLIError(f"{a.model}: finetune needs a window LSTM+FC checkpoint, got {base.name!r}")
     lay = base.layout
-    episodes = _load(a.data, min_length=lay.window + lay.horizon)
+    episodes = _data_for(base, a)
     mode = a.validation
     if mode == "auto":
         mode = "blocks" if len(episodes) < 5 else "episodes"
@@ -405,19 +531,21 @@ def cmd_finetune(a: argparse.Namespace) -> None:
         val_eps = [episodes[i] for i in va]
         where = f"{len(val_eps)} of {len(episodes)} episodes held out"
     _, train_config = load_preset(a.preset)
+    freeze = FINETUNE_FREEZE if a.freeze is None else a.freeze
     train_config = replace(
         train_config,
         epochs=FINETUNE_EPOCHS if a.epochs is None else a.epochs,
-        lr=FINETUNE_LR[a.freeze] if a.lr is None else a.lr,
+        lr=FINETUNE_LR[freeze] if a.lr is None else a.lr,
         stride=FINETUNE_STRIDE if a.stride is None else a.stride,
         val_stride=FINETUNE_STRIDE if a.stride is None else a.stride,
     )
     result = finetune(
-        base, train_eps, val_eps, train_config=train_config, freeze=a.freeze, progress=True
+        base, train_eps, val_eps, train_config=train_config, freeze=freeze, progress=True
     )
-    path = save_checkpoint(a.out, result.predictor)
+    model = _calibrated(a, result.predictor, val_eps)
+    path = save_checkpoint(a.out, model)
     best = result.history[result.best_epoch]
-    layers = "FC layers" if a.freeze == "lstm" else "all layers"
+    layers = "FC layers" if freeze == "lstm" else "all layers"
     print(
         f"fine-tuned the {layers} for {train_config.epochs} epochs (lr {train_config.lr:g}) in "
         f"{result.wall_s:.0f} s; validation on {where}: e_RMS {best.val_e_rms_mm:.2f} mm at "
@@ -493,7 +621,7 @@ def cmd_inspect(a: argparse.Namespace) -> None:
     """Describe the episodes of datasets, CSV logs or bags, with their topic alignment."""
     from phri_intent.data.io import load_with_report
 
-    report = load_with_report(list(a.data), allow_nonfinite=True)
+    report = load_with_report(list(a.data), allow_nonfinite=True, allow_implausible=True)
     align = {r.episode_id: r for r in report.alignments}
     for ep in report.episodes:
         bad = sum(int((~np.isfinite(getattr(ep, f))).sum()) for f in ("x", "xd", "u_h", "x_ref_r"))
@@ -586,7 +714,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--subject", default="base", help="subject name (phri-intent subjects) or a TOML profile"
     )
-    s.add_argument("--controller", default="cgt", help="cgt, imp or mg")
+    s.add_argument("--controller", default="cgt", help="cgt, imp, mg or mpc")
+    s.add_argument(
+        "--alpha-policy",
+        default=None,
+        help="online assistance level for cgt or mpc: fixed, force or confidence (default: "
+        "the fixed alpha 0.8, no arbitration)",
+    )
     s.add_argument("--object", default=None, help="co-carried object (panel)")
     s.add_argument("--episodes", type=int, default=10)
     s.add_argument("--seed", type=int, default=0)
@@ -621,6 +755,13 @@ def build_parser() -> argparse.ArgumentParser:
             required=True,
             help="datasets, CSV trial folders or ROS bags (format detected)",
         )
+        sp.add_argument(
+            "--allow-implausible",
+            action="store_true",
+            help="accept suspicious data (values beyond the plausibility limits, e.g. "
+            "positions in mm, a truncated topic) with a warning; impossible values "
+            "(1000 x a limit) are refused anyway",
+        )
 
     t = sub.add_parser("train", help="train the LSTM+FC predictor")
     data_args(t)
@@ -633,9 +774,22 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--stride", type=int, default=None, help="window stride (samples)")
     t.add_argument("--seed", type=int, default=None)
     t.add_argument("--from", dest="from_model", default=None, help="continue from this checkpoint")
-    t.add_argument("--mode", choices=("window", "streaming"), default="window")
+    t.add_argument(
+        "--mode",
+        choices=("window", "streaming", "ridge"),
+        default="window",
+        help="window: the LSTM+FC; streaming: the streaming LSTM; ridge: the linear residual "
+        "over the impedance rollout (closed form, seconds; the floor a deeper model must clear)",
+    )
     t.add_argument("--val-fraction", type=float, default=0.2, help="episodes kept for validation")
     t.add_argument("--split-seed", type=int, default=0)
+    t.add_argument(
+        "--no-calibrate",
+        dest="calibrate",
+        action="store_false",
+        help="keep the raw residual (default: shrink it per step towards the physical base "
+        "where the validation episodes say it does not help; window and ridge modes)",
+    )
     threads(t)
     t.set_defaults(func=cmd_train)
 
@@ -644,7 +798,7 @@ def build_parser() -> argparse.ArgumentParser:
         e = sub.add_parser(name, help=helptext)
         g = e.add_mutually_exclusive_group(required=True)
         g.add_argument("--model", default=None)
-        g.add_argument("--baseline", choices=("hold", "constant-velocity", "nominal"))
+        g.add_argument("--baseline", choices=BASELINES)
         data_args(e)
         e.add_argument("--stride", type=int, default=1, help="window stride (samples)")
         e.add_argument(
@@ -663,7 +817,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     g = m.add_mutually_exclusive_group(required=True)
     g.add_argument("--model", default=None)
-    g.add_argument("--baseline", choices=("hold", "constant-velocity", "nominal"))
+    g.add_argument("--baseline", choices=BASELINES)
     data_args(m)
     m.add_argument("--out", required=True, help="memory file to write (.npz)")
     m.add_argument("--stride", type=int, default=2, help="step between stored windows")
@@ -710,7 +864,18 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--preset", default="quick", help="training preset for the optimiser settings")
     f.add_argument("--stride", type=int, default=None, help="window stride, default 8")
     f.add_argument(
-        "--freeze", choices=("lstm", "none"), default="lstm", help="lstm: the paper's TL"
+        "--freeze",
+        choices=("lstm", "none"),
+        default=None,
+        help="lstm: the paper's TL (FC layers only); none: every layer (the default, chosen on "
+        "the validation blocks of new-shape and new-person folds, docs/results-unseen.md)",
+    )
+    f.add_argument(
+        "--no-calibrate",
+        dest="calibrate",
+        action="store_false",
+        help="keep the raw residual (default: shrink it per step towards the impedance "
+        "rollout where the validation blocks say it does not help)",
     )
     f.add_argument(
         "--validation",
@@ -784,6 +949,9 @@ def build_parser() -> argparse.ArgumentParser:
     tu.set_defaults(func=cmd_tune)
 
     _add_runtime_commands(sub)
+    from phri_intent.cli_ros import add_ros_parser
+
+    add_ros_parser(sub)
     return p
 
 
@@ -792,9 +960,7 @@ def cmd_export(a: argparse.Namespace) -> None:
     from phri_intent.predict.checkpoint import load_predictor
     from phri_intent.runtime.onnx_backend import export_onnx
 
-    out = Path(a.out)
-    if out.suffix != ".onnx":
-        raise CLIError(f"--out must end in .onnx, got {out}")
+    out = _check_out_file("--out", a.out, ".onnx")
     path = export_onnx(load_predictor(a.model), out)
     print(f"wrote {path}")
 
@@ -803,8 +969,15 @@ def cmd_serve(a: argparse.Namespace) -> None:
     """Serve forecasts to a robot controller over ZeroMQ until interrupted."""
     import logging
 
-    from phri_intent.runtime.server import serve
+    from phri_intent.runtime.server import check_endpoint, check_record_dir, serve
 
+    if a.threads < 1:
+        raise CLIError(f"--threads must be >= 1, got {a.threads}")
+    if a.flush_every < 0:
+        raise CLIError(f"--flush-every must be >= 0 samples, got {a.flush_every}")
+    check_endpoint(a.endpoint)
+    if a.record is not None:
+        check_record_dir(a.record)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     print(f"serving {a.model} on {a.endpoint} (Ctrl-C to stop)", file=sys.stderr, flush=True)
     summary = serve(

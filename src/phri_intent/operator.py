@@ -22,8 +22,10 @@ a moving target, and a damper on the absolute velocity would brake every planned
 force along the motion while davide follows the reference. The commanded force then goes
 through a smooth saturation at the subject's ``max_force`` and a first-order muscle
 activation lag, and low-pass (coloured) motor noise is added to it. The F/T sensor adds
-white noise. Before the person takes hold of the handle (``grasp_delay`` after the reference
-starts) the sensor reads exactly zero, as in the real logs (the driver's dead band).
+white noise, and its driver may low-pass what it reports (``sensor_lowpass_hz``; the robot
+reads the filtered force). Before the person takes hold of the handle (``grasp_delay`` after
+the reference starts) the sensor reads exactly zero, as in the real logs (the driver's dead
+band).
 
 With a carried object (Case III: the 106 x 82 cm panel, held by the person at its far edge)
 the hand force reaches the sensor through the panel, low-pass filtered by its compliance
@@ -83,6 +85,7 @@ _SUBJECT_RANGES: dict[str, tuple[float, float, str]] = {
     "variability": (0.0, 1.0, ""),
     "intermittency": (0.0, 1.0, ""),
     "burst_s": (0.1, 5.0, "s"),
+    "sensor_lowpass_hz": (0.0, 1000.0, "Hz"),
 }
 
 
@@ -132,6 +135,13 @@ class SubjectProfile:
             Optional in a TOML profile.
         burst_s: Mean duration of one burst (s); the pause after it lasts 0.2-1 times that.
             Optional in a TOML profile.
+        sensor_lowpass_hz: Corner frequency (Hz) of the first-order low-pass the F/T
+            sensor's driver applies to the force it reports, noise included, before the
+            robot's admittance reads it (discrete pole ``exp(-2 pi f_c dt)``); 0 (the
+            default): none. The real recordings' force is low-passed upstream with a pole of
+            0.529 per 8 ms (f_c = 12.7 Hz), and their velocity is as smooth as that force
+            driving the admittance makes it (``docs/calibration.md``, "Rollout baselines").
+            Optional in a TOML profile.
     """
 
     name: str
@@ -154,6 +164,7 @@ class SubjectProfile:
     variability: float
     intermittency: float = 0.0
     burst_s: float = 0.6
+    sensor_lowpass_hz: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.strip():
@@ -674,6 +685,17 @@ class OperatorBatch:
         self._a_act = np.array([_decay(s.activation_tau, self.dt) for s in self.subjects])[:, None]
         self._a_obj = _decay(obj.transmission_tau, self.dt) if obj is not None else 0.0
         self._mass = obj.mass if obj is not None else 0.0
+        # the sensor driver's low-pass, per episode (pole 0: none)
+        self._a_sens = np.array(
+            [
+                _decay(1.0 / (2.0 * np.pi * s.sensor_lowpass_hz), self.dt)
+                if s.sensor_lowpass_hz > 0
+                else 0.0
+                for s in self.subjects
+            ]
+        )[:, None]
+        self._filter_sensor = bool(np.any(self._a_sens > 0.0))
+        self._y_sens = np.zeros((b, dof))
         self._shape = (b, dof)
         self._n = n
         self._y_act = np.zeros((b, dof))
@@ -763,6 +785,7 @@ class OperatorBatch:
         if i == 0:
             self._y_act[:] = 0.0
             self._y_obj[:] = 0.0
+            self._y_sens[:] = 0.0
         elif i != self._next:
             raise ValueError(
                 f"OperatorBatch.force must be called for steps 0, 1, 2, ... in order; expected "
@@ -786,5 +809,13 @@ class OperatorBatch:
             y2 = self._y_obj
             y2 *= self._a_obj
             y2 += (1.0 - self._a_obj) * y
-            return y2 - self._mass * xdd + self._sensor[i]
-        return y + self._sensor[i]
+            measured = y2 - self._mass * xdd + self._sensor[i]
+        else:
+            measured = y + self._sensor[i]
+        if not self._filter_sensor:
+            return measured
+        # the sensor driver's first-order low-pass, from rest at step 0
+        ys = self._y_sens
+        ys *= self._a_sens
+        ys += (1.0 - self._a_sens) * measured
+        return ys.copy()

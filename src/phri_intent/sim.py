@@ -29,12 +29,21 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from phri_intent import DT, tasks
 from phri_intent import operator as operator_model
-from phri_intent.control import CONFIG_TYPES, CGTConfig, IMPConfig, check_controller_name
+from phri_intent.control import (
+    ARBITRATED,
+    CONFIG_TYPES,
+    ArbitrationConfig,
+    CGTConfig,
+    IMPConfig,
+    MPCConfig,
+    check_controller_name,
+)
 from phri_intent.control import make_controller as _make_controller
 from phri_intent.control.base import Controller
 from phri_intent.data.episode import Episode, EpisodeMeta
@@ -69,8 +78,11 @@ class SimConfig:
             :func:`phri_intent.tasks.make_task`.
         round_trip: Whether each task goes there and back, with a wait at the far end
             (adriano's kind of task, see :func:`phri_intent.tasks.make_task`).
-        controller_config: :class:`CGTConfig` / :class:`IMPConfig` for the controller, or
-            None for the paper's values.
+        controller_config: :class:`CGTConfig` / :class:`IMPConfig` / :class:`MPCConfig` for
+            the controller, or None for the paper's values.
+        arbitration: An online alpha (:class:`ArbitrationConfig`) for ``cgt`` or ``mpc``;
+            None: the config's fixed alpha. Such a controller (and the MPC) reads the whole
+            forecast each step.
         impedance: Base inertia and damping of the robot (None: the paper's).
         task: A given task instead of drawn ones (e.g. a recorded trial's,
             :func:`phri_intent.tasks.task_from_episode`): every episode of the batch runs
@@ -92,9 +104,10 @@ class SimConfig:
     obstacle: bool = True
     obstacle_size: tuple[float, float] = tasks.OBSTACLE_SIZE
     round_trip: bool = False
-    controller_config: CGTConfig | IMPConfig | None = None
+    controller_config: CGTConfig | IMPConfig | MPCConfig | None = None
     impedance: ImpedanceParams | None = None
     task: tasks.TaskInstance | None = None
+    arbitration: ArbitrationConfig | None = None
 
     def __post_init__(self) -> None:
         if self.task is None:
@@ -150,8 +163,22 @@ class SimConfig:
                 f"SimConfig.controller_config: controller {self.controller!r} takes {allowed}, "
                 f"got a {type(cc).__name__}"
             )
+        if self.arbitration is not None and (
+            not isinstance(self.arbitration, ArbitrationConfig) or self.controller not in ARBITRATED
+        ):
+            raise ValueError(
+                f"SimConfig.arbitration must be an ArbitrationConfig for one of "
+                f"{', '.join(ARBITRATED)}; got a {type(self.arbitration).__name__} for "
+                f"controller {self.controller!r}"
+            )
         # Builds (and so validates) the controller before anything runs.
-        self.make_controller()
+        ctrl = self.make_controller()
+        if ctrl.reference_horizon > self.horizon:
+            raise ValueError(
+                f"controller {self.controller!r} reads {ctrl.reference_horizon} forecast "
+                f"steps (MPCConfig.horizon / ArbitrationConfig.error_lag), longer than the "
+                f"forecast, SimConfig.horizon = {self.horizon}"
+            )
 
     @property
     def subject_name(self) -> str:
@@ -171,6 +198,8 @@ class SimConfig:
             config=self.controller_config,
             impedance=self.impedance,
             dt=self.dt,
+            arbitration=self.arbitration,
+            reference_index=self.reference_index,
         )
 
 
@@ -211,6 +240,7 @@ def simulate(
     predictor: Predictor | None = None,
     *,
     progress: Callable[[int, int], None] | None = None,
+    controller_log: list[dict[str, Any]] | None = None,
 ) -> list[Episode]:
     """Simulate ``config.episodes`` trials of the closed loop.
 
@@ -220,6 +250,11 @@ def simulate(
             controllers that use a human reference, i.e. the CGT). None: the CGT takes the
             nominal reference as the human's (how the paper records D_0).
         progress: Called with (steps done, total steps) every few hundred steps and at the end.
+        controller_log: If a list, one dict per vectorised loop is appended:
+            ``episode_ids`` (its episodes in batch order), ``stats`` (the controller's
+            counters: fallbacks, active constraints, alpha steps; empty for a controller that
+            keeps none) and ``alpha`` ((T, B) per-step alpha of an arbitrated controller, or
+            None).
 
     Returns:
         One episode per trial in batch order, each trimmed to its own length: its task's, or
@@ -229,7 +264,7 @@ def simulate(
     Raises:
         ValueError: The predictor does not fit the configuration, or returns the wrong shape.
     """
-    return _run([config], predictor, progress)
+    return _run([config], predictor, progress, controller_log)
 
 
 def _loop_key(c: SimConfig) -> tuple[object, ...]:
@@ -244,6 +279,7 @@ def _loop_key(c: SimConfig) -> tuple[object, ...]:
         c.reference_index,
         id(c.controller_config),
         id(c.impedance),
+        id(c.arbitration),
     )
 
 
@@ -252,6 +288,7 @@ def simulate_many(
     predictor: Predictor | None = None,
     *,
     progress: Callable[[int, int], None] | None = None,
+    controller_log: list[dict[str, Any]] | None = None,
 ) -> list[Episode]:
     """Simulate several configurations (e.g. one per trajectory or subject) at once.
 
@@ -263,6 +300,7 @@ def simulate_many(
         configs: The batches to simulate.
         predictor: As in :func:`simulate`.
         progress: Called with (steps done, total steps) of the loop running.
+        controller_log: As in :func:`simulate` (one entry per vectorised loop).
 
     Returns:
         All episodes, in the order of ``configs`` and, inside one, of its batch.
@@ -272,7 +310,7 @@ def simulate_many(
         groups.setdefault(_loop_key(c), []).append(n)
     by_config: dict[int, list[Episode]] = {}
     for members in groups.values():
-        eps = _run([configs[n] for n in members], predictor, progress)
+        eps = _run([configs[n] for n in members], predictor, progress, controller_log)
         pos = 0
         for n in members:
             by_config[n] = eps[pos : pos + configs[n].episodes]
@@ -284,6 +322,7 @@ def _run(
     configs: Sequence[SimConfig],
     predictor: Predictor | None,
     progress: Callable[[int, int], None] | None,
+    controller_log: list[dict[str, Any]] | None = None,
 ) -> list[Episode]:
     """One vectorised loop over every episode of ``configs`` (which share :func:`_loop_key`)."""
     config = configs[0]
@@ -343,14 +382,20 @@ def _run(
     rec_xd = np.empty((T, B, d))
     rec_uh = np.empty((T, B, d))
     rec_ur = np.empty((T, B, d))
+    # A controller with a horizon (the MPC, an online alpha) reads whole trajectories.
+    horizon_ctrl = ctrl.reference_horizon > 0
     if use_pred:
         # Every sample's features, (B, T, 4d) float32 as the training windows are: the window
         # ending at step i is the view feats[:, i-k+1:i+1] (no copying of history).
         feats = np.zeros((B, T, 4 * d), dtype=np.float32)
+    if use_pred or horizon_ctrl:
         # Nominal reference ahead, held after the end: (B, T + N, d).
         ref_ahead = np.concatenate(
             [ref.transpose(1, 0, 2), np.repeat(ref[-1][:, None, :], N, axis=1)], axis=1
         )
+    if horizon_ctrl:
+        # Its velocity ahead (at rest after the end), (B, T + N, d).
+        refd_ahead = np.concatenate([ref_d.transpose(1, 0, 2), np.zeros((B, N, d))], axis=1)
 
     z = np.concatenate([ref[0], np.zeros((B, d))], axis=1)  # at rest on the reference
     xdd = np.zeros((B, d))
@@ -359,6 +404,7 @@ def _run(
         u_h = ops.force(i, x, xd, xdd)  # (B, d) N, what the F/T sensor reads
         x_r, xd_r = ref[i], ref_d[i]
         x_h, xd_h = x_r, xd_r  # no forecast: the nominal reference is taken as the human's
+        forecast = None
         if use_pred:
             row = feats[:, i]
             row[:, :d] = x
@@ -378,7 +424,19 @@ def _run(
                         f"(B, N, dof) = {(B, N, d)}"
                     )
                 x_h, xd_h = _reference_and_velocity(np.asarray(pred), x, j, dt)
-        u_r = ctrl.effort(z, x_r, xd_r, x_h, xd_h)
+                forecast = np.asarray(pred)
+        if horizon_ctrl:
+            xr_traj = ref_ahead[:, i + 1 : i + N + 1]
+            vr_traj = refd_ahead[:, i + 1 : i + N + 1]
+            if forecast is None:
+                xh_traj, vh_traj = xr_traj, vr_traj
+            else:
+                xh_traj, vh_traj = forecast, trajectory_velocity(forecast, x, dt)
+            u_r = ctrl.effort_trajectory(
+                z, xr_traj, vr_traj, xh_traj, vh_traj, u_h=u_h, x_ref_r_now=x_r, xd_ref_r_now=xd_r
+            )
+        else:
+            u_r = ctrl.effort(z, x_r, xd_r, x_h, xd_h)
         rec_x[i] = x
         rec_xd[i] = xd
         rec_uh[i] = u_h
@@ -392,6 +450,18 @@ def _run(
 
     x_ref_h = np.asarray(ops.x_ref_h)
     episodes = []
+    if controller_log is not None:
+        alpha_log = getattr(ctrl, "alpha_log", None)
+        controller_log.append(
+            {
+                "episode_ids": [
+                    f"{c.trajectory}-{c.subject_name}-{c.controller}-s{c.seed}-{b:03d}"
+                    for c, b, _, _ in members
+                ],
+                "stats": dict(getattr(ctrl, "stats", {})),
+                "alpha": None if not alpha_log else np.stack(alpha_log),
+            }
+        )
     for m, ((c, b, _, _), n) in enumerate(zip(members, lengths, strict=True)):
         meta = EpisodeMeta(
             episode_id=f"{c.trajectory}-{c.subject_name}-{c.controller}-s{c.seed}-{b:03d}",
@@ -402,6 +472,8 @@ def _run(
             source="sim",
             obj=c.obj,
             predictor=pred_name,
+            robot_mass=tuple(float(v) for v in np.diag(robot.M)),
+            robot_damping=tuple(float(v) for v in np.diag(robot.C)),
         )
         episodes.append(
             Episode(
@@ -416,6 +488,24 @@ def _run(
             )
         )
     return episodes
+
+
+def trajectory_velocity(pred: np.ndarray, x: np.ndarray, dt: float) -> np.ndarray:
+    """Velocity along a forecast, point by point as :func:`_reference_and_velocity` takes it.
+
+    Args:
+        pred: (B, N, d) predicted positions at T+1..T+N (m).
+        x: (B, d) position at T (m), the point before the forecast.
+        dt: Sample period (s).
+
+    Returns:
+        (B, N, d) velocities (m/s): central differences, the current position before the
+        start, one-sided at the end.
+    """
+    padded = np.concatenate([x[:, None, :], pred, pred[:, -1:]], axis=1)  # (B, N + 2, d)
+    v = (padded[:, 2:] - padded[:, :-2]) / (2.0 * dt)
+    v[:, -1] = (pred[:, -1] - padded[:, -3]) / dt
+    return v
 
 
 def _reference_and_velocity(

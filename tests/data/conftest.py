@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
-from synth_logs import SIGNALS, T0, signal, write_topic
-
-MakeTrial = Callable[..., Path]
+from synth_logs import SIGNALS, T0, MakeTrial, signal, write_topic
 
 
 @pytest.fixture

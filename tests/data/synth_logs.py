@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+#: Type of the ``make_trial`` fixture (tests/data/conftest.py): writes a trial folder.
+#: Kept here, not in conftest.py, so that test modules can import it by a unique module
+#: name (``from conftest import ...`` picks whichever conftest was imported last).
+MakeTrial = Callable[..., Path]
 
 #: Files and fields of the planar mapping, with a linear signal a + b t for each field, so
 #: that linear interpolation is exact and the aligned values are known in closed form.

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from synth_logs import MakeTrial
 
-from conftest import MakeTrial
 from phri_intent.data.bags import BagSupportError, is_bag, read_bag
 from phri_intent.data.csv_logs import LogFormatError, TopicMapping, read_trial
 from phri_intent.data.io import load_episodes

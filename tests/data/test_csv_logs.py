@@ -8,9 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-from synth_logs import T0, expected_field, signal, write_topic
+from synth_logs import T0, MakeTrial, expected_field, signal, write_topic
 
-from conftest import MakeTrial
 from phri_intent.data.csv_logs import (
     ChannelSpec,
     LogFormatError,

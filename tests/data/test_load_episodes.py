@@ -8,12 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from synth_logs import MakeTrial
 
-from conftest import MakeTrial
 from phri_intent.data.csv_logs import LogFormatError
-from phri_intent.data.episode import EpisodeError
+from phri_intent.data.episode import Episode, EpisodeError
 from phri_intent.data.io import detect_format, discover, load_episodes, load_with_report
 from phri_intent.data.storage import save_dataset
+from phri_intent.runtime.wrench import WrenchConfig
 
 torch.set_num_threads(1)
 
@@ -136,3 +137,49 @@ def test_real_recordings_round_trip_through_storage(real_data_dir: Path, tmp_pat
     back = load_episodes(save_dataset(eps, tmp_path / "ds"))
     assert back[0].meta == eps[0].meta
     np.testing.assert_array_equal(back[0].u_h, eps[0].u_h)
+
+
+# ---------------------------------------------------------------------------- wrench option
+_FIELDS = ("t", "x", "xd", "u_h", "u_r", "x_ref_r", "x_ref_h")
+
+
+def _same_bits(a: Episode, b: Episode) -> bool:
+    return a.meta == b.meta and all(
+        getattr(a, f).tobytes() == getattr(b, f).tobytes() for f in _FIELDS
+    )
+
+
+def test_wrench_default_leaves_the_recordings_bit_identical(real_data_dir: Path) -> None:
+    raw = load_episodes(real_data_dir)
+    eps = load_episodes(real_data_dir, wrench=WrenchConfig())  # the default config
+    assert len(eps) == len(raw) == 8
+    assert all(_same_bits(a, b) for a, b in zip(raw, eps, strict=True))
+    # A tare over 0.5 s (62 samples) on a real trial: 0 N while the bias is measured, then
+    # the raw force minus the mean of those samples (module docstring of runtime/wrench).
+    trial = real_data_dir / "davide" / "trial_3"
+    (before,) = load_episodes(trial)
+    (tared,) = load_episodes(trial, wrench=WrenchConfig(tare_samples=62))
+    bias = before.u_h[:62].mean(axis=0)
+    np.testing.assert_array_equal(tared.u_h[:61], 0.0)
+    np.testing.assert_allclose(tared.u_h[61:], before.u_h[61:] - bias, rtol=0, atol=1e-12)
+    assert not np.array_equal(tared.u_h, before.u_h)
+
+
+def test_wrench_conditions_csv_logs_not_datasets(tmp_path: Path, make_trial: MakeTrial) -> None:
+    trial = make_trial(tmp_path / "logs" / "s" / "trial_1", n=120)
+    (raw,) = load_episodes(trial)
+    cfg = WrenchConfig(tare_samples=10, deadband_n=0.25)
+    (ep,) = load_episodes(trial, wrench=cfg)
+    # Tare then a continuous deadband, per axis: sign(g) * max(|g| - d, 0), g = f - bias.
+    g = raw.u_h[9:] - raw.u_h[:10].mean(axis=0)
+    np.testing.assert_array_equal(ep.u_h[:9], 0.0)
+    np.testing.assert_allclose(
+        ep.u_h[9:], np.sign(g) * np.maximum(np.abs(g) - 0.25, 0.0), rtol=0, atol=1e-12
+    )
+    assert np.abs(g).max() > 0.25  # the signal is not all inside the deadband
+    for f in ("t", "x", "xd", "x_ref_r"):
+        np.testing.assert_array_equal(getattr(ep, f), getattr(raw, f))
+    # A project dataset is stored as written: the option leaves it alone.
+    ds = save_dataset([raw], tmp_path / "ds")
+    (stored,) = load_episodes(ds, wrench=cfg)
+    assert _same_bits(stored, raw)

@@ -217,3 +217,65 @@ def test_save_validates_its_input(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="no episodes"):
         save_dataset([], tmp_path / "x")
     assert not (tmp_path / "x").exists()
+
+
+# ------------------------------------------------------------ kill -9 mid-write (issue 16)
+_WRITER = """
+import sys
+import numpy as np
+from phri_intent.data.episode import Episode, EpisodeMeta
+from phri_intent.data.storage import save_dataset
+n = 20000
+t = np.arange(n) * 0.008
+a = np.random.default_rng(0).normal(size=(n, 2))
+eps = [Episode(t, a, a, a, a, a, a, EpisodeMeta(f"e{i}")) for i in range(8)]
+save_dataset(eps, sys.argv[1], overwrite=True)
+print("ready", flush=True)
+while True:
+    save_dataset(eps, sys.argv[1], overwrite=True)
+"""
+
+
+def test_kill_9_mid_write_leaves_a_loadable_dataset_and_next_write_cleans(tmp_path: Path) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from phri_intent.data.storage import clean_stale
+
+    script = tmp_path / "writer.py"
+    script.write_text(_WRITER)
+    out = tmp_path / "ds"
+    rng = np.random.default_rng(0)
+    for run in range(3):
+        p = subprocess.Popen(
+            [sys.executable, str(script), str(out)], stdout=subprocess.PIPE, text=True
+        )
+        assert p.stdout is not None and p.stdout.readline().strip() == "ready"
+        time.sleep(float(rng.uniform(0.3, 1.5)))
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait(timeout=30)
+        # Whatever the moment: the dataset (or the one moved aside) is complete...
+        clean_stale(out)
+        assert [q.name for q in tmp_path.iterdir() if q.name.startswith(".ds.")] == []
+        eps = load_dataset(out)
+        assert len(eps) == 8 and all(len(e) == 20000 for e in eps), run
+
+
+def test_stale_temporaries_are_removed_by_the_next_save(tmp_path: Path) -> None:
+    import os
+
+    from phri_intent.data.storage import save_dataset
+
+    stale_tmp = tmp_path / ".ds.tmp-999999999-abc"
+    legacy_tmp = tmp_path / ".ds.tmp-q1w2e3"
+    for d in (stale_tmp, legacy_tmp):
+        d.mkdir()
+        (d / "episodes.parquet").write_bytes(b"partial")
+    live = tmp_path / f".ds.tmp-{os.getpid()}-live"
+    live.mkdir()
+    save_dataset([random_episode(np.random.default_rng(0), "a", 10)], tmp_path / "ds")
+    assert not stale_tmp.exists() and not legacy_tmp.exists()
+    assert live.exists()  # a live writer's temporary is left alone

@@ -14,6 +14,7 @@ from phri_intent.predict.base import Predictor
 from phri_intent.predict.baselines import BASELINES, make_baseline
 from phri_intent.predict.checkpoint import load_predictor, save_checkpoint
 from phri_intent.predict.model import OUTPUTS, LSTMPredictor, fit_normalizer
+from phri_intent.predict.ridge import RidgeConfig, fit_ridge
 
 torch.set_num_threads(1)
 
@@ -36,10 +37,29 @@ def _reloaded(tmp: Path) -> Predictor:
     return load_predictor(save_checkpoint(tmp / "m.pt", _lstm("residual")))
 
 
+def _lstm_impedance(_tmp: Path) -> LSTMPredictor:
+    cfg = replace(TINY_MODEL, base="impedance", zero_init_head=False)
+    w = make_windows([wavy_episode(0)], TINY, stride=4)
+    torch.manual_seed(0)
+    return LSTMPredictor(cfg, TINY, fit_normalizer(w.features, w.target, TINY, cfg))
+
+
+def _ridge(tmp: Path) -> Predictor:
+    fit = fit_ridge(
+        [wavy_episode(0), wavy_episode(1)],
+        None,
+        config=RidgeConfig(history=12, every=3),
+        layout=TINY,
+    )
+    return load_predictor(save_checkpoint(tmp / "r.pt", fit.predictor))
+
+
 FACTORIES = {
     **{name: (lambda _t, n=name: make_baseline(n, TINY)) for name in BASELINES},
     **{f"lstm-{o}": (lambda _t, o=o: _lstm(o)) for o in OUTPUTS},
     "lstm-reloaded": _reloaded,
+    "lstm-impedance": _lstm_impedance,
+    "ridge-reloaded": _ridge,
 }
 
 

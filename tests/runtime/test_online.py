@@ -174,3 +174,92 @@ def test_real_trial_online_matches_batch_where_no_sample_was_filled(small_lstm, 
             compared += 1
     assert compared > 0.9 * len(w)
     assert all(np.all(np.isfinite(f.horizon)) for f in fcs)
+
+
+# --------------------------------------------------------------- plausibility (issue 16)
+@pytest.mark.parametrize("kind", ["window", "streaming"])
+def test_one_absurd_sample_is_dropped_and_cannot_poison_later_steps(
+    kind, small_lstm, small_streaming, make_episode
+):
+    """1e39 m is finite in float64 but inf in float32: it must never reach the state."""
+    model = small_lstm if kind == "window" else small_streaming
+    ep = make_episode(120)
+    clean = OnlinePredictor(model, reference_index=4)
+    clean_fc = [_feed(clean, ep, i) for i in range(len(ep))]
+    online = OnlinePredictor(model, reference_index=4)
+    bad_at = 60
+    out = []
+    for i in range(len(ep)):
+        if i == bad_at:
+            fc = online.step(ep.t[i], np.array([1e39, 0.0]), ep.xd[i], ep.u_h[i], ep.x_ref_r[i])
+            assert fc.source == "fallback" and "implausible input x[0]=1e+39" in (fc.reason or "")
+            assert np.all(np.isfinite(fc.horizon)) and np.abs(fc.horizon).max() < 3.0
+        out.append(_feed(online, ep, i) if i != bad_at else fc)
+    # The dropped sample is filled in by interpolation from its neighbours; the model is
+    # back on the very next step and, one window later, equals the clean run again.
+    assert out[bad_at + 1].source == "model"
+    k = small_lstm.layout.window
+    for i in range(bad_at + k + 1, len(ep)):
+        assert out[i].source == "model"
+        if kind == "window":
+            np.testing.assert_allclose(out[i].horizon, clean_fc[i].horizon, atol=1e-6)
+        else:
+            assert np.all(np.isfinite(out[i].horizon))
+    if kind == "streaming":
+        assert online.stream_rebuilds == 0  # the bad value never got in
+
+
+def test_absurd_force_and_first_sample_are_refused(small_lstm, make_episode):
+    ep = make_episode(40)
+    online = OnlinePredictor(small_lstm)
+    with pytest.raises(OnlineInputError, match="implausible input u_h"):
+        online.step(0.0, ep.x[0], ep.xd[0], np.array([1e6, 0.0]), ep.x_ref_r[0])
+    _feed(online, ep, 0)
+    fc = online.step(ep.t[1], ep.x[1], ep.xd[1], np.array([1e6, 0.0]), ep.x_ref_r[1])
+    assert fc.source == "fallback" and "u_h[0]=1e+06" in (fc.reason or "")
+
+
+def test_huge_time_jump_is_an_input_error_not_overflow(small_lstm, make_episode):
+    ep = make_episode(5)
+    online = OnlinePredictor(small_lstm)
+    online.step(-1e308, ep.x[0], ep.xd[0], ep.u_h[0], ep.x_ref_r[0])
+    with pytest.raises(OnlineInputError, match="too large to represent"):
+        online.step(1e308, ep.x[1], ep.xd[1], ep.u_h[1], ep.x_ref_r[1])
+    assert online.n_samples == 1  # the rejected sample changed nothing
+    online.reset()
+    fc = online.step(0.0, ep.x[1], ep.xd[1], ep.u_h[1], ep.x_ref_r[1])
+    assert np.all(np.isfinite(fc.horizon))
+
+
+class _Absurd:
+    """A predictor whose forecasts are finite but 1e39 m away."""
+
+    name = "absurd"
+
+    def __init__(self, layout):
+        self.layout = layout
+
+    def predict(self, features, ref_future=None):
+        return np.full((features.shape[0], self.layout.horizon, self.layout.dof), 1e39)
+
+
+def test_finite_but_absurd_forecast_is_replaced_by_the_fallback(small_layout, make_episode):
+    ep = make_episode(40)
+    online = OnlinePredictor(_Absurd(small_layout), reference_index=0)  # type: ignore[arg-type]
+    fcs = [_feed(online, ep, i) for i in range(len(ep))]
+    last = fcs[-1]
+    assert last.source == "fallback" and "model output implausible" in (last.reason or "")
+    assert np.abs(last.horizon).max() < 3.0
+
+
+def test_non_finite_streaming_output_rebuilds_the_state(small_streaming, make_episode):
+    ep = make_episode(60)
+    online = OnlinePredictor(small_streaming, reference_index=0)
+    for i in range(30):
+        _feed(online, ep, i)
+    online._stream_out = np.full_like(online._stream_out, np.nan)  # a poisoned state
+    fc = _feed(online, ep, 30)
+    assert fc.source == "model" or "streaming state rebuilt" in (fc.reason or "")
+    assert online.stream_rebuilds == 0 or np.all(np.isfinite(online._stream_out))
+    fc = _feed(online, ep, 31)
+    assert fc.source == "model" and np.all(np.isfinite(fc.horizon))

@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import threading
 import uuid
+from contextlib import nullcontext
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ from phri_intent.predict.checkpoint import save_checkpoint
 from phri_intent.runtime import protocol as wire
 from phri_intent.runtime.client import Client, ServerError
 from phri_intent.runtime.online import OnlinePredictor
-from phri_intent.runtime.server import build_server, serve
+from phri_intent.runtime.server import ServeError, build_server, serve
 
 
 def test_protocol_round_trip():
@@ -126,7 +127,7 @@ def test_server_end_to_end_with_errors_and_recording(served, small_lstm, make_ep
     np.testing.assert_array_equal(eps[0].x, ep.x)
     np.testing.assert_array_equal(eps[1].u_h, ep2.u_h)
     np.testing.assert_array_equal(eps[1].x_ref_r, ep2.x_ref_r)
-    fc0 = np.load(rec / "forecasts" / f"{eps[0].meta.episode_id}.npz")
+    fc0 = np.load(rec / "dataset" / "forecasts" / f"{eps[0].meta.episode_id}.npz")
     np.testing.assert_array_equal(fc0["horizon"][-1], sent[-1].horizon)
     np.testing.assert_array_equal(fc0["reference"], fc0["horizon"][:, 19])
     assert fc0["fallback"][:19].all() and not fc0["fallback"][19:].any()
@@ -139,7 +140,7 @@ def test_record_folder_is_never_overwritten(tmp_path, small_lstm):
         server.handle(wire.encode_sample(i, i * 0.008, [0, i], [0, 1], [0, 0], [0, 0]))
     server.close()
     assert len(load_dataset(tmp_path / "rec" / "dataset")) == 1
-    with pytest.raises(FileExistsError, match="already holds a dataset"):
+    with pytest.raises(ServeError, match="already holds"):
         build_server(ckpt, record_dir=tmp_path / "rec")
 
 
@@ -159,7 +160,7 @@ def test_recorder_flushes_chunks_in_background(tmp_path):
     rec.close()
     final = load_dataset(tmp_path / "r" / "dataset")
     assert len(final[0]) == 12 and final[0].x[-1, 0] == 11.0
-    fc = np.load(tmp_path / "r" / "forecasts" / f"{final[0].meta.episode_id}.npz")
+    fc = np.load(tmp_path / "r" / "dataset" / "forecasts" / f"{final[0].meta.episode_id}.npz")
     assert fc["horizon"].shape == (12, 3, 2) and fc["reference"][-1, 0] == 11.0
 
 
@@ -189,3 +190,107 @@ def test_server_adds_a_task_memory_and_refuses_another_models(tmp_path, small_ls
     bad = build_server(ckpt, memory_path=tmp_path / "cv.npz")
     code, message = wire.decode_error(bad.handle(wire.encode_sample(0, 0.0, *([0, 0],) * 4)))
     assert code == wire.ErrorCode.MODEL and "cv.npz" in message and "constant-velocity" in message
+
+
+# ------------------------------------------------------------ kill -9 while recording (issue 16)
+_RECORDING = """
+import sys
+import numpy as np
+from phri_intent.runtime.online import Forecast
+from phri_intent.runtime.server import Recorder
+rec = Recorder(sys.argv[1], dof=2, reference_index=1, flush_every=7)
+h = np.zeros((3, 2))
+i = 0
+print("ready", flush=True)
+while True:
+    fc = Forecast(h, h[1], "model", None, 0.0, i * 0.008)
+    rec.add(i * 0.008, np.full(8, 0.01 * (i % 50)), fc)
+    i += 1
+    if i % 40 == 0:
+        rec.end_episode()
+"""
+
+
+def check_record_consistent(root) -> int:
+    """Every recorded episode has its forecasts, of its length, and nothing else is there."""
+    from phri_intent.data.storage import is_dataset
+
+    ds = root / "dataset"
+    if not ds.exists():
+        assert not (root / "forecasts").exists()
+        return 0
+    assert is_dataset(ds)
+    eps = load_dataset(ds)
+    fc_dir = ds / "forecasts"
+    names = sorted(p.name for p in fc_dir.iterdir())
+    assert names == sorted(f"{e.meta.episode_id}.npz" for e in eps)
+    for e in eps:
+        fc = np.load(fc_dir / f"{e.meta.episode_id}.npz")
+        assert fc["horizon"].shape[0] == len(e) == fc["t"].shape[0]
+    return len(eps)
+
+
+def test_kill_9_while_recording_keeps_episodes_and_forecasts_consistent(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from phri_intent.runtime.server import check_record_dir
+
+    script = tmp_path / "rec.py"
+    script.write_text(_RECORDING)
+    rng = np.random.default_rng(1)
+    for run in range(3):
+        root = tmp_path / f"session{run}"
+        p = subprocess.Popen(
+            [sys.executable, str(script), str(root)], stdout=subprocess.PIPE, text=True
+        )
+        assert p.stdout is not None and p.stdout.readline().strip() == "ready"
+        time.sleep(float(rng.uniform(0.2, 1.0)))
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait(timeout=30)
+        check_record_consistent(root)
+        # Starting a recorder again cleans what the killed one left half-written.
+        with pytest.raises(ServeError) if (root / "dataset").exists() else nullcontext():
+            check_record_dir(root)
+        if root.exists():  # a kill before the first write leaves no folder at all
+            assert [q.name for q in root.iterdir() if q.name.startswith(".")] == []
+
+
+_SERVE = """
+import sys
+from phri_intent.runtime.server import serve
+s = serve(sys.argv[1], sys.argv[2], sys.argv[3], poll_ms=20)
+print("recorded", s.episodes_recorded, flush=True)
+"""
+
+
+def test_sigterm_stops_the_server_and_writes_the_episode_in_progress(
+    tmp_path, small_lstm, make_episode
+):
+    import signal
+    import subprocess
+    import sys
+
+    ckpt = save_checkpoint(tmp_path / "model.pt", small_lstm)
+    endpoint = f"ipc:///tmp/phri-test-{uuid.uuid4().hex[:12]}.ipc"
+    script = tmp_path / "serve.py"
+    script.write_text(_SERVE)
+    p = subprocess.Popen(
+        [sys.executable, str(script), str(ckpt), endpoint, str(tmp_path / "rec")],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    ep = make_episode(30)
+    with Client(endpoint, timeout_s=30.0) as client:
+        client.info()  # waits for the start-up
+        for i in range(len(ep)):
+            client.step(ep.t[i], ep.x[i], ep.xd[i], ep.u_h[i], ep.x_ref_r[i])
+    p.send_signal(signal.SIGTERM)  # no RESET: the episode is still in progress
+    out, _ = p.communicate(timeout=60)
+    assert p.returncode == 0 and out.split() == ["recorded", "1"]
+    (back,) = load_dataset(tmp_path / "rec" / "dataset")
+    np.testing.assert_array_equal(back.t, ep.t)
+    assert check_record_consistent(tmp_path / "rec") == 1

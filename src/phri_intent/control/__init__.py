@@ -10,26 +10,42 @@ Use :func:`make_controller` to build one by name::
 from __future__ import annotations
 
 from phri_intent import DT
+from phri_intent.control.arbitration import ArbitratedController, ArbitrationConfig
 from phri_intent.control.base import Controller
 from phri_intent.control.cgt import CGTConfig, CGTController, solve_lqr
 from phri_intent.control.impedance import IMPConfig, IMPController, MGController
+from phri_intent.control.mpc import MPCConfig, MPCConfigError, MPCController
 from phri_intent.robot import ImpedanceParams, ImpedanceRobot
 
 #: Registered controller names.
-CONTROLLERS: tuple[str, ...] = ("cgt", "imp", "mg")
+CONTROLLERS: tuple[str, ...] = ("cgt", "imp", "mg", "mpc")
 
 #: Config class each controller accepts (None: it takes none).
-CONFIG_TYPES: dict[str, type | None] = {"cgt": CGTConfig, "imp": IMPConfig, "mg": None}
+CONFIG_TYPES: dict[str, type | None] = {
+    "cgt": CGTConfig,
+    "imp": IMPConfig,
+    "mg": None,
+    "mpc": MPCConfig,
+}
+
+#: Controllers whose alpha an :class:`ArbitrationConfig` may set online.
+ARBITRATED: tuple[str, ...] = ("cgt", "mpc")
 
 __all__ = [
+    "ARBITRATED",
     "CONFIG_TYPES",
     "CONTROLLERS",
+    "ArbitratedController",
+    "ArbitrationConfig",
     "CGTConfig",
     "CGTController",
     "Controller",
     "IMPConfig",
     "IMPController",
     "MGController",
+    "MPCConfig",
+    "MPCConfigError",
+    "MPCController",
     "check_controller_name",
     "make_controller",
     "solve_lqr",
@@ -47,20 +63,26 @@ def make_controller(
     name: str,
     dof: int = 2,
     *,
-    config: CGTConfig | IMPConfig | None = None,
+    config: CGTConfig | IMPConfig | MPCConfig | None = None,
     impedance: ImpedanceParams | None = None,
     dt: float = DT,
+    arbitration: ArbitrationConfig | None = None,
+    reference_index: int = 19,
 ) -> Controller:
     """Build a registered controller with its impedance model.
 
     Args:
-        name: ``cgt``, ``imp`` or ``mg``.
+        name: ``cgt``, ``imp``, ``mg`` or ``mpc``.
         dof: Cartesian degrees of freedom (2 in the paper's x-y experiments, 6 for full poses).
         config: The controller's own config (:class:`CGTConfig` for ``cgt``,
-            :class:`IMPConfig` for ``imp``; ``mg`` takes none); None for the paper's values.
+            :class:`IMPConfig` for ``imp``, :class:`MPCConfig` for ``mpc``; ``mg`` takes
+            none); None for the paper's values.
         impedance: Base inertia and damping (K must be zero for ``imp`` and ``mg``); None for
             :meth:`ImpedanceParams.paper` at ``dof``.
         dt: Control period (s).
+        arbitration: An online alpha for ``cgt`` or ``mpc`` (None: the config's fixed alpha).
+        reference_index: Forecast point (0-based) an arbitrated CGT takes as the human
+            reference (the simulator's ``reference_index``).
 
     Returns:
         The controller; its ``robot`` is the impedance model the simulator must run.
@@ -77,10 +99,23 @@ def make_controller(
     if config is not None and (expected is None or not isinstance(config, expected)):
         allowed = "no config" if expected is None else f"a {expected.__name__} or None"
         raise ValueError(f"controller {name!r} takes {allowed}, got a {type(config).__name__}")
+    if arbitration is not None and name not in ARBITRATED:
+        raise ValueError(
+            f"controller {name!r} has no alpha to arbitrate; arbitration applies to "
+            f"{', '.join(ARBITRATED)}"
+        )
     robot = ImpedanceRobot.from_params(params, dt)
-    if name == "cgt":
-        assert config is None or isinstance(config, CGTConfig)
-        return CGTController(robot, config)
+    if name in ARBITRATED:
+        base: CGTController | MPCController
+        if name == "cgt":
+            assert config is None or isinstance(config, CGTConfig)
+            base = CGTController(robot, config)
+        else:
+            assert config is None or isinstance(config, MPCConfig)
+            base = MPCController(robot, config)
+        if arbitration is None:
+            return base
+        return ArbitratedController(base, arbitration, reference_index=reference_index)
     if name == "imp":
         assert config is None or isinstance(config, IMPConfig)
         return IMPController(robot, config)

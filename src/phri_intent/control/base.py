@@ -20,15 +20,19 @@ class Controller(ABC):
     """Computes the robot effort u_r, batched over episodes.
 
     Attributes:
-        name: Registry name (``cgt``, ``imp``, ``mg``).
+        name: Registry name (``cgt``, ``imp``, ``mg``, ``mpc``).
         robot: The impedance model (eq. 1-2) this controller runs.
         uses_human_reference: Whether :meth:`effort` reads the human reference; when False
             the simulator does not query a predictor.
+        reference_horizon: Steps of reference trajectory :meth:`effort_trajectory` reads
+            (the MPC's N); 0 (the CGT, IMP and MG): the controller takes point references
+            through :meth:`effort` only.
     """
 
     name: str
     robot: ImpedanceRobot
     uses_human_reference: bool = False
+    reference_horizon: int = 0
 
     @property
     def dof(self) -> int:
@@ -57,6 +61,45 @@ class Controller(ABC):
         Returns:
             (B, d) u_r (N).
         """
+
+    def effort_trajectory(
+        self,
+        z: np.ndarray,
+        x_ref_r_traj: np.ndarray,
+        xd_ref_r_traj: np.ndarray,
+        x_ref_h_traj: np.ndarray,
+        xd_ref_h_traj: np.ndarray,
+        *,
+        u_h: np.ndarray | None = None,
+        x_ref_r_now: np.ndarray | None = None,
+        xd_ref_r_now: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """The effort from references along the horizon (controllers with a horizon).
+
+        The simulator calls this instead of :meth:`effort` when :attr:`reference_horizon` is
+        positive, with the whole forecast.
+
+        Args:
+            z: (B, 2d) state ``[x, xd]`` (m, m/s).
+            x_ref_r_traj: (B, N, d) nominal reference at T+1..T+N (m).
+            xd_ref_r_traj: (B, N, d) its velocity (m/s).
+            x_ref_h_traj: (B, N, d) forecast of the person's positions at T+1..T+N (m).
+            xd_ref_h_traj: (B, N, d) its velocity (m/s).
+            u_h: (B, d) measured human force now (N), for controllers that read it.
+            x_ref_r_now: (B, d) nominal reference at T (m), for controllers that also take
+                a point reference (None: the trajectory's first point).
+            xd_ref_r_now: (B, d) its velocity (m/s).
+
+        Returns:
+            (B, d) u_r (N).
+
+        Raises:
+            NotImplementedError: The controller takes point references only.
+        """
+        raise NotImplementedError(
+            f"controller {self.name!r} takes point references only (reference_horizon = 0); "
+            "call effort()"
+        )
 
     def equilibrium(
         self, x_ref_r: np.ndarray, xd_ref_r: np.ndarray, xdd_ref_r: np.ndarray

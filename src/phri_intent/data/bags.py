@@ -30,6 +30,7 @@ from phri_intent.data.csv_logs import (
     logged_episode,
 )
 from phri_intent.data.episode import Episode
+from phri_intent.data.plausibility import PlausibilityLimits
 
 #: File suffixes read as bags.
 BAG_SUFFIXES: tuple[str, ...] = (".bag", ".mcap", ".db3")
@@ -94,6 +95,8 @@ def read_bag(
     allow_nonfinite: bool = False,
     gap_factor: float = 2.5,
     controller: str = "cgt",
+    limits: PlausibilityLimits | None = None,
+    allow_implausible: bool = False,
 ) -> tuple[Episode, AlignmentReport]:
     """Read one ROS bag as an :class:`Episode`.
 
@@ -104,6 +107,10 @@ def read_bag(
             bag, topic, field and message index.
         gap_factor: Gaps above ``gap_factor`` times the pose's median period are counted.
         controller: Controller the trial was recorded with.
+        limits: Plausibility limits (default
+            :data:`phri_intent.data.plausibility.DEFAULT_LIMITS`).
+        allow_implausible: Accept suspicious values (logged as warnings) instead of
+            raising; impossible ones still raise.
 
     Returns:
         The episode (``t`` from 0 s; ``u_r``, ``x_ref_h`` NaN; ``episode_id =
@@ -114,6 +121,8 @@ def read_bag(
         BagSupportError: ``rosbags`` is not installed.
         LogFormatError: The bag cannot be opened, lacks a mapped topic (the message lists
             the topics it has), a field is missing or not finite, or times do not increase.
+        phri_intent.data.plausibility.ImplausibleDataError: Values or topic alignment
+            outside the limits (the message names the bag, topic and field).
     """
     highlevel, typesys = _import_rosbags()
     path = Path(path)
@@ -200,6 +209,8 @@ def read_bag(
         controller=controller,
         source="bag",
         path=path,
+        limits=limits,
+        allow_implausible=allow_implausible,
     )
 
 

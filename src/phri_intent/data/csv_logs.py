@@ -30,7 +30,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from phri_intent.data import plausibility
 from phri_intent.data.episode import Episode, EpisodeError, EpisodeMeta
+from phri_intent.data.plausibility import PlausibilityLimits
 
 #: Episode fields a mapping fills, in order.
 MAPPED_FIELDS: tuple[str, ...] = ("x", "xd", "u_h", "x_ref_r")
@@ -528,6 +530,8 @@ def read_trial(
     allow_nonfinite: bool = False,
     gap_factor: float = 2.5,
     controller: str = "cgt",
+    limits: PlausibilityLimits | None = None,
+    allow_implausible: bool = False,
 ) -> tuple[Episode, AlignmentReport]:
     """Read one trial folder of per-topic CSVs into an :class:`Episode`.
 
@@ -539,6 +543,10 @@ def read_trial(
         gap_factor: Sample gaps above ``gap_factor`` times the pose's median period are
             counted in the report.
         controller: Controller the trial was recorded with (the recordings: ``cgt``).
+        limits: Plausibility limits (default
+            :data:`phri_intent.data.plausibility.DEFAULT_LIMITS`).
+        allow_implausible: Accept suspicious values (logged as warnings) instead of
+            raising; impossible ones still raise.
 
     Returns:
         The episode (``t`` relative, starting at 0 s; ``u_r`` and ``x_ref_h`` NaN;
@@ -549,6 +557,8 @@ def read_trial(
     Raises:
         LogFormatError: A file or column is missing, a value is not a number or is not
             finite, or times do not increase; the message names the file, column and row.
+        phri_intent.data.plausibility.ImplausibleDataError: Values or topic alignment
+            outside the limits (the message names the file and field).
     """
     folder = Path(folder)
     mapping = mapping or TopicMapping()
@@ -583,6 +593,8 @@ def read_trial(
         controller=controller,
         source="csv",
         path=folder,
+        limits=limits,
+        allow_implausible=allow_implausible,
     )
 
 
@@ -596,6 +608,8 @@ def logged_episode(
     controller: str,
     source: str,
     path: Path,
+    limits: PlausibilityLimits | None = None,
+    allow_implausible: bool = False,
 ) -> tuple[Episode, AlignmentReport]:
     """Align a robot log's topics onto the pose times and build its episode.
 
@@ -613,6 +627,13 @@ def logged_episode(
         controller: Controller that ran while it was logged.
         source: ``csv`` or ``bag``.
         path: Folder or bag it came from.
+        limits: Plausibility limits the values and the alignment are checked against
+            (:mod:`phri_intent.data.plausibility`; default its ``DEFAULT_LIMITS``).
+        allow_implausible: Log suspicious findings as warnings instead of raising.
+
+    Raises:
+        LogFormatError: The aligned arrays do not make an episode.
+        phri_intent.data.plausibility.ImplausibleDataError: A finding (see ``enforce``).
     """
     t_pose = raw["x"][0]
     nominal_dt = float(np.median(np.diff(t_pose)))
@@ -652,6 +673,9 @@ def logged_episode(
         )
     except EpisodeError as e:
         raise LogFormatError(str(e)) from e
+    findings = plausibility.check_episode(ep, limits, sources=sources)
+    findings += plausibility.check_alignment(ep, reports, limits, sources=sources)
+    plausibility.enforce(findings, allow_implausible=allow_implausible)
     return ep, AlignmentReport(episode_id, str(path), float(t_pose[0]), tuple(reports))
 
 
@@ -661,6 +685,8 @@ def read_trials(
     *,
     allow_nonfinite: bool = False,
     gap_factor: float = 2.5,
+    limits: PlausibilityLimits | None = None,
+    allow_implausible: bool = False,
 ) -> list[tuple[Episode, AlignmentReport]]:
     """Read every trial folder at or below ``root`` (see :func:`find_trials`), in order.
 
@@ -675,7 +701,14 @@ def read_trials(
             f"{root}: no trial folders found (looked for folders holding {mapping.x.file!r})"
         )
     return [
-        read_trial(p, mapping, allow_nonfinite=allow_nonfinite, gap_factor=gap_factor)
+        read_trial(
+            p,
+            mapping,
+            allow_nonfinite=allow_nonfinite,
+            gap_factor=gap_factor,
+            limits=limits,
+            allow_implausible=allow_implausible,
+        )
         for p in trials
     ]
 

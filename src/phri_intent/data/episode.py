@@ -42,6 +42,10 @@ class EpisodeMeta:
         predictor: Name of the predictor in the loop while it was recorded (``none`` if the
             controller took the nominal reference as the human's).
         path: File or folder it was read from, if any.
+        robot_mass: Diagonal inertia M of the robot's impedance (kg, one per axis) when
+            known: every simulated episode stores it (randomised robots and a co-carried
+            object's mass included); None for recordings that do not say.
+        robot_damping: Diagonal damping C (Ns/m, one per axis) when known, as ``robot_mass``.
     """
 
     episode_id: str
@@ -53,6 +57,21 @@ class EpisodeMeta:
     obj: str | None = None
     predictor: str = "none"
     path: str | None = None
+    robot_mass: tuple[float, ...] | None = None
+    robot_damping: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("robot_mass", "robot_damping"):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            values = tuple(float(v) for v in value)  # a JSON list comes back as a tuple
+            if not values or not all(np.isfinite(v) and v > 0 for v in values):
+                raise ValueError(
+                    f"episode {self.episode_id!r}: meta.{name} must be positive finite numbers "
+                    f"(one per axis) or None, got {value!r}"
+                )
+            object.__setattr__(self, name, values)
 
 
 @dataclass(frozen=True, eq=False)

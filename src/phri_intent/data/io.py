@@ -12,6 +12,13 @@ detects the format of each path (folders are searched recursively, in natural or
 ``trial_2`` comes before ``trial_10``; hidden folders are skipped) and concatenates the
 episodes. :func:`load_with_report` also returns how each log was aligned and what was
 skipped.
+
+With ``wrench=WrenchConfig(...)`` the human force of every episode read from a CSV log or
+a bag is conditioned (tare, deadband, low-pass:
+:func:`phri_intent.runtime.wrench.condition_episode`, the arithmetic the ROS node runs
+online) after the plausibility checks of the raw log. Project datasets are not
+conditioned: they store episodes as they were written (e.g. by ``serve --record``, whose
+samples were conditioned upstream already, or by an earlier conditioned load).
 """
 
 from __future__ import annotations
@@ -20,10 +27,15 @@ import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from phri_intent.data import bags, csv_logs, storage
+from phri_intent.data import bags, csv_logs, plausibility, storage
 from phri_intent.data.csv_logs import AlignmentReport, LogFormatError, TopicMapping
 from phri_intent.data.episode import Episode
+from phri_intent.data.plausibility import PlausibilityLimits
+
+if TYPE_CHECKING:  # data/ sits below runtime/; the function is imported where it is used
+    from phri_intent.runtime.wrench import WrenchConfig
 
 logger = logging.getLogger(__name__)
 
@@ -126,6 +138,9 @@ def load_with_report(
     on_short: str = "error",
     allow_nonfinite: bool = False,
     gap_factor: float = 2.5,
+    limits: PlausibilityLimits | None = None,
+    allow_implausible: bool = False,
+    wrench: WrenchConfig | None = None,
 ) -> LoadReport:
     """Load episodes from any mix of datasets, CSV trial folders and bags, with a report.
 
@@ -142,6 +157,18 @@ def load_with_report(
             not silently train on them.
         gap_factor: CSV / bag sample gaps above ``gap_factor`` times the median period are
             counted in the alignment reports.
+        limits: Plausibility limits every episode (and every log's topic alignment) is
+            checked against (default
+            :data:`phri_intent.data.plausibility.DEFAULT_LIMITS`).
+        allow_implausible: Accept suspicious data (positions in mm, a truncated topic, ...)
+            with a logged warning instead of an error; impossible values (beyond the
+            limits' ``hard_factor``) are refused anyway.
+        wrench: Conditioning of the human force ``u_h`` of every CSV / bag episode
+            (:class:`phri_intent.runtime.wrench.WrenchConfig`: tare, deadband, low-pass,
+            applied after the plausibility checks of the raw values); None or the
+            default config (the identity) leave the logs as recorded. Not applied to
+            project datasets. The config's ``dt`` is the sample period the filter
+            assumes (the logs' rows, one per pose sample).
 
     Returns:
         The report; :attr:`LoadReport.episodes` holds the episodes in path order.
@@ -152,6 +179,8 @@ def load_with_report(
             an id, or an episode is too short (with ``on_short="error"``).
         storage.DatasetError: A dataset folder is malformed.
         phri_intent.data.episode.EpisodeError: An input is not finite.
+        phri_intent.data.plausibility.ImplausibleDataError: Data outside the limits; the
+            message names the file, the episode, the field and the limit.
     """
     if on_short not in SHORT_POLICIES:
         raise ValueError(f"on_short must be one of {SHORT_POLICIES}, got {on_short!r}")
@@ -161,6 +190,12 @@ def load_with_report(
     if not path_list:
         raise ValueError("no paths given")
     mapping = mapping or TopicMapping()
+    condition = None
+    if wrench is not None and not wrench.is_identity:
+        from phri_intent.runtime.wrench import condition_episode
+
+        def condition(ep: Episode) -> Episode:
+            return condition_episode(ep, wrench)
 
     sources: list[tuple[str, Path]] = []
     for p in path_list:
@@ -176,18 +211,34 @@ def load_with_report(
     alignments: list[AlignmentReport] = []
     for fmt, src in sources:
         if fmt == "dataset":
-            loaded.extend(storage.load_dataset(src))
+            for ep in storage.load_dataset(src):
+                pq_file = str((src / storage.EPISODES_FILE).resolve())
+                findings = plausibility.check_episode(
+                    ep, limits, sources=dict.fromkeys(("x", "xd", "u_h", "x_ref_r"), pq_file)
+                )
+                plausibility.enforce(findings, allow_implausible=allow_implausible)
+                loaded.append(ep)
         elif fmt == "csv":
             ep, rep = csv_logs.read_trial(
-                src, mapping, allow_nonfinite=allow_nonfinite, gap_factor=gap_factor
+                src,
+                mapping,
+                allow_nonfinite=allow_nonfinite,
+                gap_factor=gap_factor,
+                limits=limits,
+                allow_implausible=allow_implausible,
             )
-            loaded.append(ep)
+            loaded.append(ep if condition is None else condition(ep))
             alignments.append(rep)
         else:
             ep, rep = bags.read_bag(
-                src, mapping, allow_nonfinite=allow_nonfinite, gap_factor=gap_factor
+                src,
+                mapping,
+                allow_nonfinite=allow_nonfinite,
+                gap_factor=gap_factor,
+                limits=limits,
+                allow_implausible=allow_implausible,
             )
-            loaded.append(ep)
+            loaded.append(ep if condition is None else condition(ep))
             alignments.append(rep)
 
     seen: dict[str, str | None] = {}
@@ -229,6 +280,9 @@ def load_episodes(
     min_length: int | None = None,
     on_short: str = "error",
     allow_nonfinite: bool = False,
+    limits: PlausibilityLimits | None = None,
+    allow_implausible: bool = False,
+    wrench: WrenchConfig | None = None,
 ) -> list[Episode]:
     """Load episodes from datasets, CSV trial folders and ROS bags (format detected).
 
@@ -245,6 +299,9 @@ def load_episodes(
             min_length=min_length,
             on_short=on_short,
             allow_nonfinite=allow_nonfinite,
+            limits=limits,
+            allow_implausible=allow_implausible,
+            wrench=wrench,
         ).episodes
     )
 

@@ -17,7 +17,14 @@ config).
 
 Writes are atomic: :func:`save_dataset` writes into a hidden temporary sibling folder
 (``metadata.json`` last) and renames it into place, so an interrupted write never leaves
-a folder that looks like a complete dataset.
+a folder that looks like a complete dataset. The temporaries are named after the writing
+process (``.<name>.tmp-<pid>-*``, ``.<name>.old-<pid>-*``); a writer killed with -9 leaves
+them behind, and the next :func:`save_dataset` into the same folder (or
+:func:`clean_stale`) removes those whose process is gone, and puts back a previous dataset
+that was moved aside when the kill came between the two renames of an overwrite.
+
+Files that must stay consistent with the episodes (e.g. the forecasts a server sent) can be
+written inside the dataset folder by the same atomic rename (``attachments``).
 """
 
 from __future__ import annotations
@@ -97,6 +104,66 @@ def is_dataset(path: str | Path) -> bool:
     return path.is_dir() and (path / METADATA_FILE).is_file()
 
 
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # someone else's live process
+    return True
+
+
+def clean_stale(out_dir: str | Path) -> list[Path]:
+    """Remove the temporaries that killed writers of ``out_dir`` left beside it.
+
+    ``.<name>.tmp-<pid>-*`` and ``.<name>.old-<pid>-*`` folders whose process no longer runs
+    (and such folders of the naming before the pid was added) are removed. When
+    ``out_dir`` itself is missing but a complete ``.old`` copy exists (a kill between the
+    two renames of an overwrite), that copy is renamed back to ``out_dir`` first.
+
+    Args:
+        out_dir: The dataset folder.
+
+    Returns:
+        The paths removed (or restored), in name order.
+    """
+    out_dir = Path(out_dir)
+    parent = out_dir.parent
+    if not parent.is_dir():
+        return []
+    done: list[Path] = []
+    for kind in ("old", "tmp"):
+        for p in sorted(parent.glob(f".{out_dir.name}.{kind}-*")):
+            pid_text = p.name[len(f".{out_dir.name}.{kind}-") :].split("-", 1)[0]
+            if pid_text.isdigit() and _pid_alive(int(pid_text)):
+                continue
+            if kind == "old" and not out_dir.exists() and is_dataset(p):
+                os.replace(p, out_dir)  # the kill came between the two renames: put it back
+            elif p.is_dir():
+                shutil.rmtree(p, ignore_errors=True)
+            else:
+                p.unlink(missing_ok=True)
+            done.append(p)
+    return done
+
+
+def _check_attachment_name(name: str) -> None:
+    rel = Path(name)
+    if (
+        rel.is_absolute()
+        or ".." in rel.parts
+        or rel.suffix != ".npz"
+        or rel.parts[0] in (EPISODES_FILE, METADATA_FILE)
+    ):
+        raise ValueError(
+            f"save_dataset: attachment name {name!r} must be a relative path ending in .npz, "
+            "inside the dataset folder"
+        )
+
+
 def _json_ready(value: Any, where: str) -> Any:
     """Check that ``value`` is plain JSON data, naming the first key that is not."""
     if value is None or isinstance(value, bool | int | str):
@@ -131,8 +198,11 @@ def save_dataset(
     *,
     overwrite: bool = False,
     extra_meta: Mapping[str, Any] | None = None,
+    attachments: Mapping[str, Mapping[str, np.ndarray]] | None = None,
 ) -> Path:
     """Write episodes as a dataset folder, atomically.
+
+    Stale temporaries of killed earlier writers are removed first (:func:`clean_stale`).
 
     Args:
         episodes: At least one episode; all of the same dof, with unique ids.
@@ -140,6 +210,9 @@ def save_dataset(
         overwrite: Replace an existing non-empty ``out_dir``. The old dataset stays in
             place until the new one is complete.
         extra_meta: Free JSON data stored under ``extra`` (e.g. the simulation config).
+        attachments: Relative ``.npz`` paths inside ``out_dir`` (e.g.
+            ``"forecasts/<id>.npz"``) -> their arrays, written by the same atomic rename,
+            so they are there exactly when the episodes are.
 
     Returns:
         ``out_dir``.
@@ -163,6 +236,9 @@ def save_dataset(
             raise ValueError(f"save_dataset: episode id {ep.meta.episode_id!r} appears twice")
         ids.add(ep.meta.episode_id)
     extra = _json_ready(dict(extra_meta or {}), "extra_meta")
+    for name in attachments or {}:
+        _check_attachment_name(name)
+    clean_stale(out_dir)
     if out_dir.exists():
         if not out_dir.is_dir():
             raise FileExistsError(f"{out_dir}: exists and is not a folder")
@@ -201,13 +277,19 @@ def save_dataset(
 
     parent = out_dir.parent
     parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=parent))
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-{os.getpid()}-", dir=parent))
     try:
         pq.write_table(table, tmp / EPISODES_FILE)
         _fsync_file(tmp / EPISODES_FILE)
+        for name, arrays in (attachments or {}).items():
+            target = tmp / name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            with open(target, "wb") as fh:
+                np.savez(fh, **arrays)  # type: ignore[arg-type]
+            _fsync_file(target)
         _write_metadata(tmp / METADATA_FILE, metadata)  # last: its presence marks completion
         if out_dir.exists():
-            old = parent / f".{out_dir.name}.old-{uuid.uuid4().hex[:8]}"
+            old = parent / f".{out_dir.name}.old-{os.getpid()}-{uuid.uuid4().hex[:8]}"
             os.replace(out_dir, old)
             try:
                 os.replace(tmp, out_dir)
@@ -406,6 +488,7 @@ __all__ = [
     "METADATA_FILE",
     "SCHEMA_VERSION",
     "DatasetError",
+    "clean_stale",
     "dataset_columns",
     "field_columns",
     "is_dataset",

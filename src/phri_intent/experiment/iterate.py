@@ -21,15 +21,13 @@ from phri_intent.data.layout import FeatureLayout
 from phri_intent.experiment.collect import Collection, collect
 from phri_intent.experiment.config import HORIZONS, ExperimentConfig
 from phri_intent.predict.base import Predictor
-from phri_intent.predict.baselines import make_baseline
+from phri_intent.predict.baselines import BASELINES, make_baseline
 from phri_intent.predict.evaluate import evaluate
 from phri_intent.predict.model import LSTMPredictor
 from phri_intent.predict.train import load_preset, train_model
 
 #: Callback for progress: (stage, message). Library code never prints.
 StageCallback = Callable[[str, str], None]
-
-BASELINES: tuple[str, ...] = ("hold", "constant-velocity", "nominal")
 
 
 def _noop(stage: str, message: str) -> None:

@@ -27,8 +27,10 @@ from phri_intent.data.episode import Episode
 from phri_intent.data.windows import make_windows
 from phri_intent.experiment.config import EVAL_TRAJECTORY, HORIZONS, ExperimentConfig
 from phri_intent.experiment.iterate import StageCallback, _noop, run_iterations
+from phri_intent.experiment.mpc_comparison import compare_mpc
 from phri_intent.experiment.transfer_cases import (
     TransferRecord,
+    absolute_model,
     compare_controllers,
     record_transfer_data,
     transfer,
@@ -276,6 +278,20 @@ def run_reproduce(
                     _save_trace(d / "trace_after.npz", horizon_trace(tl.predictor, tl.test[0]))
                 recs.append(_transfer_dict(tl))
             done = {"runs": recs}
+            if case == "case_I":
+                # The paper's own form too: a model whose absolute output a new path shape
+                # does surprise (the default residual model is not surprised by it).
+                m_abs = absolute_model(m_k, config, seed=config.seed * 100 + 45, on_stage=on_stage)
+                label, subject = runs[0][0], runs[0][1]
+                tl = transfer(
+                    m_abs,
+                    data[subject],
+                    config,
+                    case=case,
+                    label=f"{label}-absolute",
+                    on_stage=on_stage,
+                )
+                done["absolute_runs"] = [_transfer_dict(tl)]
             done = _finish_stage(out, case, config, done)
         stage_results[case] = done
 
@@ -288,11 +304,21 @@ def run_reproduce(
         cmp = compare_controllers(
             m_tl, config, subject=subject, seed=config.seed * 100 + 90, on_stage=on_stage
         )
+        # Issue 14: the MPC over the whole forecast, and with an online alpha.
+        mpc = compare_mpc(
+            m_tl,
+            config,
+            subject=subject,
+            seed=config.seed * 100 + 90,
+            runs=cmp.episodes,
+            on_stage=on_stage,
+        )
         done = {
             "subject": subject,
-            "f_rms_n": cmp.f_rms_n,
-            "p_values": cmp.p_values,
-            "p_values_paired": cmp.p_values_paired,
+            "f_rms_n": {**cmp.f_rms_n, **mpc["f_rms_n"]},
+            "p_values": {**cmp.p_values, **mpc["p_values"]},
+            "p_values_paired": {**cmp.p_values_paired, **mpc["p_values_paired"]},
+            **{k: v for k, v in mpc.items() if k not in ("f_rms_n", "p_values", "p_values_paired")},
         }
         done = _finish_stage(out, "controllers", config, done)
     stage_results["controllers"] = done
@@ -365,6 +391,20 @@ def assemble_results(stages: dict[str, dict[str, Any]], config: ExperimentConfig
             "f_rms_n": ctrl["f_rms_n"],
             "p_values": ctrl["p_values"],
             "p_values_paired": ctrl["p_values_paired"],
+            **{
+                k: ctrl[k]
+                for k in (
+                    "intent_rms_mm",
+                    "p_values_intent",
+                    "max_force_step_n",
+                    "max_alpha_force_step_n",
+                    "alpha_force_step_bound_n",
+                    "constraint_violations",
+                    "mpc_stats",
+                    "mpc_config",
+                )
+                if k in ctrl
+            },
         },
         "timing_s": timing,
         "paper": {
@@ -373,6 +413,8 @@ def assemble_results(stages: dict[str, dict[str, Any]], config: ExperimentConfig
             "table_III_min": PAPER_TABLE_III_MIN,
         },
     }
+    if stages["case_I"].get("absolute_runs"):
+        results["transfer"]["case_I_absolute"] = _case({"runs": stages["case_I"]["absolute_runs"]})
     results["claims"] = check_claims(results)
     return results
 
@@ -462,6 +504,16 @@ def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
             ev += f"; lower for {better} of {len(c['subjects'])} subjects"
         ev += _kept_epoch_note(c)
         add(f"transfer_{case}", text, a < b, ev)
+        if case == "case_I" and "case_I_absolute" in results["transfer"]:
+            ca = results["transfer"]["case_I_absolute"]
+            b2, a2 = ca["before"]["e_rms_mm"]["50"], ca["after"]["e_rms_mm"]["50"]
+            add(
+                "transfer_case_I_absolute",
+                "Transfer lowers the error on a trajectory not used in training (Case I, the "
+                "paper's absolute-output model).",
+                a2 < b2,
+                f"e_RMS H50 before {b2:.2f} mm, after {a2:.2f} mm" + _kept_epoch_note(ca),
+            )
         if case == "case_I":
             bm, am = c["before"]["e_max_mm"]["50"], c["after"]["e_max_mm"]["50"]
             add(
@@ -501,6 +553,37 @@ def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
         p["mg_vs_imp"] >= 0.05,
         f"p(MG vs IMP) = {p['mg_vs_imp']:.3g}",
     )
+    intent = ctrl.get("intent_rms_mm", {})
+    if "mpc_tl" in f and "mpc_tl" in intent and "cgt_tl" in intent:
+        # Issue 14: the MPC over the whole forecast against CGT+TL (the 20th point).
+        d_i = {k: float(np.mean(v)) for k, v in intent.items()}
+        drop = 1.0 - f["mpc_tl"] / f["cgt_tl"]
+        pm = p["mpc_tl_vs_cgt_tl"]
+        add(
+            "mpc_lowers_force",
+            "(Issue 14) The cooperative MPC over the whole forecast lowers the force RMS by at "
+            "least 15 % against CGT+TL (p < 0.05), and the distance from the person's "
+            "intention does not grow.",
+            drop >= 0.15 and pm < 0.05 and d_i["mpc_tl"] <= d_i["cgt_tl"],
+            f"mean f_RMS: CGT+TL {f['cgt_tl']:.2f} N, MPC+TL {f['mpc_tl']:.2f} N "
+            f"({-100 * drop:+.1f} %, p = {pm:.3g}); intention RMS distance: CGT+TL "
+            f"{d_i['cgt_tl']:.2f} mm, MPC+TL {d_i['mpc_tl']:.2f} mm",
+        )
+        if "mpc_tl_alpha" in f and "mpc_tl_alpha" in d_i:
+            step = ctrl.get("max_alpha_force_step_n", float("nan"))
+            bound = ctrl.get("alpha_force_step_bound_n", float("nan"))
+            fa, da = f["mpc_tl_alpha"], d_i["mpc_tl_alpha"]
+            add(
+                "adaptive_alpha_helps",
+                "(Issue 14) The online alpha lowers the force RMS or the distance from the "
+                "intention further than the MPC at fixed alpha, and no change of alpha steps "
+                "the robot's force above its bound.",
+                (fa < f["mpc_tl"] or da < d_i["mpc_tl"]) and bool(step <= bound),
+                f"mean f_RMS: MPC+TL {f['mpc_tl']:.2f} N, with online alpha {fa:.2f} N "
+                f"(p vs CGT+TL = {p.get('mpc_tl_alpha_vs_cgt_tl', float('nan')):.3g}); "
+                f"intention RMS distance {d_i['mpc_tl']:.2f} -> {da:.2f} mm; largest force "
+                f"step from alpha {step:.3g} N (bound {bound:.3g} N)",
+            )
     last = its[-1]
     cv = last["baselines"]["constant-velocity"]["e_rms_mm"]
     add(
@@ -510,6 +593,16 @@ def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
         last["e_rms_mm"]["20"] < cv["20"] and last["e_rms_mm"]["50"] < cv["50"],
         f"{last['model']}: {_fmt(last['e_rms_mm'])}; constant velocity: {_fmt(cv)}",
     )
+    imp = last["baselines"].get("impedance")
+    if imp is not None:
+        rollout = imp["e_rms_mm"]
+        add(
+            "beats_impedance_rollout",
+            "(Beyond the paper) The final model beats the robot's own impedance model rolled "
+            "forward (no learned parameter) at every horizon on its closed-loop test set.",
+            all(last["e_rms_mm"][h] < rollout[h] for h in rollout),
+            f"{last['model']}: {_fmt(last['e_rms_mm'])}; impedance rollout: {_fmt(rollout)}",
+        )
     return claims
 
 

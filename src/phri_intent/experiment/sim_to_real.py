@@ -85,6 +85,8 @@ ROWS: tuple[str, ...] = (
     "real-only",
     "sim-only",
     "constant-velocity",
+    "constant-acceleration",
+    "impedance",
     "sim+ft-fc+mem",
     "real-only+mem",
     "constant-velocity+mem",
@@ -307,6 +309,17 @@ class SimToRealConfig:
             (``make_task(round_trip=True)``: adriano's kind of task, a longer and faster
             path with a wait at the far end). Drawn from its own stream, like
             ``wide_fraction``.
+        sensor_lowpass_hz: Corner frequency (Hz) of the F/T driver's first-order low-pass
+            given to every base subject (``SubjectProfile.sensor_lowpass_hz``; 0: none).
+            12.7 Hz is the pole of 0.529 per 8 ms measured on the real force. Unfiltered,
+            the white sensor noise reaches the simulated velocity, and the impedance
+            rollout's error relative to constant velocity at H5 is 16-22 % above the real
+            trials' (docs/calibration.md, "Rollout baselines").
+        motor_noise_hz_scale: Factor on every base subject's ``motor_noise_hz`` (the
+            corner of the arm's coloured force noise). 0.5 with the low-pass above puts the
+            rollout / constant-velocity ratios at H5-H50 within 1-3 % of the centre of
+            davide's and adriano's (1: the subjects as they are; their ratio is then 7 %
+            above it at H5).
         episodes: Episodes per (trajectory, subject, robot).
         sim_val_fraction: Fraction of the simulated episodes held out to pick the
             pre-training epoch.
@@ -352,6 +365,8 @@ class SimToRealConfig:
     pace_fraction: float = 0.0
     pace: tuple[float, float] = (0.4, 1.0)
     round_trip_fraction: float = 0.0
+    sensor_lowpass_hz: float = 12.7
+    motor_noise_hz_scale: float = 0.5
     episodes: int = 1
     sim_val_fraction: float = 0.15
     preset: str = "quick"
@@ -399,6 +414,17 @@ class SimToRealConfig:
             raise ValueError(
                 f"SimToRealConfig.twin_lead_s must be (low, high) s with 0 <= low <= high <= 2, "
                 f"got {lead!r}"
+            )
+        f_c = self.sensor_lowpass_hz
+        if isinstance(f_c, bool) or not isinstance(f_c, int | float) or not 0 <= f_c <= 1000:
+            raise ValueError(
+                f"SimToRealConfig.sensor_lowpass_hz must be in [0, 1000] Hz (0: no filter), "
+                f"got {f_c!r}"
+            )
+        k = self.motor_noise_hz_scale
+        if isinstance(k, bool) or not isinstance(k, int | float) or not (np.isfinite(k) and k > 0):
+            raise ValueError(
+                f"SimToRealConfig.motor_noise_hz_scale must be a positive number, got {k!r}"
             )
         r = self.twin_force_ratio
         if isinstance(r, bool) or not isinstance(r, int | float) or not (np.isfinite(r) and r > 1):
@@ -524,6 +550,7 @@ def simulate_base(config: SimToRealConfig) -> list[Episode]:
                 person: str | SubjectProfile = subject
                 if u < config.intermittent_fraction:
                     person = replace(get_subject(subject), intermittency=amount, burst_s=burst)
+                person = _sensed(person, config)
                 wide = wide_draws.random() < config.wide_fraction
                 v, factor = pace_draws.random(), np.exp(pace_draws.uniform(*np.log(config.pace)))
                 if v < config.pace_fraction:
@@ -546,6 +573,15 @@ def simulate_base(config: SimToRealConfig) -> list[Episode]:
                 n += 1
     logged = [robot.log(ep) for robot, ep in zip(logs, simulate_many(sims), strict=True)]
     return [scale_episode(ep, s) for s in config.scales for ep in logged]
+
+
+def _sensed(person: str | SubjectProfile, config: SimToRealConfig) -> str | SubjectProfile:
+    """The subject with the config's sensor low-pass and motor-noise corner (as is if 0, 1)."""
+    if config.sensor_lowpass_hz == 0 and config.motor_noise_hz_scale == 1:
+        return person
+    profile = person if isinstance(person, SubjectProfile) else get_subject(person)
+    hz = float(np.clip(profile.motor_noise_hz * config.motor_noise_hz_scale, 0.01, 50.0))
+    return replace(profile, sensor_lowpass_hz=float(config.sensor_lowpass_hz), motor_noise_hz=hz)
 
 
 def scale_episode(episode: Episode, scale: float) -> Episode:
@@ -812,7 +848,10 @@ def run_fold(
     models: dict[str, Any] = {
         **learned,
         "sim-only": base,
-        "constant-velocity": make_baseline("constant-velocity", layout),
+        **{
+            name: make_baseline(name, layout)
+            for name in ("constant-velocity", "constant-acceleration", "impedance")
+        },
     }
 
     radius: dict[str, float] = {}

@@ -24,7 +24,7 @@ from phri_intent.experiment.iterate import StageCallback, _noop, score, score_ba
 from phri_intent.metrics import f_rms
 from phri_intent.predict.base import Predictor
 from phri_intent.predict.model import LSTMPredictor
-from phri_intent.predict.train import load_preset
+from phri_intent.predict.train import load_preset, train_model
 from phri_intent.predict.transfer import finetune
 
 
@@ -122,6 +122,55 @@ def transfer(
         f"{rec.after['horizons']['50']['e_rms_mm']:.2f} mm",
     )
     return rec
+
+
+#: Epochs of the paper-form M_K per epoch of one iteration (it is trained once, from
+#: scratch, where M_K had K + 1 warm-started trainings).
+ABSOLUTE_EPOCH_FACTOR = 2
+
+
+def absolute_model(
+    m_k: LSTMPredictor,
+    config: ExperimentConfig,
+    *,
+    seed: int,
+    on_stage: StageCallback = _noop,
+) -> LSTMPredictor:
+    """M_K in the paper's own form: absolute inputs and outputs (II-B), for Case I.
+
+    The library's default model is a residual over a physical rollout in a frame centred
+    on the current position, so a new path shape does not surprise it and Case I cannot
+    show what the paper measured. This model has M_K's architecture with
+    ``output = inputs = "absolute"``, trained from scratch on a collection recorded with
+    M_K in the loop on the training trajectories (what D_{K+1} would be), for
+    :data:`ABSOLUTE_EPOCH_FACTOR` times an iteration's epochs.
+    """
+    on_stage("case_I", "recording training data for the paper-form (absolute) M_K")
+    data = collect(
+        trajectories=config.trajectories,
+        subject=config.base_subject,
+        controller="cgt",
+        n_train=config.episodes_per_trajectory,
+        n_val=config.val_episodes_per_trajectory,
+        n_test=0,
+        seed=seed,
+        predictor=m_k,
+    )
+    _, train_config = load_preset(config.preset)
+    epochs = (config.epochs or train_config.epochs) * ABSOLUTE_EPOCH_FACTOR
+    train_config = replace(train_config, epochs=epochs, stride=config.window_stride)
+    model_config = replace(m_k.config, output="absolute", inputs="absolute")
+    on_stage("case_I", f"training the absolute M_K ({len(data.train)} episodes, {epochs} epochs)")
+    result = train_model(
+        data.train,
+        data.val,
+        model_config=model_config,
+        train_config=train_config,
+        layout=m_k.layout,
+    )
+    model = result.predictor
+    model.name = "lstm-absolute"
+    return model
 
 
 @dataclass

@@ -6,6 +6,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout
 
 
@@ -33,3 +34,22 @@ class Predictor(Protocol):
             (B, N, dof) predicted positions x_{T+1..T+N} (m), float64.
         """
         ...
+
+
+@runtime_checkable
+class EpisodeAware(Protocol):
+    """A predictor that specialises itself to the episode it forecasts.
+
+    The ``impedance`` rollout uses the robot an episode was recorded with (its metadata's
+    M and C) where the episode stores one; evaluation asks for that specialisation per
+    episode, so every robot of a randomised dataset is rolled out with its own impedance.
+    """
+
+    def for_episode(self, ep: Episode) -> Predictor:
+        """The predictor to use on ``ep`` (``self`` when nothing differs)."""
+        ...
+
+
+def for_episode(predictor: Predictor, ep: Episode) -> Predictor:
+    """``predictor.for_episode(ep)`` for an :class:`EpisodeAware` predictor, else itself."""
+    return predictor.for_episode(ep) if isinstance(predictor, EpisodeAware) else predictor

@@ -31,7 +31,7 @@ from phri_intent.predict.base import Predictor
 SCHEMA_VERSION = 1
 
 #: Checkpoint kinds this library can load.
-KINDS = ("window", "streaming")
+KINDS = ("window", "streaming", "ridge")
 
 _REQUIRED: tuple[tuple[str, type | tuple[type, ...]], ...] = (
     ("schema_version", int),
@@ -229,6 +229,12 @@ def _validate(payload: object, path: Path) -> None:
     for name, value in payload["state_dict"].items():
         if not isinstance(value, torch.Tensor):
             raise CheckpointError(f"checkpoint {path}: state_dict[{name!r}] is not a tensor")
+        if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            n_bad = int((~torch.isfinite(value)).sum())
+            raise CheckpointError(
+                f"checkpoint {path}: state_dict[{name!r}] has {n_bad} non-finite weights; "
+                "a diverged model is never written or loaded (retrain it)"
+            )
     try:
         FeatureLayout.from_dict(payload["layout"])
     except (KeyError, TypeError, ValueError) as exc:
@@ -241,7 +247,8 @@ def load_predictor(path: str | Path) -> Predictor:
     """Load a checkpoint as a ready predictor (in eval mode).
 
     Dispatches on ``kind``: ``window`` -> :class:`~phri_intent.predict.model.LSTMPredictor`,
-    ``streaming`` -> ``phri_intent.predict.streaming.StreamingPredictor``.
+    ``streaming`` -> ``phri_intent.predict.streaming.StreamingPredictor``, ``ridge`` ->
+    :class:`phri_intent.predict.ridge.RidgeResidual`.
 
     Raises:
         CheckpointError: See :func:`read_checkpoint`; also when the config, normaliser and
@@ -255,6 +262,10 @@ def load_predictor(path: str | Path) -> Predictor:
             from phri_intent.predict.model import LSTMPredictor
 
             predictor: Any = LSTMPredictor.from_checkpoint_dict(payload)
+        elif kind == "ridge":
+            from phri_intent.predict.ridge import RidgeResidual
+
+            predictor = RidgeResidual.from_checkpoint_dict(payload)
         else:
             from phri_intent.predict.streaming import StreamingPredictor
 

@@ -18,7 +18,7 @@ import numpy as np
 from phri_intent.data.episode import Episode
 from phri_intent.data.windows import make_windows
 from phri_intent.metrics import HORIZONS, MM, mean_std, window_rms
-from phri_intent.predict.base import Predictor
+from phri_intent.predict.base import Predictor, for_episode
 
 
 @dataclass(frozen=True)
@@ -138,7 +138,7 @@ def predict_episodes(
     out = []
     for ep in episodes:
         w = make_windows([ep], predictor.layout, stride=stride)
-        out.append((w.step, predictor.predict(w.features, w.ref_future)))
+        out.append((w.step, for_episode(predictor, ep).predict(w.features, w.ref_future)))
     return out
 
 
@@ -168,7 +168,15 @@ def evaluate(
         w = make_windows([ep], predictor.layout, stride=stride)
         if len(w) == 0:
             raise ValueError(f"episode {ep.meta.episode_id!r}: no window to score")
-        pred = predictor.predict(w.features, w.ref_future)  # (W, N, d) m
+        # (W, N, d) m; an episode-aware predictor (the impedance rollout) takes its robot
+        pred = for_episode(predictor, ep).predict(w.features, w.ref_future)
+        if not np.all(np.isfinite(pred)):
+            raise ValueError(
+                f"predictor {predictor.name!r} made {int((~np.isfinite(pred)).sum())} "
+                f"non-finite forecast values on episode {ep.meta.episode_id!r}"
+                + (f" ({ep.meta.path})" if ep.meta.path else "")
+                + "; refusing to score it"
+            )
         e_rms: dict[int, float] = {}
         e_max: dict[int, float] = {}
         i_rms: dict[int, float] | None = {} if ep.has_intention else None

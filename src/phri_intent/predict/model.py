@@ -32,9 +32,10 @@ import torch
 from torch import nn
 
 from phri_intent.data.layout import FeatureLayout
+from phri_intent.predict.baselines import ACC_SAMPLES, RolloutRobot, rollout_coefficients
 
 OUTPUTS = ("residual", "relative", "absolute")
-BASES = ("constant-velocity", "hold")
+BASES = ("constant-velocity", "hold", "impedance", "constant-acceleration")
 INPUTS = ("relative", "absolute")
 REF_ORIGINS = ("x_T", "ref_T")
 ACTIVATIONS = ("relu", "tanh")
@@ -55,7 +56,18 @@ class ModelConfig:
         dropout: Dropout probability between LSTM layers and between FC layers, in [0, 1).
         output: ``residual`` (over ``base``), ``relative`` (to x_T) or ``absolute``.
         base: Physical baseline the residual is taken over: ``constant-velocity``
-            (x_T + xd_T * j * dt) or ``hold`` (x_T). Only read when ``output="residual"``.
+            (x_T + xd_T * j * dt), ``hold`` (x_T), ``impedance`` (the robot's own model
+            rolled forward, :class:`phri_intent.predict.baselines.PhysicalRollout`) or
+            ``constant-acceleration``. Only read when ``output="residual"``.
+        base_mass: Inertia M of the ``impedance`` base (kg, every axis; the paper: 10).
+        base_damping: Damping C of the ``impedance`` base (Ns/m, every axis; the paper: 100).
+        acc_samples: Samples L of the acceleration estimate of the ``impedance`` and
+            ``constant-acceleration`` bases, ``a_T = (xd_T - xd_{T-L}) / (L dt)``.
+        residual_gain: Per-step weights in [0, 1] on the learned residual at inference
+            (N values; empty: 1 everywhere), fitted on validation windows by
+            :func:`phri_intent.predict.calibrate.calibrate_residual` so that a step where
+            the correction does not help falls back towards the base. Training fits the
+            unweighted residual; only ``output="residual"`` models take one.
         inputs: ``relative``: window positions given as x - x_T; ``absolute``: as measured.
         ref_origin: With relative inputs, the origin the nominal reference is expressed
             from: ``x_T`` (so it carries the person's deviation from the plan) or
@@ -75,9 +87,34 @@ class ModelConfig:
     ref_origin: str = "x_T"
     activation: str = "relu"
     zero_init_head: bool = True
+    base_mass: float = 10.0
+    base_damping: float = 100.0
+    acc_samples: int = ACC_SAMPLES
+    residual_gain: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fc", tuple(self.fc))
+        gain = tuple(float(g) for g in self.residual_gain)
+        if not all(0.0 <= g <= 1.0 for g in gain):
+            raise ValueError(f"model.residual_gain must hold values in [0, 1], got {list(gain)!r}")
+        if gain and self.output != "residual":
+            raise ValueError("model.residual_gain needs output = 'residual'")
+        object.__setattr__(self, "residual_gain", gain)
+        for name in ("base_mass", "base_damping"):
+            value = getattr(self, name)
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float)
+                or not (np.isfinite(value) and value > 0)
+            ):
+                raise ValueError(f"model.{name} must be a positive number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        if (
+            isinstance(self.acc_samples, bool)
+            or not isinstance(self.acc_samples, int)
+            or self.acc_samples < 1
+        ):
+            raise ValueError(f"model.acc_samples must be an integer >= 1, got {self.acc_samples!r}")
         if not isinstance(self.hidden, int) or self.hidden < 1:
             raise ValueError(f"model.hidden must be an integer >= 1, got {self.hidden!r}")
         if not isinstance(self.layers, int) or self.layers < 1:
@@ -105,6 +142,7 @@ class ModelConfig:
         """Plain-python dict (lists, no tuples) for checkpoints and TOML presets."""
         d = asdict(self)
         d["fc"] = list(self.fc)
+        d["residual_gain"] = list(self.residual_gain)
         return d
 
     @classmethod
@@ -115,8 +153,9 @@ class ModelConfig:
         if unknown:
             raise ValueError(f"{where}: unknown key(s) {unknown}; allowed: {sorted(known)}")
         kwargs = dict(d)
-        if "fc" in kwargs:
-            kwargs["fc"] = tuple(kwargs["fc"])
+        for key in ("fc", "residual_gain"):
+            if key in kwargs:
+                kwargs[key] = tuple(kwargs[key])
         try:
             return cls(**kwargs)
         except (TypeError, ValueError) as exc:
@@ -223,18 +262,38 @@ def base_prediction(
     """The part of the forecast the network does not learn, (B, N, dof) in m.
 
     Zero for ``absolute``; ``x_T`` for ``relative`` and for a ``hold`` residual;
-    ``x_T + xd_T * j * dt`` (j = 1..N) for a ``constant-velocity`` residual.
+    ``x_T + xd_T * j * dt`` (j = 1..N) for a ``constant-velocity`` residual; the rollout of
+    :func:`~phri_intent.predict.baselines.rollout_coefficients` for ``impedance`` and
+    ``constant-acceleration``, ``x_T + xd_T g_j + a_T c_j`` with
+    ``a_T = (xd_T - xd_{T-L}) / (L dt)`` (the window must hold L + 1 samples).
     """
-    b, _, _ = features.shape
+    b, k, _ = features.shape
     n, d = layout.horizon, layout.dof
     if config.output == "absolute":
         return features.new_zeros((b, n, d))
     x_t = _group(features, layout, "x")[:, -1:, :]  # (B, 1, d)
     if config.output == "relative" or config.base == "hold":
         return x_t.expand(b, n, d)
-    xd_t = _group(features, layout, "xd")[:, -1:, :]
-    steps = torch.arange(1, n + 1, dtype=features.dtype, device=features.device) * layout.dt
-    return x_t + xd_t * steps[None, :, None]  # (B, N, d)
+    xd = _group(features, layout, "xd")
+    xd_t = xd[:, -1:, :]
+    if config.base == "constant-velocity":
+        steps = torch.arange(1, n + 1, dtype=features.dtype, device=features.device) * layout.dt
+        return x_t + xd_t * steps[None, :, None]  # (B, N, d)
+    lag = config.acc_samples
+    if k <= lag:
+        raise ValueError(
+            f"base {config.base!r} needs windows of more than acc_samples = {lag} samples, got {k}"
+        )
+    g_np, c_np = rollout_coefficients(config.base, layout, robot=base_robot(config))
+    g = torch.as_tensor(g_np, dtype=features.dtype, device=features.device)
+    c = torch.as_tensor(c_np, dtype=features.dtype, device=features.device)
+    a_t = (xd_t - xd[:, -1 - lag : -lag, :]) / (lag * layout.dt)  # (B, 1, d) m/s^2
+    return x_t + xd_t * g[None] + a_t * c[None]
+
+
+def base_robot(config: ModelConfig) -> RolloutRobot:
+    """The impedance the ``impedance`` base rolls out (M, C from the config)."""
+    return RolloutRobot(mass=(config.base_mass,), damping=(config.base_damping,))
 
 
 def build_head(
@@ -308,6 +367,16 @@ class IntentNet(nn.Module):
         self.register_buffer("in_std", _f32(normalizer.input_std), persistent=False)
         self.register_buffer("tgt_mean", _f32(normalizer.target_mean), persistent=False)
         self.register_buffer("tgt_std", _f32(normalizer.target_std), persistent=False)
+        self.gain: torch.Tensor | None
+        self.register_buffer("gain", None, persistent=False)
+        if config.residual_gain:
+            if len(config.residual_gain) != layout.horizon:
+                raise ValueError(
+                    f"model.residual_gain has {len(config.residual_gain)} values for a "
+                    f"horizon of N = {layout.horizon}"
+                )
+            gain = _f32(np.asarray(config.residual_gain))[None, :, None]  # (1, N, 1)
+            self.register_buffer("gain", gain, persistent=False)
 
     def encode_inputs(self, features: torch.Tensor) -> torch.Tensor:
         """(B, k, 4*dof) raw windows -> (B, k, 4*dof) normalised network inputs."""
@@ -327,7 +396,10 @@ class IntentNet(nn.Module):
     def decode(self, y: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
         """(B, N, dof) normalised outputs -> (B, N, dof) absolute positions (m)."""
         base = base_prediction(features, self.layout, self.config)
-        return base + y * self.tgt_std + self.tgt_mean
+        residual = y * self.tgt_std + self.tgt_mean
+        if self.gain is not None:
+            residual = residual * self.gain
+        return base + residual
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
         """(B, k, 4*dof) raw windows (SI) -> (B, N, dof) absolute positions (m)."""

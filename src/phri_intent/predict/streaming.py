@@ -39,6 +39,7 @@ from torch import nn
 from phri_intent.data.episode import Episode, EpisodeError
 from phri_intent.data.layout import FeatureLayout
 from phri_intent.data.windows import episode_features
+from phri_intent.predict.baselines import ACC_SAMPLES, rollout_coefficients
 from phri_intent.predict.model import (
     ACTIVATIONS,
     BASES,
@@ -46,6 +47,7 @@ from phri_intent.predict.model import (
     ModelConfig,
     Normalizer,
     base_prediction,
+    base_robot,
     build_head,
 )
 from phri_intent.predict.train import (
@@ -61,10 +63,20 @@ from phri_intent.predict.train import (
 
 STREAM_INPUTS = ("delta", "absolute")
 
+#: Bases the streaming model decodes over (all of the window model's). The rollouts that
+#: need an acceleration (``impedance``, ``constant-acceleration``) carry the last
+#: ``acc_samples`` velocities in the state, beside the previous position.
+STREAM_BASES: tuple[str, ...] = BASES
+
+#: Bases whose per-step rollout reads an acceleration estimate.
+_ACC_BASES = ("impedance", "constant-acceleration")
+
 #: Smallest spread a normalised column may have; a constant column is only centred.
 _MIN_STD = 1e-8
 
-State = tuple[torch.Tensor, torch.Tensor, torch.Tensor]  # (h, c, previous x (B, dof))
+#: (h, c, prev): ``prev`` is the previous position (B, dof), followed for the bases that
+#: read an acceleration by the last L velocities, oldest first: (B, dof * (1 + L)).
+State = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
 
 
 @dataclass(frozen=True)
@@ -77,7 +89,11 @@ class StreamingConfig:
         fc: Widths of the hidden FC layers; the output layer (N * dof) is added after.
         dropout: Dropout between LSTM layers and between FC layers, in [0, 1).
         output: ``residual`` (over ``base``), ``relative`` (to x_t) or ``absolute``.
-        base: ``constant-velocity`` or ``hold``; read when ``output="residual"``.
+        base: ``constant-velocity``, ``hold``, ``impedance`` or ``constant-acceleration``;
+            read when ``output="residual"`` (see :class:`~phri_intent.predict.model.ModelConfig`).
+        base_mass: Inertia of the ``impedance`` base (kg).
+        base_damping: Damping of the ``impedance`` base (Ns/m).
+        acc_samples: Samples L of the acceleration estimate of the rollout bases.
         inputs: ``delta`` (per-sample increments, translation invariant, see the module
             docstring) or ``absolute`` (raw features).
         activation: ``relu`` or ``tanh`` between FC layers.
@@ -105,9 +121,13 @@ class StreamingConfig:
     warmup: int = 25
     episodes_per_batch: int = 4
     max_segment: int = 500
+    base_mass: float = 10.0
+    base_damping: float = 100.0
+    acc_samples: int = ACC_SAMPLES
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fc", tuple(self.fc))
+        self.output_config()  # validates base_mass, base_damping and acc_samples
         for name in ("hidden", "layers", "chunk", "episodes_per_batch"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
@@ -126,7 +146,7 @@ class StreamingConfig:
             raise ValueError(f"streaming.dropout must be in [0, 1), got {self.dropout!r}")
         for name, allowed in (
             ("output", OUTPUTS),
-            ("base", BASES),
+            ("base", STREAM_BASES),
             ("inputs", STREAM_INPUTS),
             ("activation", ACTIVATIONS),
         ):
@@ -187,6 +207,9 @@ class StreamingConfig:
             base=model.base,
             activation=model.activation,
             zero_init_head=model.zero_init_head,
+            base_mass=model.base_mass,
+            base_damping=model.base_damping,
+            acc_samples=model.acc_samples,
         )
         return replace(base, **schedule)
 
@@ -196,7 +219,21 @@ class StreamingConfig:
         Used to call :func:`~phri_intent.predict.model.base_prediction` so both modes
         decode their outputs identically.
         """
-        return ModelConfig(output=self.output, base=self.base)
+        try:
+            return ModelConfig(
+                output=self.output,
+                base=self.base,
+                base_mass=self.base_mass,
+                base_damping=self.base_damping,
+                acc_samples=self.acc_samples,
+            )
+        except ValueError as exc:
+            raise ValueError(str(exc).replace("model.", "streaming.")) from exc
+
+    @property
+    def lag(self) -> int:
+        """Velocities the state carries for the base's acceleration (0: none)."""
+        return self.acc_samples if self.output == "residual" and self.base in _ACC_BASES else 0
 
 
 def stream_inputs(
@@ -226,11 +263,55 @@ def stream_inputs(
     )
 
 
-def _per_step_base(features: torch.Tensor, layout: FeatureLayout, cfg: ModelConfig) -> torch.Tensor:
-    """(B, T, 4*dof) samples -> (B, T, N, dof) baseline of the forecast made at each step."""
+def _per_step_base(
+    features: torch.Tensor,
+    layout: FeatureLayout,
+    cfg: ModelConfig,
+    vel_hist: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """(B, T, 4*dof) samples -> (B, T, N, dof) baseline of the forecast made at each step.
+
+    Args:
+        features: The samples.
+        layout: Feature layout.
+        cfg: Output parameterisation (``base`` and its rollout settings).
+        vel_hist: (B, L, dof) the L velocities before ``features[:, 0]``, oldest first, for
+            the bases that read an acceleration; None at the start of an episode (the
+            first velocity stands in for the missing ones).
+    """
     b, t, f = features.shape
-    base = base_prediction(features.reshape(b * t, 1, f), layout, cfg)  # (B*T, N, d)
-    return base.reshape(b, t, layout.horizon, layout.dof)
+    if cfg.output != "residual" or cfg.base not in _ACC_BASES:
+        base = base_prediction(features.reshape(b * t, 1, f), layout, cfg)  # (B*T, N, d)
+        return base.reshape(b, t, layout.horizon, layout.dof)
+    lag = cfg.acc_samples
+    x = features[..., layout.group("x")]  # (B, T, d)
+    xd = features[..., layout.group("xd")]
+    hist = xd[:, :1, :].expand(b, lag, layout.dof) if vel_hist is None else vel_hist
+    xd_lag = torch.cat([hist, xd], dim=1)[:, :t, :]  # xd_{t-L}
+    acc = (xd - xd_lag) / (lag * layout.dt)  # (B, T, d) m/s^2
+    g_np, c_np = rollout_coefficients(cfg.base, layout, robot=base_robot(cfg))
+    g = torch.as_tensor(g_np, dtype=features.dtype, device=features.device)
+    c = torch.as_tensor(c_np, dtype=features.dtype, device=features.device)
+    return x[:, :, None, :] + xd[:, :, None, :] * g + acc[:, :, None, :] * c
+
+
+def _vel_hist(prev: torch.Tensor | None, lag: int, dof: int) -> torch.Tensor | None:
+    """(B, L, dof) velocity history of a state's ``prev`` (None without one or L = 0)."""
+    if prev is None or lag == 0:
+        return None
+    return prev[:, dof:].reshape(prev.shape[0], lag, dof)
+
+
+def initial_prev(features_t: np.ndarray, layout: FeatureLayout, lag: int) -> np.ndarray:
+    """The state's ``prev`` that a new episode starting at ``features_t`` (B, 4*dof) implies.
+
+    The previous position is the first one (its increment is 0) and, for a base with an
+    acceleration, the first velocity stands in for the L before it: the same as starting
+    from ``state=None``. Used by runtimes that hold the state themselves (ONNX).
+    """
+    x = features_t[:, layout.group("x")]
+    xd = features_t[:, layout.group("xd")]
+    return np.concatenate([x, np.tile(xd, (1, lag))], axis=1).astype(features_t.dtype)
 
 
 class StreamingNet(nn.Module):
@@ -277,9 +358,10 @@ class StreamingNet(nn.Module):
             self.register_buffer(name, torch.as_tensor(np.asarray(value, np.float32)), False)
 
     def zero_state(self, batch: int) -> State:
-        """Initial (h, c, previous x) for ``batch`` new episodes."""
+        """Initial (h, c, prev) for ``batch`` new episodes (``prev`` all zero)."""
         h = self.in_mean.new_zeros((self.config.layers, batch, self.config.hidden))
-        return h, h.clone(), self.in_mean.new_zeros((batch, self.layout.dof))
+        width = self.layout.dof * (1 + self.config.lag)
+        return h, h.clone(), self.in_mean.new_zeros((batch, width))
 
     def core(self, features: torch.Tensor, state: State | None) -> tuple[torch.Tensor, State]:
         """(B, T, 4*dof) raw samples -> (B, T, N, dof) normalised outputs and the new state.
@@ -287,22 +369,38 @@ class StreamingNet(nn.Module):
         ``state`` None starts new episodes (zero (h, c), first increment 0).
         """
         b, t, _ = features.shape
-        prev_x = None if state is None else state[2]
+        d, lag = self.layout.dof, self.config.lag
+        prev_x = None if state is None else state[2][:, :d]
         z = stream_inputs(features, prev_x, self.layout, self.config.inputs) - self.in_mean
         z = z / self.in_std
         hc = None if state is None else (state[0], state[1])
         h_seq, (h, c) = self.lstm(z, hc)  # (B, T, hidden)
         y = self.head(h_seq).view(b, t, self.layout.horizon, self.layout.dof)
-        return y, (h, c, features[:, -1, self.layout.group("x")])
+        prev = features[:, -1, self.layout.group("x")]
+        if lag:
+            xd = features[..., self.layout.group("xd")]
+            old = _vel_hist(None if state is None else state[2], lag, d)
+            hist = xd[:, :1, :].expand(b, lag, d) if old is None else old
+            prev = torch.cat([prev, torch.cat([hist, xd], dim=1)[:, -lag:, :].reshape(b, -1)], 1)
+        return y, (h, c, prev)
 
-    def decode(self, y: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
-        """(B, T, N, dof) normalised outputs -> absolute positions (m)."""
-        base = _per_step_base(features, self.layout, self.out_cfg)
+    def decode(
+        self, y: torch.Tensor, features: torch.Tensor, prev: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """(B, T, N, dof) normalised outputs -> absolute positions (m).
+
+        ``prev`` is the state's ``prev`` before ``features[:, 0]`` (None: a new episode).
+        """
+        hist = _vel_hist(prev, self.config.lag, self.layout.dof)
+        base = _per_step_base(features, self.layout, self.out_cfg, hist)
         return base + y * self.tgt_std + self.tgt_mean
 
-    def encode_target(self, features: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    def encode_target(
+        self, features: torch.Tensor, target: torch.Tensor, prev: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """(B, T, N, dof) absolute futures -> the normalised outputs they correspond to."""
-        base = _per_step_base(features, self.layout, self.out_cfg)
+        hist = _vel_hist(prev, self.config.lag, self.layout.dof)
+        base = _per_step_base(features, self.layout, self.out_cfg, hist)
         return (target - base - self.tgt_mean) / self.tgt_std
 
     def forward(
@@ -310,7 +408,7 @@ class StreamingNet(nn.Module):
     ) -> tuple[torch.Tensor, State]:
         """(B, T, 4*dof) raw samples -> (B, T, N, dof) absolute horizons (m), new state."""
         y, new_state = self.core(features, state)
-        return self.decode(y, features), new_state
+        return self.decode(y, features, None if state is None else state[2]), new_state
 
 
 def fit_stream_normalizer(
@@ -728,12 +826,13 @@ def train_streaming(
         for c0 in range(0, length, config.chunk):
             f = feats[:, c0 : c0 + config.chunk]
             m = mask[:, c0 : c0 + config.chunk]
+            prev = None if state is None else state[2]
             y, state = module.core(f, state)  # (B, C, N, d) normalised
             state = (state[0].detach(), state[1].detach(), state[2].detach())
             n_valid = int(m.sum())
             if n_valid == 0:
                 continue
-            err = (y - module.encode_target(f, target[:, c0 : c0 + config.chunk])) ** 2
+            err = (y - module.encode_target(f, target[:, c0 : c0 + config.chunk], prev)) ** 2
             loss = (err.mean(dim=(2, 3)) * m).sum() / n_valid
             if train:
                 opt.zero_grad(set_to_none=True)

@@ -498,6 +498,11 @@ def epoch_loop(
             assert lstm is not None
             lstm.eval()
         loss = train_epoch()
+        if not math.isfinite(loss):
+            raise ValueError(
+                f"training diverged: the mean training loss of epoch {epoch} is {loss!r}; "
+                "no model is kept (check the data for implausible values, or lower train.lr)"
+            )
         module.eval()
         val = validate()
         if math.isnan(val) or not val >= best_val:

@@ -28,6 +28,11 @@ FREEZE = ("lstm", "none")
 #: The fine-tuning recipe measured on the real recordings (``bench/sim_to_real.py``,
 #: docs/results-sim-to-real.md): learning rate per ``freeze``, epochs, window stride, and
 #: validation blocks cut from every trial (their number and their share of each trial).
+#: What is frozen by default, chosen on the validation blocks of the new-shape and
+#: new-person folds of ``bench/unseen_trials.py`` (docs/results-unseen.md): every layer
+#: fine-tuned, then the residual calibrated per step
+#: (:func:`phri_intent.predict.calibrate.calibrate_residual`).
+FINETUNE_FREEZE = "none"
 FINETUNE_LR = {"lstm": 2e-3, "none": 3e-4}
 FINETUNE_EPOCHS = 20
 FINETUNE_STRIDE = 8

@@ -112,3 +112,60 @@ def fig9_forces(results: dict[str, Any]) -> Figure:
     ax.set_title("Fig. 9: human force RMS per controller (red: p < 0.05)")
     fig.tight_layout()
     return fig
+
+
+#: Controllers of the issue-14 comparison, in plotting order, with their labels.
+CONTROLLER_LABELS = (
+    ("mg", "MG"),
+    ("imp", "IMP"),
+    ("cgt_tl", "CGT+TL"),
+    ("mpc_tl", "MPC+TL"),
+    ("mpc_tl_alpha", "MPC+TL\n+alpha"),
+)
+
+
+def _p_bracket(ax: Any, i: int, j: int, y: float, p: float) -> None:
+    """A bracket from box i to box j (1-based) at height y, red when p < 0.05."""
+    ax.plot([i, j], [y, y], color="red" if p < 0.05 else "0.5", lw=1.5)
+    ax.text((i + j) / 2, y, f"p={p:.2g}", ha="center", va="bottom", fontsize=8)
+
+
+def fig_controllers(results: dict[str, Any]) -> Figure:
+    """Force RMS (eq. 15) and RMS distance from the hidden intention per controller.
+
+    Boxes over the trials of ``results["controllers"]``; brackets give the Welch t-tests of
+    the MPC controllers against CGT+TL (``p_values`` and ``p_values_intent``). Controllers
+    missing from the results are left out (MG and IMP have no intention distance).
+    """
+    c = results["controllers"]
+    panels = (
+        ("f_rms_n", "p_values", "f_RMS (N)", "human force RMS"),
+        ("intent_rms_mm", "p_values_intent", "RMS distance (mm)", "distance from the intention"),
+    )
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.9))
+    for ax, (key, pkey, ylabel, title) in zip(axes, panels, strict=True):
+        vals = c.get(key, {})
+        keys = [(k, lab) for k, lab in CONTROLLER_LABELS if k in vals]
+        data = [vals[k] for k, _ in keys]
+        ax.boxplot(data, tick_labels=[lab for _, lab in keys])
+        means = [float(np.mean(d)) for d in data]
+        ax.plot(np.arange(1, len(data) + 1), means, "k^", ms=5, label="mean")
+        pos = {k: i + 1 for i, (k, _) in enumerate(keys)}
+        top = max(max(d) for d in data)
+        level = 0
+        for m in ("mpc_tl", "mpc_tl_alpha"):
+            p = c.get(pkey, {}).get(f"{m}_vs_cgt_tl")
+            if p is None or m not in pos or "cgt_tl" not in pos:
+                continue
+            _p_bracket(ax, pos["cgt_tl"], pos[m], top * (1.05 + 0.09 * level), p)
+            level += 1
+        ax.set_ylim(top=top * (1.12 + 0.09 * level))
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.legend(fontsize=7, loc="lower left")
+    fig.suptitle(
+        f"Controllers over the same trials, subject {c.get('subject', '?')} "
+        "(t-tests vs CGT+TL; red: p < 0.05)"
+    )
+    fig.tight_layout()
+    return fig

@@ -65,6 +65,16 @@ def build_figures(results: dict[str, Any], out: Path) -> list[tuple[str, str, Fi
         )
     figs.append(("fig8_transfer", "Transfer Cases II and III.", figures.fig8_transfer(results)))
     figs.append(("fig9_forces", "Force RMS per controller.", figures.fig9_forces(results)))
+    ctrl = results["controllers"]
+    if "mpc_tl" in ctrl["f_rms_n"] and "intent_rms_mm" in ctrl:
+        figs.append(
+            (
+                "fig_controllers",
+                "MG, IMP, CGT+TL and the MPC over the whole forecast (fixed and online alpha): "
+                "force RMS and distance from the hidden intention, t-tests against CGT+TL.",
+                figures.fig_controllers(results),
+            )
+        )
     return figs
 
 

@@ -10,7 +10,18 @@ from dataclasses import dataclass
 from typing import Any
 
 HORIZON_KEYS: tuple[str, ...] = ("5", "10", "20", "50")
-BASELINE_LABELS = {"hold": "hold", "constant-velocity": "const. vel.", "nominal": "nominal"}
+BASELINE_LABELS = {
+    "hold": "hold",
+    "constant-velocity": "const. vel.",
+    "nominal": "nominal",
+    "constant-acceleration": "const. acc.",
+    "impedance": "impedance rollout",
+}
+
+
+def _baselines(scored: dict[str, Any]) -> list[str]:
+    """The baselines a record holds, in :data:`BASELINE_LABELS` order (older records: fewer)."""
+    return [b for b in BASELINE_LABELS if b in scored]
 
 
 @dataclass(frozen=True)
@@ -33,7 +44,8 @@ def table_i(results: dict[str, Any]) -> Table:
     paper = results["paper"]["table_I_e_max_mm"]
     header = ["H"] + [f"{it['model']} (ours)" for it in its]
     header += [f"{m} (paper)" for m in paper]
-    header += [f"{BASELINE_LABELS[b]} (last test set)" for b in BASELINE_LABELS]
+    names = _baselines(its[-1]["baselines"])
+    header += [f"{BASELINE_LABELS[b]} (last test set)" for b in names]
     rows = []
     for h in HORIZON_KEYS:
         row = [f"H{h}"]
@@ -41,7 +53,7 @@ def table_i(results: dict[str, Any]) -> Table:
             std = it.get("e_max_std_mm", {}).get(h)
             row.append(_pm(it["e_max_mm"][h], std))
         row += [f"{paper[m][h]:.1f}" for m in paper]
-        row += [f"{its[-1]['baselines'][b]['e_max_mm'][h]:.2f}" for b in BASELINE_LABELS]
+        row += [f"{its[-1]['baselines'][b]['e_max_mm'][h]:.2f}" for b in names]
         rows.append(row)
     return Table(
         "Table I: e_MAX (mm) per model M_k and horizon",
@@ -55,17 +67,20 @@ def table_e_rms(results: dict[str, Any]) -> Table:
     """e_RMS per model and horizon (the numbers behind Fig. 5), with the baselines."""
     its = results["iterations"]
     header = ["H"] + [it["model"] for it in its]
-    header += [f"{BASELINE_LABELS[b]} (per model's test set)" for b in BASELINE_LABELS]
+    names = [b for b in _baselines(its[0]["baselines"]) if all(b in it["baselines"] for it in its)]
+    header += [f"{BASELINE_LABELS[b]} (per model's test set)" for b in names]
     rows = []
     for h in HORIZON_KEYS:
         row = [f"H{h}"] + [_pm(it["e_rms_mm"][h], it["e_rms_std_mm"][h]) for it in its]
-        for b in BASELINE_LABELS:
+        for b in names:
             row.append(" / ".join(f"{it['baselines'][b]['e_rms_mm'][h]:.2f}" for it in its))
         rows.append(row)
     note = "Mean ± std across test trials."
     if all("intent_e_rms_mm" in it for it in its):
         rows.append(
-            ["vs intention H50"] + [f"{it['intent_e_rms_mm']['50']:.2f}" for it in its] + [""] * 3
+            ["vs intention H50"]
+            + [f"{it['intent_e_rms_mm']['50']:.2f}" for it in its]
+            + [""] * len(names)
         )
         note += (
             " The last row scores the same forecasts against the simulated person's hidden "
@@ -88,7 +103,9 @@ def table_ii(results: dict[str, Any]) -> Table:
         "paper M_3 e_MAX",
         "paper M_TL e_RMS",
         "paper M_TL e_MAX",
-    ] + [f"{BASELINE_LABELS[b]} e_RMS" for b in BASELINE_LABELS]
+    ]
+    names = _baselines(c["baselines"])
+    header += [f"{BASELINE_LABELS[b]} e_RMS" for b in names]
     rows = []
     for h in HORIZON_KEYS:
         rows.append(
@@ -103,9 +120,27 @@ def table_ii(results: dict[str, Any]) -> Table:
                 f"{p['after']['e_rms_mm'][h]:.2f}",
                 f"{p['after']['e_max_mm'][h]:.2f}",
             ]
-            + [f"{c['baselines'][b]['e_rms_mm'][h]:.2f}" for b in BASELINE_LABELS]
+            + [f"{c['baselines'][b]['e_rms_mm'][h]:.2f}" for b in names]
         )
-    return Table("Table II: transfer Case I (new trajectory), mm", header, rows)
+    note = ""
+    ca = results["transfer"].get("case_I_absolute")
+    if ca is not None:
+        for h in HORIZON_KEYS:
+            rows.append(
+                [
+                    f"H{h} (absolute)",
+                    f"{ca['before']['e_rms_mm'][h]:.2f}",
+                    f"{ca['before']['e_max_mm'][h]:.2f}",
+                    f"{ca['after']['e_rms_mm'][h]:.2f}",
+                    f"{ca['after']['e_max_mm'][h]:.2f}",
+                ]
+                + [""] * (len(header) - 5)
+            )
+        note = (
+            "Rows marked (absolute): the paper's own form of the model (absolute inputs and "
+            "output), trained on data recorded with M_K in the loop and fine-tuned the same way."
+        )
+    return Table("Table II: transfer Case I (new trajectory), mm", header, rows, note)
 
 
 def table_transfer_cases(results: dict[str, Any]) -> Table:
@@ -181,23 +216,37 @@ def table_controllers(results: dict[str, Any]) -> Table:
     """Force RMS per controller and the t-tests (Fig. 9)."""
     c = results["controllers"]
     rows = []
-    for k, label in (("mg", "MG"), ("imp", "IMP"), ("cgt_tl", "CGT + M_TL")):
+    keys = [("mg", "MG"), ("imp", "IMP"), ("cgt_tl", "CGT + M_TL")]
+    for k, lab in (("mpc_tl", "MPC + M_TL"), ("mpc_tl_alpha", "MPC + M_TL, online alpha")):
+        if k in c["f_rms_n"]:
+            keys.append((k, lab))
+    for k, label in keys:
         v = c["f_rms_n"][k]
         mean = sum(v) / len(v)
         std = (sum((x - mean) ** 2 for x in v) / max(1, len(v) - 1)) ** 0.5
-        rows.append([label, str(len(v)), f"{mean:.2f} ± {std:.2f}"])
-    rows.append(["", "", ""])
+        di = c.get("intent_rms_mm", {}).get(k)
+        row = [label, str(len(v)), f"{mean:.2f} ± {std:.2f}"]
+        if "intent_rms_mm" in c:
+            row.append("" if di is None else f"{sum(di) / len(di):.2f}")
+        rows.append(row)
+    width = 4 if "intent_rms_mm" in c else 3
+    rows.append([""] * width)
+    pi = c.get("p_values_intent", {})
     for k, v in c["p_values"].items():
-        rows.append(
-            [
-                f"p {k.replace('_vs_', ' vs ')}",
-                "",
-                f"{v:.3g} (paired {c['p_values_paired'][k]:.3g})",
-            ]
-        )
+        row = [
+            f"p {k.replace('_vs_', ' vs ')}",
+            "",
+            f"{v:.3g} (paired {c['p_values_paired'][k]:.3g})",
+        ]
+        if width == 4:
+            row.append(f"{pi[k]:.3g}" if k in pi else "")
+        rows.append(row)
+    header = ["controller", "trials", "f_RMS (N)"]
+    if width == 4:
+        header.append("intention RMS distance (mm)")
     return Table(
         f"Force RMS (eq. 15), subject {c['subject']}",
-        ["controller", "trials", "f_RMS (N)"],
+        header,
         rows,
         "Welch t-test; the paired test uses that every controller ran the same seeds.",
     )

@@ -18,11 +18,21 @@ logs' timing jitter left in, see :mod:`phri_intent.data.windows`):
 * A gap longer than ``max_fill`` samples makes the history too stale to trust: the
   buffer is cleared and the predictor warms up again (baseline forecasts meanwhile).
 * A time not after the previous sample's raises :class:`OnlineInputError` (the caller
-  must :meth:`OnlinePredictor.reset` between episodes).
+  must :meth:`OnlinePredictor.reset` between episodes), and so does a jump too large to
+  represent (e.g. -1e308 s then 1e308 s).
+
+Plausibility (:mod:`phri_intent.data.plausibility`, the same limits the readers apply):
+a sample outside the limits (a position of 1e39 m, finite in float64 but infinite in the
+float32 buffer; a force of 1e6 N) is dropped like a non-finite one, so it never reaches
+the window or a streaming model's state, and the forecast says so in ``reason``. A model
+forecast outside the position limits is replaced by the fallback's. Should a streaming
+model's output turn non-finite anyway, its state is rebuilt from the buffered window (one
+window of cell updates), so one bad step cannot poison the following ones.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Literal
@@ -31,6 +41,7 @@ import numpy as np
 import torch
 
 from phri_intent.data.layout import FeatureLayout
+from phri_intent.data.plausibility import DEFAULT_LIMITS, PlausibilityLimits
 from phri_intent.predict.base import Predictor
 
 Source = Literal["model", "fallback"]
@@ -99,6 +110,10 @@ class OnlinePredictor:
             samples (see the module docstring).
         max_fill: Most missing samples filled by interpolation; a longer gap restarts the
             warm-up.
+        limits: Plausibility limits of the samples and forecasts (default
+            :data:`phri_intent.data.plausibility.DEFAULT_LIMITS`): per axis, positions
+            (x, x_ref_r) up to ``max_position_m``, velocities up to ``max_speed_m_s``,
+            forces up to ``max_force_n``.
 
     Raises:
         ValueError: Unknown fallback or an index outside the horizon.
@@ -112,6 +127,7 @@ class OnlinePredictor:
         reference_index: int = 19,
         gap_factor: float = 1.5,
         max_fill: int = 25,
+        limits: PlausibilityLimits | None = None,
     ) -> None:
         from phri_intent.predict.baselines import make_baseline
 
@@ -132,6 +148,13 @@ class OnlinePredictor:
         self.gap_factor = gap_factor
         self.max_fill = max_fill
         self.streaming = _is_streaming(predictor)
+        self.limits = limits or DEFAULT_LIMITS
+        lim = self.limits.sample_limits(layout.dof)
+        # (4*dof,) per-feature magnitude limits in feature order [x, xd, u_h, x_ref_r].
+        self._sample_max = np.concatenate([lim["x"], lim["xd"], lim["u_h"], lim["x_ref_r"]])
+        self._position_max = float(self.limits.max_position_m)
+        #: Times the streaming model's state was rebuilt after a non-finite output.
+        self.stream_rebuilds = 0
         k, f = layout.window, layout.n_features
         # Every sample is written twice (at i and i + k), so the last k samples are always
         # the contiguous slice buf[i + 1 : i + 1 + k]: O(1) per sample, no copy.
@@ -223,8 +246,8 @@ class OnlinePredictor:
             The forecast; never non-finite.
 
         Raises:
-            OnlineInputError: Wrong shapes, a non-finite time, or a first sample that is
-                not finite.
+            OnlineInputError: Wrong shapes, a non-finite time, a time jump too large to
+                represent, or a first sample that is not finite or not plausible.
             TimeOrderError: A time not after the previous sample's.
         """
         t0 = time.perf_counter()
@@ -261,9 +284,35 @@ class OnlinePredictor:
                     f"{reason}, and there is no earlier finite sample to forecast from"
                 )
             return self._finish(t0, t, ref, "fallback", reason, 0)
+        over = np.abs(s) > self._sample_max
+        if over.any():
+            bad = [
+                f"{name}[{j}]={float(parts[g][j]):.6g}"
+                for g, name in enumerate(INPUT_FIELDS)
+                for j in range(d)
+                if over[g * d + j]
+            ]
+            # Finite in float64 but beyond what the arm can do (and maybe inf in the
+            # float32 window): dropped like a non-finite sample, so it never reaches the
+            # buffer or a streaming model's state.
+            reason = (
+                f"implausible input {', '.join(bad)} at t={t:.4f} s (limits: |x| <= "
+                f"{self.limits.max_position_m:g} m, |xd| <= {self.limits.max_speed_m_s:g} m/s, "
+                f"|u_h| <= {self.limits.max_force_n:g} N): sample dropped"
+            )
+            if self._count == 0:
+                raise OnlineInputError(
+                    f"{reason}, and there is no earlier plausible sample to forecast from"
+                )
+            return self._finish(t0, t, ref, "fallback", reason, 0)
         if self._t_last is not None and self._count > 0:
             gap = t - self._t_last
             dt = self.layout.dt
+            if not math.isfinite(gap):
+                raise OnlineInputError(
+                    f"time jump from t={self._t_last!r} s to t={t!r} s is too large to "
+                    "represent; call reset() to start a new episode"
+                )
             if gap > self.gap_factor * dt:
                 missing = int(round(gap / dt)) - 1
                 if missing > self.max_fill:
@@ -287,6 +336,16 @@ class OnlinePredictor:
             notes.insert(0, f"warming up: {self._count} of k={self.layout.window} samples buffered")
             return self._finish(t0, t, ref, "fallback", "; ".join(notes), filled)
         return self._finish(t0, t, ref, "model", "; ".join(notes) or None, filled)
+
+    def _rebuild_stream(self) -> None:
+        """Reset the streaming model and replay the buffered window into it."""
+        self.stream_rebuilds += 1
+        window = self._window_view().copy()  # (k, 4d) float32, plausible samples only
+        self.predictor.reset(1)  # type: ignore[attr-defined]
+        out = None
+        for row in window:
+            out = self.predictor.step(row[None, :])  # type: ignore[attr-defined]
+        self._stream_out = None if out is None else np.asarray(out)
 
     def _restart(self) -> None:
         """Clear the history but keep the time of the last sample (time order still holds)."""
@@ -325,6 +384,17 @@ class OnlinePredictor:
                 if not np.all(np.isfinite(horizon)):
                     horizon = None
                     reason = _join(reason, "model output non-finite")
+                    if self.streaming:
+                        self._rebuild_stream()
+                        reason = _join(reason, "streaming state rebuilt from the window")
+                elif np.abs(horizon[:, : min(self.layout.dof, 3)]).max() > self._position_max:
+                    peak = float(np.abs(horizon).max())
+                    horizon = None
+                    reason = _join(
+                        reason,
+                        f"model output implausible (|x| up to {peak:.6g} m > "
+                        f"{self._position_max:g} m)",
+                    )
             except ValueError as err:
                 horizon = None
                 reason = _join(reason, f"model failed: {err}")
@@ -352,8 +422,10 @@ class OnlinePredictor:
                 f"fallback {self.fallback_name!r} could not forecast: {err}"
             ) from err
         horizon = np.asarray(out, dtype=np.float64)[0]
-        if not np.all(np.isfinite(horizon)):
-            # Last resort: hold the last finite position (always finite by construction).
+        lin = min(self.layout.dof, 3)
+        if not np.all(np.isfinite(horizon)) or np.abs(horizon[:, :lin]).max() > self._position_max:
+            # Last resort: hold the last accepted position (finite and plausible by
+            # construction).
             horizon = np.repeat(self._last[None, : self.layout.dof], self.layout.horizon, axis=0)
         return horizon
 

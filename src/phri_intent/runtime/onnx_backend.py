@@ -4,8 +4,10 @@
   ``features (B, k, 4*dof) -> horizon (B, N, dof)``, normalisation and output decoding
   included, so a C++ controller can run it with ONNX Runtime alone.
 * Streaming model (:class:`~phri_intent.predict.streaming.StreamingPredictor`): the
-  one-step cell ``(features_t (B, 4*dof), h, c, prev_x (B, dof)) -> (horizon (B, N, dof),
-  h, c, x_t)``. A new episode starts with zero ``h, c`` and ``prev_x = x_t`` of its first
+  one-step cell ``(features_t (B, 4*dof), h, c, prev_x (B, dof * (1 + L))) -> (horizon
+  (B, N, dof), h, c, prev)``: ``prev_x`` is the previous position followed, for a base with
+  an acceleration, by the last L velocities (metadata ``lag`` = L). A new episode starts
+  with zero ``h, c`` and :func:`~phri_intent.predict.streaming.initial_prev` of its first
   sample (a zero first increment, as in the torch model).
 
 The layout, name and kind are stored in the ONNX file's metadata, so
@@ -24,6 +26,7 @@ import torch
 from torch import nn
 
 from phri_intent.data.layout import FeatureLayout
+from phri_intent.predict.streaming import initial_prev
 
 OPSET = 17
 
@@ -117,7 +120,7 @@ def export_onnx(predictor: Any, path: str | Path, *, opset: int = OPSET) -> Path
                 h = torch.zeros(cfg.layers, 1, cfg.hidden)
                 torch.onnx.export(
                     _StreamingCell(module),
-                    (torch.zeros(1, f), h, h.clone(), torch.zeros(1, layout.dof)),
+                    (torch.zeros(1, f), h, h.clone(), torch.zeros(1, layout.dof * (1 + cfg.lag))),
                     str(path),
                     input_names=["features_t", "h", "c", "prev_x"],
                     output_names=["horizon", "h_out", "c_out", "x_out"],
@@ -139,9 +142,10 @@ def export_onnx(predictor: Any, path: str | Path, *, opset: int = OPSET) -> Path
     model = onnx.load(str(path))
     meta = {"phri_intent_kind": kind, "layout": json.dumps(layout.to_dict())}
     meta["name"] = str(predictor.name)
-    if kind == "streaming":
+    if isinstance(predictor, StreamingPredictor):
         meta["layers"] = str(predictor.config.layers)
         meta["hidden"] = str(predictor.config.hidden)
+        meta["lag"] = str(predictor.config.lag)
     for key, value in meta.items():
         entry = model.metadata_props.add()
         entry.key, entry.value = key, value
@@ -222,6 +226,7 @@ class OnnxStreamingPredictor:
         self.name = meta.get("name", "lstm-streaming") + "-onnx"
         self._layers = int(meta["layers"])
         self._hidden = int(meta["hidden"])
+        self._lag = int(meta.get("lag", "0"))  # files of older releases carry no lag
         self.reset(1)
 
     def reset(self, batch: int = 1) -> None:
@@ -241,7 +246,7 @@ class OnnxStreamingPredictor:
                 f"{self.name}: features_t must have shape ({self._batch}, "
                 f"{self.layout.n_features}) after reset({self._batch}), got {x.shape}"
             )
-        prev = self._x if self._x is not None else x[:, self.layout.group("x")].copy()
+        prev = self._x if self._x is not None else initial_prev(x, self.layout, self._lag)
         out, self._h, self._c, self._x = self._sess.run(
             None, {"features_t": x, "h": self._h, "c": self._c, "prev_x": prev}
         )

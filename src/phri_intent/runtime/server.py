@@ -13,8 +13,12 @@ robot becomes the next iteration's D_k:
 
 * ``DIR/dataset/``: the episodes (``u_r`` and ``x_ref_h`` NaN: unknown to the server);
   ``phri_intent.data.io.load_episodes(DIR)`` finds it.
-* ``DIR/forecasts/<episode_id>.npz``: ``t (T,)``, ``horizon (T, N, dof)``,
+* ``DIR/dataset/forecasts/<episode_id>.npz``: ``t (T,)``, ``horizon (T, N, dof)``,
   ``reference (T, dof)``, ``fallback (T,)`` bool, aligned with the episode's samples.
+  They are written inside the dataset folder by the same atomic rename as the episodes
+  (``save_dataset(attachments=...)``), so after a kill -9 at any moment either both an
+  episode and its forecasts are there, with the same number of samples, or neither is.
+  Temporaries a killed server left are removed when a recorder starts.
 
 With ``flush_every`` > 0 the episode in progress is also written every that many samples
 (by a background thread, so the control loop does not wait on the disk).
@@ -23,10 +27,10 @@ With ``flush_every`` > 0 the episode in progress is also written every that many
 from __future__ import annotations
 
 import logging
-import os
-import tempfile
+import signal
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,6 +47,69 @@ from phri_intent.runtime.online import (
 )
 
 log = logging.getLogger(__name__)
+
+#: ZeroMQ transports the server binds to.
+TRANSPORTS = ("tcp://", "ipc://", "inproc://")
+
+
+class ServeError(ValueError):
+    """The server cannot start: a bad endpoint, an endpoint in use, a bad record folder."""
+
+
+def check_endpoint(endpoint: str) -> str:
+    """Refuse an endpoint ZeroMQ cannot bind before anything is loaded.
+
+    Args:
+        endpoint: ``tcp://HOST:PORT``, ``ipc://PATH`` or ``inproc://NAME``.
+
+    Returns:
+        The endpoint.
+
+    Raises:
+        ServeError: Another transport, or a TCP endpoint without a port in 1-65535.
+    """
+    if not isinstance(endpoint, str) or not endpoint.startswith(TRANSPORTS):
+        raise ServeError(
+            f"endpoint {endpoint!r}: expected tcp://HOST:PORT (e.g. {DEFAULT_ENDPOINT}), "
+            "ipc://PATH or inproc://NAME"
+        )
+    rest = endpoint.split("://", 1)[1]
+    if not rest:
+        raise ServeError(f"endpoint {endpoint!r}: nothing after the transport")
+    if endpoint.startswith("tcp://"):
+        host, _, port = rest.rpartition(":")
+        if not host or not (port.isdigit() and 1 <= int(port) <= 65535) and port != "*":
+            raise ServeError(
+                f"endpoint {endpoint!r}: expected tcp://HOST:PORT with a port in 1-65535"
+            )
+    return endpoint
+
+
+def check_record_dir(record_dir: str | Path) -> Path:
+    """Refuse a record folder that is a file or already holds a session's data.
+
+    Hidden entries do not count: the temporaries a killed earlier server left in it (see
+    :func:`phri_intent.data.storage.clean_stale`) are removed here.
+
+    Raises:
+        ServeError: ``record_dir`` is a file, or holds visible entries.
+    """
+    from phri_intent.data.storage import clean_stale
+
+    root = Path(record_dir)
+    if root.is_dir():
+        clean_stale(root / "dataset")
+    if root.exists() and not root.is_dir():
+        raise ServeError(f"record folder {root}: is a file; expected a new folder")
+    if root.is_dir():
+        visible = sorted(p.name for p in root.iterdir() if not p.name.startswith("."))
+        if visible:
+            raise ServeError(
+                f"record folder {root}: already holds {visible}; choose a new folder for "
+                "this session (recordings are never overwritten)"
+            )
+    return root
+
 
 #: Default endpoint: TCP on the loopback interface (works on every OS; ``ipc://`` is a
 #: little faster on Linux).
@@ -75,7 +142,8 @@ class Recorder:
             (0: only on reset and close).
 
     Raises:
-        FileExistsError: ``record_dir/dataset`` already holds data (never overwritten).
+        ServeError: ``record_dir`` is a file or already holds a session's data (never
+            overwritten); see :func:`check_record_dir`.
     """
 
     def __init__(
@@ -93,12 +161,8 @@ class Recorder:
         self._storage = storage
         self.root = Path(record_dir)
         self.dataset_dir = self.root / "dataset"
-        self.forecast_dir = self.root / "forecasts"
-        if self.dataset_dir.exists() and any(self.dataset_dir.iterdir()):
-            raise FileExistsError(
-                f"record folder {self.root}: {self.dataset_dir} already holds a dataset; "
-                "choose a new folder for this session"
-            )
+        self.forecast_dir = self.dataset_dir / "forecasts"
+        check_record_dir(self.root)
         if flush_every < 0:
             raise ValueError(f"flush_every must be >= 0 samples, got {flush_every}")
         self.dof = dof
@@ -107,6 +171,7 @@ class Recorder:
         self.extra_meta = dict(extra_meta or {})
         self.flush_every = flush_every
         self.finished: list[Episode] = []
+        self._finished_fc: dict[str, dict[str, np.ndarray]] = {}  # episode id -> forecasts
         self._cur = self._new_log()
         self._frozen = self._new_log()  # what the background writer writes
         self._lock = threading.Lock()  # one writer at a time
@@ -186,18 +251,16 @@ class Recorder:
         with self._lock:
             if not eps:
                 return
-            self.forecast_dir.mkdir(parents=True, exist_ok=True)
-            for eid, arrays in forecasts:
-                fd, tmp = tempfile.mkstemp(prefix=f".{eid}.", suffix=".npz", dir=self.forecast_dir)
-                try:
-                    with os.fdopen(fd, "wb") as fh:
-                        np.savez(fh, **arrays)  # type: ignore[arg-type]
-                    os.replace(tmp, self.forecast_dir / f"{eid}.npz")
-                except BaseException:
-                    Path(tmp).unlink(missing_ok=True)
-                    raise
+            fc = {**self._finished_fc, **dict(forecasts)}
+            attachments = {
+                f"forecasts/{ep.meta.episode_id}.npz": fc[ep.meta.episode_id]
+                for ep in eps
+                if ep.meta.episode_id in fc
+            }
             meta = {**self.extra_meta, "recorded_by": "phri-intent serve"}
-            self._storage.save_dataset(eps, self.dataset_dir, overwrite=True, extra_meta=meta)
+            self._storage.save_dataset(
+                eps, self.dataset_dir, overwrite=True, extra_meta=meta, attachments=attachments
+            )
 
     def _flush_background(self) -> None:
         if self._bg is not None and self._bg.is_alive():
@@ -232,6 +295,7 @@ class Recorder:
             return None
         ep, fc = built
         self.finished.append(ep)
+        self._finished_fc[ep.meta.episode_id] = fc
         self._write(list(self.finished), [(ep.meta.episode_id, fc)])
         return ep
 
@@ -241,6 +305,28 @@ class Recorder:
 
 
 # ---------------------------------------------------------------------------- server
+def _stop_on_sigterm() -> Callable[[], None]:
+    """Make SIGTERM stop :func:`serve` like Ctrl-C; returns the undo.
+
+    ``systemctl stop``, ``docker stop`` and a plain ``kill`` send SIGTERM, whose default
+    ends the process at once: the episode in progress would never be written. Only the
+    main thread can install a signal handler, so elsewhere (a server in a thread) this
+    does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def handler(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, handler)
+
+    def undo() -> None:
+        signal.signal(signal.SIGTERM, previous)
+
+    return undo
+
+
 @dataclass
 class ServeSummary:
     """What a :func:`serve` session did.
@@ -459,7 +545,10 @@ def serve(
     poll_ms: int = 100,
     memory_path: str | Path | None = None,
 ) -> ServeSummary:
-    """Serve forecasts on ``endpoint`` until ``stop_event`` is set (or KeyboardInterrupt).
+    """Serve forecasts on ``endpoint`` until ``stop_event`` is set, Ctrl-C or SIGTERM.
+
+    On any of the three the episode in progress is written (when recording) before the
+    function returns; SIGTERM is handled so only when ``serve`` runs in the main thread.
 
     Args:
         model_path: Checkpoint (window or streaming). If it does not load, the server
@@ -478,10 +567,16 @@ def serve(
 
     Returns:
         What the session did.
+
+    Raises:
+        ServeError: A bad or busy endpoint, threads < 1, or a bad record folder.
     """
     import torch
     import zmq
 
+    check_endpoint(endpoint)
+    if threads < 1:
+        raise ServeError(f"threads must be >= 1, got {threads}")
     torch.set_num_threads(threads)
     server = build_server(
         model_path,
@@ -495,10 +590,15 @@ def serve(
     ctx: zmq.Context[zmq.Socket[bytes]] = zmq.Context.instance()
     sock = ctx.socket(zmq.REP)
     sock.setsockopt(zmq.LINGER, 0)
-    sock.bind(endpoint)
+    try:
+        sock.bind(endpoint)
+    except zmq.ZMQError as exc:
+        sock.close(0)
+        raise ServeError(f"endpoint {endpoint!r}: cannot bind ({exc})") from exc
     log.info("serving %s on %s", model_path, endpoint)
     poller = zmq.Poller()
     poller.register(sock, zmq.POLLIN)
+    undo_sigterm = _stop_on_sigterm()
     try:
         while stop_event is None or not stop_event.is_set():
             if not poller.poll(poll_ms):
@@ -518,5 +618,8 @@ def serve(
         log.info("interrupted")
     finally:
         sock.close(0)
-        server.close()
+        try:
+            server.close()
+        finally:
+            undo_sigterm()
     return server.summary

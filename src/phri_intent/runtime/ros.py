@@ -1,0 +1,353 @@
+"""The ROS 1 node ``phri-intent ros``: the authors' topics in, the forecast out (rospy).
+
+A thin adapter over :mod:`phri_intent.runtime.ros_core`, which does the conversion,
+the scheduling (one forecast per control period) and the watchdog. ``rospy`` and the
+message packages are imported only here, inside functions, so the package works
+without ROS. On Debian they come from ``apt-get install python3-rospy
+python3-geometry-msgs python3-std-msgs python3-rosbag`` for the system Python;
+``.ci/ros.sh`` makes a virtual environment see them (a ``.pth`` file naming
+``/usr/lib/python3/dist-packages``, appended after the venv's own packages).
+
+Topics (each remappable with ROS' ``name:=new`` or the ``mapping`` / ``*_topic``
+parameters):
+
+* in: ``/current_pose`` (PoseStamped), ``/current_velocity`` (TwistStamped),
+  ``/human_wrench`` (WrenchStamped), ``/robot_ref_pos`` (PoseStamped);
+  ``~tare`` (std_msgs/Empty) and the service ``~tare`` (std_srvs/Trigger) re-tare the
+  wrench;
+* out: ``/human_target`` (PoseArray, the horizon, stamped with the pose's stamp),
+  ``/human_target_point`` (PoseStamped, the CGT point), ``/alpha`` (Float32, when the
+  ``alpha`` parameter is set), ``/diagnostics`` (DiagnosticArray: mode, counters,
+  events; once a second and on every event).
+
+Parameters (private, ``~name``): every field of
+:class:`~phri_intent.runtime.ros_core.NodeConfig`, plus ``~config``: a TOML file
+whose ``[ros]`` table gives defaults (ROS parameters override it). A bad parameter
+stops the node at start with an error naming it.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from phri_intent.runtime.ros_core import (
+    NodeConfig,
+    NodeCore,
+    NodeOutput,
+    ReplayMessage,
+    build_core,
+    output_poses,
+)
+
+
+class RosUnavailableError(ImportError):
+    """rospy or the message packages cannot be imported."""
+
+
+@dataclass(frozen=True)
+class _Ros:
+    rospy: Any
+    geo: Any  # geometry_msgs.msg
+    std: Any  # std_msgs.msg
+    diag: Any | None  # diagnostic_msgs.msg
+    srv: Any | None  # std_srvs.srv
+
+
+def import_ros() -> _Ros:
+    """Import rospy and the message modules (lazily: only the node needs them).
+
+    Raises:
+        RosUnavailableError: With how to install them.
+    """
+    try:
+        import geometry_msgs.msg as geo
+        import rospy
+        import std_msgs.msg as std
+    except ImportError as e:
+        raise RosUnavailableError(
+            f"ROS 1 is not importable ({e}): install Debian's python3-rospy "
+            "python3-geometry-msgs python3-std-msgs and make this Python see "
+            "/usr/lib/python3/dist-packages (run .ci/ros.sh, or set "
+            "PYTHONPATH=/usr/lib/python3/dist-packages)"
+        ) from e
+    try:
+        import diagnostic_msgs.msg as diag
+    except ImportError:
+        diag = None
+    try:
+        import std_srvs.srv as srv
+    except ImportError:
+        srv = None
+    return _Ros(rospy, geo, std, diag, srv)
+
+
+def _set(msg: Any, dotted: str, value: float) -> None:
+    *path, last = dotted.split(".")
+    obj = msg
+    for part in path:
+        obj = getattr(obj, part)
+    setattr(obj, last, value)
+
+
+_TYPES = {
+    "x": "PoseStamped",
+    "xd": "TwistStamped",
+    "u_h": "WrenchStamped",
+    "x_ref_r": "PoseStamped",
+}
+
+
+def config_from_params(ros: _Ros, overrides: dict[str, Any] | None = None) -> NodeConfig:
+    """The node's config: TOML ``~config`` < private ROS parameters < ``overrides``.
+
+    Raises:
+        ValueError: A bad or unknown parameter, named in the message.
+    """
+    params = dict(ros.rospy.get_param("~", {}) or {})
+    params.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    path = params.pop("config", None)
+    if path:
+        return NodeConfig.from_toml(path, params)
+    return NodeConfig.from_dict(params, where="ros parameters")
+
+
+class RosNode:
+    """Subscribes, runs the :class:`NodeCore` under one lock, publishes.
+
+    Args:
+        core: The ROS-free core.
+        ros: The imported ROS modules (:func:`import_ros`); ``rospy.init_node`` done.
+    """
+
+    def __init__(self, core: NodeCore, ros: _Ros) -> None:
+        self.core = core
+        self.ros = ros
+        self.config = core.config
+        self._lock = threading.Lock()
+        rospy, geo, std = ros.rospy, ros.geo, ros.std
+        self.pub_target = rospy.Publisher(
+            self.config.target_topic, geo.PoseArray, queue_size=10, tcp_nodelay=True
+        )
+        self.pub_point = rospy.Publisher(
+            self.config.point_topic, geo.PoseStamped, queue_size=10, tcp_nodelay=True
+        )
+        self.pub_alpha = (
+            rospy.Publisher(self.config.alpha_topic, std.Float32, queue_size=10)
+            if self.config.alpha is not None
+            else None
+        )
+        self.pub_diag = (
+            rospy.Publisher(self.config.diagnostics_topic, ros.diag.DiagnosticArray, queue_size=10)
+            if ros.diag is not None
+            else rospy.Publisher(self.config.diagnostics_topic + "_text", std.String, queue_size=10)
+        )
+        self.subs = [
+            rospy.Subscriber(
+                core.topic(channel),
+                getattr(geo, _TYPES[channel]),
+                self._callback,
+                callback_args=channel,
+                queue_size=200,
+                tcp_nodelay=True,
+            )
+            for channel in _TYPES
+        ]
+        self.subs.append(rospy.Subscriber("~tare", std.Empty, lambda _m: self._tare()))
+        if ros.srv is not None:
+            self.tare_srv = rospy.Service("~tare", ros.srv.Trigger, self._tare_service)
+        self._last_diag = 0.0
+        self.timer = rospy.Timer(rospy.Duration(core.dt), self._tick)
+
+    # ------------------------------------------------------------------ callbacks
+    def _callback(self, msg: Any, channel: str) -> None:
+        with self._lock:
+            outs = self.core.on_message(channel, msg, time.monotonic())
+        self._publish(outs)
+
+    def _tick(self, _event: Any) -> None:
+        with self._lock:
+            outs = self.core.tick(time.monotonic())
+            events = self.core.drain_events()
+        self._publish(outs)
+        now = time.monotonic()
+        if events or now - self._last_diag >= 1.0:
+            self._diagnostics(events)
+
+    def _tare(self) -> None:
+        with self._lock:
+            self.core.request_tare()
+
+    def _tare_service(self, _req: Any) -> Any:
+        self._tare()
+        n = max(self.config.wrench.tare_samples, 1)
+        assert self.ros.srv is not None  # the service exists only then
+        return self.ros.srv.TriggerResponse(True, f"taring over the next {n} wrench samples")
+
+    # ------------------------------------------------------------------ output
+    def _publish(self, outs: Sequence[NodeOutput]) -> None:
+        rospy, geo = self.ros.rospy, self.ros.geo
+        dof = self.config.mapping.dof
+        for out in outs:
+            header = self.ros.std.Header(stamp=rospy.Time(*out.stamp), frame_id=out.frame_id)
+            pos, quat = output_poses(out, dof)
+            arr = geo.PoseArray(header=header)
+            arr.poses = [
+                geo.Pose(geo.Point(*p), geo.Quaternion(*q))
+                for p, q in zip(pos.tolist(), quat.tolist(), strict=True)
+            ]
+            self.pub_target.publish(arr)
+            i = self.core.online.reference_index
+            self.pub_point.publish(geo.PoseStamped(header=header, pose=arr.poses[i]))
+            if self.pub_alpha is not None:
+                self.pub_alpha.publish(self.ros.std.Float32(float(self.config.alpha or 0.0)))
+            if out.events:
+                self._diagnostics(list(out.events))
+
+    def _diagnostics(self, events: list[str]) -> None:
+        rospy = self.ros.rospy
+        for e in events:
+            rospy.logwarn("phri-intent: %s", e)
+        with self._lock:
+            status = self.core.status()
+        self._last_diag = time.monotonic()
+        msg_text = "; ".join(events) if events else f"mode {status['mode']}"
+        if self.ros.diag is None:
+            self.pub_diag.publish(self.ros.std.String(f"{msg_text} | {status}"))
+            return
+        d = self.ros.diag
+        level = {"model": d.DiagnosticStatus.OK, "waiting": d.DiagnosticStatus.WARN}.get(
+            status["mode"], d.DiagnosticStatus.WARN
+        )
+        st = d.DiagnosticStatus(
+            level=level,
+            name="phri_intent: intent predictor",
+            message=msg_text[:1000],
+            hardware_id="",
+            values=[d.KeyValue(k, v) for k, v in status.items()],
+        )
+        arr = d.DiagnosticArray(status=[st])
+        arr.header.stamp = rospy.Time.now()
+        self.pub_diag.publish(arr)
+
+
+def run(overrides: dict[str, Any] | None = None, *, node_name: str = "phri_intent") -> NodeCore:
+    """Start the node and spin until shutdown (Ctrl-C); the ``phri-intent ros`` command.
+
+    Args:
+        overrides: Parameters from the command line, over the ROS parameters.
+        node_name: ROS node name.
+
+    Returns:
+        The core, for its final statistics.
+
+    Raises:
+        RosUnavailableError: rospy is missing.
+        ValueError: A bad parameter (named), or a model that does not load.
+    """
+    ros = import_ros()
+    ros.rospy.init_node(node_name, disable_signals=False)
+    config = config_from_params(ros, overrides)
+    core = build_core(config)
+    node = RosNode(core, ros)
+    ros.rospy.loginfo(
+        "phri-intent: %s (%s) on %s -> %s, one forecast per %.1f ms",
+        config.model,
+        config.backend,
+        [core.topic(c) for c in _TYPES],
+        config.target_topic,
+        1e3 * core.dt,
+    )
+    ros.rospy.spin()
+    node.timer.shutdown()
+    return core
+
+
+# ------------------------------------------------------------------------ replay
+def replay_message(ros: _Ros, m: ReplayMessage) -> Any:
+    """The ROS message of one recorded CSV row (every field the row has)."""
+    msg = getattr(ros.geo, _TYPES[m.channel])()
+    msg.header.stamp = ros.rospy.Time(*m.stamp)
+    msg.header.frame_id = m.frame_id
+    for name, value in m.fields.items():
+        _set(msg, name, value)
+    return msg
+
+
+def publish_trial(
+    ros: _Ros,
+    messages: Sequence[ReplayMessage],
+    topics: dict[str, str],
+    *,
+    rate_scale: float = 1.0,
+    min_subscribers: int = 1,
+    settle_s: float = 1.0,
+    on_publish: Callable[[ReplayMessage, float], None] | None = None,
+) -> int:
+    """Publish a recorded trial paced by its own header stamps (125 Hz for the logs).
+
+    The caller has run ``rospy.init_node``. Publishers are created here and the
+    function waits (up to 30 s) until each has ``min_subscribers`` subscribers.
+
+    Args:
+        ros: The ROS modules.
+        messages: From :func:`~phri_intent.runtime.ros_core.trial_messages`.
+        topics: Topic per channel (``x``, ``xd``, ``u_h``, ``x_ref_r``).
+        rate_scale: 1: real time; 2: twice as fast.
+        min_subscribers: Subscribers to wait for on every topic (the node, a recorder).
+        settle_s: Wait after they are counted, before the first message (s).
+        on_publish: Called with each message and its publish time (``time.perf_counter``).
+
+    Returns:
+        Messages published.
+    """
+    rospy = ros.rospy
+    pubs = {
+        c: rospy.Publisher(
+            topics[c], getattr(ros.geo, _TYPES[c]), queue_size=1000, tcp_nodelay=True
+        )
+        for c in _TYPES
+    }
+    deadline = time.monotonic() + 30.0
+    while any(p.get_num_connections() < min_subscribers for p in pubs.values()):
+        if time.monotonic() > deadline:
+            raise TimeoutError(
+                f"fewer than {min_subscribers} subscriber(s) on {list(topics.values())} after 30 s"
+            )
+        time.sleep(0.05)
+    # A subscriber is counted when its TCP connection is accepted, a little before its
+    # handshake completes; messages sent in between are lost. Let them settle.
+    time.sleep(settle_s)
+    built = [(m, replay_message(ros, m)) for m in messages]
+    t0 = float(messages[0].stamp[0]) + 1e-9 * messages[0].stamp[1]
+    start = time.perf_counter() + 0.05
+    for m, msg in built:
+        due = start + (float(m.stamp[0]) + 1e-9 * m.stamp[1] - t0) / rate_scale
+        while (wait := due - time.perf_counter()) > 0:
+            time.sleep(min(wait, 0.002) if wait > 0.0005 else 0)
+        pubs[m.channel].publish(msg)
+        if on_publish is not None:
+            on_publish(m, time.perf_counter())
+    return len(built)
+
+
+def pose_array_positions(msg: Any, dof: int) -> np.ndarray:
+    """(N, dof) positions of a PoseArray's poses (the forecast back as an array)."""
+    return np.array([[p.position.x, p.position.y, p.position.z][:dof] for p in msg.poses])
+
+
+__all__ = [
+    "RosNode",
+    "RosUnavailableError",
+    "config_from_params",
+    "import_ros",
+    "pose_array_positions",
+    "publish_trial",
+    "replay_message",
+    "run",
+]
