@@ -38,6 +38,8 @@ from phri_intent.experiment.sim_to_real import load_base
 from phri_intent.report.cv import render_unseen
 from shared_data import real_data_dir
 
+NOTES_MARK = "<!-- notes -->"
+
 
 def _base(text: str) -> tuple[str, str]:
     label, sep, path = text.partition("=")
@@ -114,7 +116,11 @@ def main(argv: list[str] | None = None) -> int:
             Path(args.json).write_text(json.dumps(record, indent=1))
     page = render_unseen(record)
     if args.md:
-        Path(args.md).write_text(page + "\n")
+        md = Path(args.md)
+        # Hand-written notes after the mark survive a regeneration of the page.
+        old = md.read_text() if md.is_file() else ""
+        notes = old.split(NOTES_MARK, 1)[1] if NOTES_MARK in old else ""
+        md.write_text(page + "\n\n" + NOTES_MARK + notes.rstrip("\n") + "\n")
     else:
         print(page)
     return 0

@@ -356,3 +356,39 @@ def test_sim_base_refuses_to_overwrite_and_bad_epochs(
     )
     assert code == 2 and "wide_fraction must be in [0, 1]" in err
     assert not (tmp_path / "new.pt").exists()
+
+
+def test_ridge_and_calibrated_training_and_the_impedance_baseline(
+    sim_data: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    ridge = tmp_path / "r.pt"
+    code, out, err = run(
+        capsys, "train", "--data", str(sim_data), "--out", str(ridge), "--mode", "ridge"
+    )
+    assert code == 0 and ridge.exists() and "linear residual" in out
+    assert "base rollout / model / calibrated" in err  # the validation comparison is shown
+    evaluate = ("evaluate", "--data", str(sim_data), "--json", "--stride", "20")
+    code, out, _ = run(capsys, *evaluate, "--model", str(ridge))
+    ridge_scores = json.loads(out)
+    code2, out2, _ = run(capsys, *evaluate, "--baseline", "impedance")
+    imp = json.loads(out2)
+    assert code == code2 == 0 and imp["predictor"] == "impedance"
+    assert ridge_scores["n_windows"] == imp["n_windows"]
+    # Without calibration the checkpoint holds no per-step weights.
+    from phri_intent.predict.checkpoint import load_predictor
+
+    raw = tmp_path / "raw.pt"
+    code, _, _ = run(
+        capsys,
+        "train",
+        "--data",
+        str(sim_data),
+        "--out",
+        str(raw),
+        "--mode",
+        "ridge",
+        "--no-calibrate",
+    )
+    assert code == 0
+    assert load_predictor(raw).config.residual_gain == ()  # type: ignore[attr-defined]
+    assert len(load_predictor(ridge).config.residual_gain) == 50  # type: ignore[attr-defined]

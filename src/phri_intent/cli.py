@@ -1014,7 +1014,12 @@ def _add_runtime_commands(sub: Any) -> None:
     sv.add_argument("--record", default=None, metavar="DIR", help="record samples as a dataset")
     sv.add_argument("--backend", choices=("torch", "onnx"), default="torch")
     sv.add_argument("--memory", default=None, help="task memory (.npz) fitted on this model")
-    sv.add_argument("--fallback", default="constant-velocity", help="baseline before k samples")
+    sv.add_argument(
+        "--fallback",
+        default="constant-velocity",
+        choices=BASELINES,
+        help="baseline before k samples and when the model cannot forecast",
+    )
     sv.add_argument("--reference-index", type=int, default=19, help="0-based; 19 is the 20th")
     sv.add_argument("--flush-every", type=int, default=0, help="write chunks of N samples")
     sv.add_argument("--threads", type=int, default=1)

@@ -263,3 +263,25 @@ def test_non_finite_streaming_output_rebuilds_the_state(small_streaming, make_ep
     assert online.stream_rebuilds == 0 or np.all(np.isfinite(online._stream_out))
     fc = _feed(online, ep, 31)
     assert fc.source == "model" and np.all(np.isfinite(fc.horizon))
+
+
+def test_physical_rollout_fallback_and_predictor(small_lstm, small_layout, make_episode):
+    from phri_intent.predict.baselines import make_baseline
+
+    ep = make_episode(60)
+    feats = np.concatenate([ep.x, ep.xd, ep.u_h, ep.x_ref_r], 1)
+    # As the fallback during warm-up: the impedance rollout of the samples seen so far.
+    online = OnlinePredictor(small_lstm, fallback="impedance")
+    fcs = [_feed(online, ep, i) for i in range(10)]
+    assert all(f.source == "fallback" and "impedance" in (f.reason or "") for f in fcs)
+    assert all(np.all(np.isfinite(f.horizon)) for f in fcs)
+    # As the predictor itself: streamed one sample at a time, equal to its window form.
+    roll = make_baseline("impedance", small_layout)
+    online = OnlinePredictor(roll)
+    got = [_feed(online, ep, i) for i in range(len(ep))]
+    w = make_windows([ep], small_layout)
+    expected = roll.predict(w.features)
+    for j, step in enumerate(w.step):
+        assert got[step].source == "model"
+        np.testing.assert_allclose(got[step].horizon, expected[j], atol=1e-6)
+    assert feats.shape[1] == small_layout.n_features

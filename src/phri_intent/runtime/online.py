@@ -102,7 +102,9 @@ class OnlinePredictor:
 
     Args:
         predictor: The model (or a baseline) to run.
-        fallback: Name of the baseline (``hold``, ``constant-velocity``, ``nominal``) used
+        fallback: Name of the baseline (``hold``, ``constant-velocity``, ``nominal``,
+            ``constant-acceleration``, ``impedance``: any of
+            :data:`phri_intent.predict.baselines.BASELINES`) used
             when the model cannot be; ``nominal`` needs ``ref_future`` at every step.
         reference_index: Index into the horizon of the point returned as
             :attr:`Forecast.reference` (0-based; the paper's 20th point is 19).
