@@ -87,7 +87,12 @@ def main(argv: list[str] | None = None) -> int:
     from phri_intent.predict.checkpoint import save_checkpoint
     from phri_intent.predict.model import Normalizer
     from phri_intent.predict.streaming import StreamingConfig, StreamingPredictor
-    from phri_intent.runtime.ros import import_ros, pose_array_positions, publish_trial
+    from phri_intent.runtime.ros import (
+        GIL_SWITCH_S,
+        import_ros,
+        pose_array_positions,
+        publish_trial,
+    )
     from phri_intent.runtime.ros_core import trial_messages
 
     ros = import_ros()
@@ -146,6 +151,7 @@ def main(argv: list[str] | None = None) -> int:
                 )
 
         try:
+            sys.setswitchinterval(GIL_SWITCH_S)  # as the node does: the replayer is rospy too
             ros.rospy.init_node("phri_ros_latency_bench", anonymous=True, disable_signals=True)
             sub = ros.rospy.Subscriber(
                 "/human_target", ros.geo.PoseArray, on_target, queue_size=5000, tcp_nodelay=True

@@ -28,6 +28,7 @@ stops the node at start with an error naming it.
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -236,6 +237,10 @@ class RosNode:
         self.pub_diag.publish(arr)
 
 
+#: GIL switch interval of the node's process (s); CPython's default is 5 ms.
+GIL_SWITCH_S = 2e-4
+
+
 def run(overrides: dict[str, Any] | None = None, *, node_name: str = "phri_intent") -> NodeCore:
     """Start the node and spin until shutdown (Ctrl-C); the ``phri-intent ros`` command.
 
@@ -251,6 +256,10 @@ def run(overrides: dict[str, Any] | None = None, *, node_name: str = "phri_inten
         ValueError: A bad parameter (named), or a model that does not load.
     """
     ros = import_ros()
+    # rospy runs one thread per subscription plus the timer; with CPython's default 5 ms
+    # GIL switch interval a callback can wait most of a control period for the GIL. A
+    # 0.2 ms interval bounds that wait well inside the 8 ms period (bench/ros_latency.py).
+    sys.setswitchinterval(GIL_SWITCH_S)
     ros.rospy.init_node(node_name, disable_signals=False)
     config = config_from_params(ros, overrides)
     core = build_core(config)
