@@ -224,7 +224,12 @@ def test_replay_equals_offline_forecasts_and_bag_round_trips(
     for name in ("t", "x", "xd", "u_h", "x_ref_r"):
         np.testing.assert_array_equal(getattr(ep_bag, name), getattr(ep_csv, name), err_msg=name)
     assert stamp_seconds(*poses[0].stamp) > 0
-    assert time.monotonic() - t_start < 60, "replay test took over 60 s"
+    # ... and the recorded run trains: `phri-intent train` on the bag itself.
+    model = tmp_path / "from_bag.pt"
+    train = ["train", "--data", str(bag), "--out", str(model), "--epochs", "1"]
+    assert cli_main([*train, "--stride", "40", "--val-fraction", "0", "--threads", "1"]) == 0
+    assert model.is_file()
+    assert time.monotonic() - t_start < 90, "replay test took over 90 s"
 
 
 def test_bad_parameter_stops_the_node_with_its_name(ros_master, checkpoint) -> None:
