@@ -25,7 +25,7 @@ one graph; the normaliser is still stored separately in checkpoints (see
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
@@ -148,18 +148,29 @@ class ModelConfig:
     @classmethod
     def from_dict(cls, d: dict[str, Any], *, where: str = "model config") -> ModelConfig:
         """Build from a dict, rejecting unknown keys (naming them and ``where``)."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"{where}: unknown key(s) {unknown}; allowed: {sorted(known)}")
-        kwargs = dict(d)
-        for key in ("fc", "residual_gain"):
-            if key in kwargs:
-                kwargs[key] = tuple(kwargs[key])
-        try:
-            return cls(**kwargs)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"{where}: {exc}") from exc
+        return config_from_dict(cls, d, where=where, tuples=("fc", "residual_gain"))
+
+
+_C = TypeVar("_C")
+
+
+def config_from_dict(
+    cls: type[_C], d: dict[str, Any], *, where: str, tuples: tuple[str, ...] = ()
+) -> _C:
+    """A frozen config dataclass from a plain dict (a checkpoint's or a TOML table).
+
+    Unknown keys are an error naming them and ``where``; the keys in ``tuples`` (JSON and
+    TOML lists) become tuples; a bad value's error is prefixed with ``where``.
+    """
+    known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown}; allowed: {sorted(known)}")
+    kwargs = {k: tuple(v) if k in tuples else v for k, v in d.items()}
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{where}: {exc}") from exc
 
 
 @dataclass(frozen=True, eq=False)

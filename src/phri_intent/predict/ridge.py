@@ -16,7 +16,7 @@ Saved as a checkpoint of its own kind, ``ridge`` (see :mod:`phri_intent.predict.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -28,7 +28,13 @@ from phri_intent.data.layout import FeatureLayout, Windows
 from phri_intent.data.windows import make_windows
 from phri_intent.metrics import HORIZONS, horizon_errors
 from phri_intent.predict.baselines import ACC_SAMPLES, ROLLOUTS
-from phri_intent.predict.model import ModelConfig, Normalizer, base_prediction, fit_normalizer
+from phri_intent.predict.model import (
+    ModelConfig,
+    Normalizer,
+    base_prediction,
+    config_from_dict,
+    fit_normalizer,
+)
 from phri_intent.predict.model import transform_inputs as _transform_inputs
 
 #: Ridge weights (per training sample) tried by :func:`fit_ridge` when validation windows are
@@ -115,17 +121,7 @@ class RidgeConfig:
     @classmethod
     def from_dict(cls, d: dict[str, Any], *, where: str = "ridge config") -> RidgeConfig:
         """Build from a dict, rejecting unknown keys (naming them and ``where``)."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"{where}: unknown key(s) {unknown}; allowed: {sorted(known)}")
-        kwargs = dict(d)
-        if "residual_gain" in kwargs:
-            kwargs["residual_gain"] = tuple(kwargs["residual_gain"])
-        try:
-            return cls(**kwargs)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"{where}: {exc}") from exc
+        return config_from_dict(cls, d, where=where, tuples=("residual_gain",))
 
 
 def _design(

@@ -28,7 +28,7 @@ for evaluation: it is what the controller gets).
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +49,7 @@ from phri_intent.predict.model import (
     base_prediction,
     base_robot,
     build_head,
+    config_from_dict,
 )
 from phri_intent.predict.train import (
     EpochStats,
@@ -163,17 +164,7 @@ class StreamingConfig:
     @classmethod
     def from_dict(cls, d: dict[str, Any], *, where: str = "streaming config") -> StreamingConfig:
         """Build from a dict, rejecting unknown keys (naming them and ``where``)."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"{where}: unknown key(s) {unknown}; allowed: {sorted(known)}")
-        kwargs = dict(d)
-        if "fc" in kwargs:
-            kwargs["fc"] = tuple(kwargs["fc"])
-        try:
-            return cls(**kwargs)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"{where}: {exc}") from exc
+        return config_from_dict(cls, d, where=where, tuples=("fc",))
 
     @classmethod
     def from_model_config(cls, model: ModelConfig, **schedule: Any) -> StreamingConfig:
