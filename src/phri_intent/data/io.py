@@ -218,19 +218,9 @@ def load_with_report(
                 )
                 plausibility.enforce(findings, allow_implausible=allow_implausible)
                 loaded.append(ep)
-        elif fmt == "csv":
-            ep, rep = csv_logs.read_trial(
-                src,
-                mapping,
-                allow_nonfinite=allow_nonfinite,
-                gap_factor=gap_factor,
-                limits=limits,
-                allow_implausible=allow_implausible,
-            )
-            loaded.append(ep if condition is None else condition(ep))
-            alignments.append(rep)
         else:
-            ep, rep = bags.read_bag(
+            reader = csv_logs.read_trial if fmt == "csv" else bags.read_bag
+            ep, rep = reader(
                 src,
                 mapping,
                 allow_nonfinite=allow_nonfinite,

@@ -80,6 +80,26 @@ def _history_dicts(result: Any) -> list[dict[str, float]]:
     return out
 
 
+def collect_training(
+    config: ExperimentConfig, *, seed: int, predictor: Predictor | None
+) -> Collection:
+    """A training collection D_k: the base subject under CGT on the training trajectories.
+
+    ``config.episodes_per_trajectory`` training and ``config.val_episodes_per_trajectory``
+    validation repetitions per trajectory, no test split, ``predictor`` in the loop.
+    """
+    return collect(
+        trajectories=config.trajectories,
+        subject=config.base_subject,
+        controller="cgt",
+        n_train=config.episodes_per_trajectory,
+        n_val=config.val_episodes_per_trajectory,
+        n_test=0,
+        seed=seed,
+        predictor=predictor,
+    )
+
+
 def run_iterations(
     config: ExperimentConfig,
     *,
@@ -109,16 +129,7 @@ def run_iterations(
         in_loop = "no model" if predictor is None else f"M{k - 1}"
         on_stage("iterate", f"recording D{k} with {in_loop} in the loop")
         if data is None:
-            data = collect(
-                trajectories=config.trajectories,
-                subject=config.base_subject,
-                controller="cgt",
-                n_train=config.episodes_per_trajectory,
-                n_val=config.val_episodes_per_trajectory,
-                n_test=0,
-                seed=config.seed * 100 + k,
-                predictor=predictor,
-            )
+            data = collect_training(config, seed=config.seed * 100 + k, predictor=predictor)
         on_stage("iterate", f"training {name} on D{k} ({len(data.train)} episodes)")
         t0 = time.perf_counter()
         result = train_model(

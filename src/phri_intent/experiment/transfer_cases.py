@@ -20,7 +20,13 @@ from scipy import stats
 from phri_intent.data.episode import Episode
 from phri_intent.experiment.collect import Collection, collect, split_by_subject
 from phri_intent.experiment.config import ExperimentConfig
-from phri_intent.experiment.iterate import StageCallback, _noop, score, score_baselines
+from phri_intent.experiment.iterate import (
+    StageCallback,
+    _noop,
+    collect_training,
+    score,
+    score_baselines,
+)
 from phri_intent.metrics import f_rms
 from phri_intent.predict.base import Predictor
 from phri_intent.predict.model import LSTMPredictor
@@ -146,16 +152,7 @@ def absolute_model(
     :data:`ABSOLUTE_EPOCH_FACTOR` times an iteration's epochs.
     """
     on_stage("case_I", "recording training data for the paper-form (absolute) M_K")
-    data = collect(
-        trajectories=config.trajectories,
-        subject=config.base_subject,
-        controller="cgt",
-        n_train=config.episodes_per_trajectory,
-        n_val=config.val_episodes_per_trajectory,
-        n_test=0,
-        seed=seed,
-        predictor=m_k,
-    )
+    data = collect_training(config, seed=seed, predictor=m_k)
     _, train_config = load_preset(config.preset)
     epochs = (config.epochs or train_config.epochs) * ABSOLUTE_EPOCH_FACTOR
     train_config = replace(train_config, epochs=epochs, stride=config.window_stride)

@@ -153,7 +153,8 @@ def check_acc_samples(acc_samples: int, layout: FeatureLayout, where: str) -> in
     return acc_samples
 
 
-def _check_features(name: str, layout: FeatureLayout, features: np.ndarray) -> np.ndarray:
+def check_features(name: str, layout: FeatureLayout, features: np.ndarray) -> np.ndarray:
+    """(B, k, 4*dof) windows as float64, or ValueError naming ``name`` and the shape."""
     features = np.asarray(features, dtype=np.float64)
     k, f = layout.window, layout.n_features
     if features.ndim != 3 or features.shape[1:] != (k, f):
@@ -170,7 +171,7 @@ class HoldPosition:
 
     def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
         """(B, k, 4*dof) windows -> (B, N, dof) positions, all equal to x_T (m)."""
-        features = _check_features(self.name, self.layout, features)
+        features = check_features(self.name, self.layout, features)
         x_t = features[:, -1, self.layout.group("x")]  # (B, d)
         return np.repeat(x_t[:, None, :], self.layout.horizon, axis=1)
 
@@ -184,7 +185,7 @@ class ConstantVelocity:
 
     def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
         """(B, k, 4*dof) windows -> (B, N, dof) extrapolated positions (m)."""
-        features = _check_features(self.name, self.layout, features)
+        features = check_features(self.name, self.layout, features)
         x_t = features[:, -1, self.layout.group("x")]  # (B, d)
         xd_t = features[:, -1, self.layout.group("xd")]  # (B, d) m/s
         steps = np.arange(1, self.layout.horizon + 1) * self.layout.dt  # (N,) s
@@ -204,7 +205,7 @@ class NominalReference:
 
     def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
         """(B, k, 4*dof) windows (+ (B, N, dof) future plan) -> (B, N, dof) positions (m)."""
-        features = _check_features(self.name, self.layout, features)
+        features = check_features(self.name, self.layout, features)
         n, d = self.layout.horizon, self.layout.dof
         x_t = features[:, -1, self.layout.group("x")]  # (B, d)
         ref = features[:, :, self.layout.group("x_ref_r")]  # (B, k, d)
@@ -330,7 +331,7 @@ class PhysicalRollout:
 
     def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
         """(B, k, 4*dof) windows -> (B, N, dof) rolled-out positions (m)."""
-        features = _check_features(self.name, self.layout, features)
+        features = check_features(self.name, self.layout, features)
         return self._from_history(features)
 
     def reset(self, batch: int = 1) -> None:

@@ -126,4 +126,5 @@ def calibrate_residual(
     def mm(p: np.ndarray) -> dict[int, float]:
         return {h: v[0] * 1000.0 for h, v in horizon_errors(p, windows.target, horizons).items()}
 
-    return model, Calibration(gain, mm(base), mm(pred), mm(model.predict(windows.features)))
+    weighted = base + gain[None, :, None] * r  # what ``model`` forecasts, without a second pass
+    return model, Calibration(gain, mm(base), mm(pred), mm(weighted))

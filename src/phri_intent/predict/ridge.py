@@ -27,7 +27,7 @@ from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout, Windows
 from phri_intent.data.windows import make_windows
 from phri_intent.metrics import HORIZONS, horizon_errors
-from phri_intent.predict.baselines import ACC_SAMPLES, ROLLOUTS
+from phri_intent.predict.baselines import ACC_SAMPLES, ROLLOUTS, check_features
 from phri_intent.predict.model import (
     ModelConfig,
     Normalizer,
@@ -204,12 +204,7 @@ class RidgeResidual:
     ) -> np.ndarray:
         """(B, k, 4*dof) windows -> (B, N, dof) forecast positions (m), float64."""
         del ref_future
-        features = np.asarray(features)
-        k, f = self.layout.window, self.layout.n_features
-        if features.ndim != 3 or features.shape[1:] != (k, f):
-            raise ValueError(
-                f"{self.name}: features must have shape (B, {k}, {f}), got {features.shape}"
-            )
+        features = check_features(self.name, self.layout, features)
         n, d = self.layout.horizon, self.layout.dof
         out = np.empty((features.shape[0], n, d))
         for i in range(0, features.shape[0], batch):
