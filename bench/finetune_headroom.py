@@ -1,11 +1,9 @@
 """How far fine-tuning a sim-pretrained model can go on a real trial: fitted on the trial itself.
 
-A reference point for the sim-to-real bench (docs/results-sim-to-real.md). For each real
-trial, the bench's fine-tuning recipes (FC head only, and all layers) and its real-only
-model are trained **on that very trial** (in-sample, last epoch kept) and scored on it.
-No held-out score can honestly beat these, so they bound what more or better fine-tuning
-data could buy with a given pre-trained model. They are not results: the held-out rows of
-the sim-to-real bench are.
+A reference point for the sim-to-real bench (docs/results-sim-to-real.md), the protocol of
+:func:`phri_intent.experiment.headroom.finetune_headroom`: the bench's fine-tuning recipes
+and its real-only model trained and scored **on the same trial** (in-sample). They bound
+what more or better fine-tuning data could buy; they are not results.
 
     python bench/sim_to_real.py --save-base base.pt --json run.json   # or phri-intent sim-base
     python bench/finetune_headroom.py --base base.pt --json bench/results/finetune_headroom.json
@@ -23,14 +21,14 @@ from typing import Any
 import torch
 
 from phri_intent.data.io import load_episodes
-from phri_intent.experiment.sim_to_real import SimToRealConfig, fit_learned_rows, load_base
-from phri_intent.predict.baselines import make_baseline
-from phri_intent.predict.evaluate import evaluate
+from phri_intent.experiment.headroom import FINETUNE_ROWS, finetune_headroom
+from phri_intent.experiment.sim_to_real import SimToRealConfig, load_base
 from shared_data import person_means, real_data_dir
 
-#: The sim-to-real bench's learned rows, and their names here.
-IN_SAMPLE = {"sim+ft-fc": "ft-fc", "sim+ft-all": "ft-all", "real-only": "real-only"}
-ROWS = ("in-sample ft-fc", "in-sample ft-all", "in-sample real-only", "sim-only", "cv")
+
+def _print_trial(trial: dict[str, Any]) -> None:
+    h50 = trial["e_rms_h50_mm"]
+    print(trial["trial"] + ": " + ", ".join(f"{k} {v:.2f}" for k, v in h50.items()))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -46,18 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     if not data.is_dir():
         raise SystemExit(f"real recordings not found at {data}: pass --data")
     base = load_base(args.base)
-    cfg = SimToRealConfig()  # the sim-to-real bench's recipes
-    cv = make_baseline("constant-velocity", base.layout)
     t0 = time.perf_counter()
-    trials: list[dict[str, Any]] = []
-    for ep in load_episodes(data):
-        learned, _, _ = fit_learned_rows(base, [ep], [], cfg)  # in-sample: last epoch kept
-        models: dict[str, Any] = {"sim-only": base, "cv": cv}
-        models.update({f"in-sample {IN_SAMPLE[row]}": m for row, m in learned.items()})
-        h50 = {row: float(evaluate(models[row], [ep]).e_rms(50)[0]) for row in ROWS}
-        trials.append({"person": ep.meta.subject, "trial": ep.meta.episode_id, "e_rms_h50_mm": h50})
-        print(ep.meta.episode_id + ": " + ", ".join(f"{k} {v:.2f}" for k, v in h50.items()))
-    summary = person_means(trials, ROWS)
+    trials = finetune_headroom(base, load_episodes(data), SimToRealConfig(), _print_trial)
+    summary = person_means(trials, FINETUNE_ROWS)
     if args.json:
         record = {
             "bench": "finetune_headroom",

@@ -1,13 +1,15 @@
-"""What the real-data benches share: where the recordings are, and per-person means."""
+"""What the real-data benches share (drivers over :mod:`phri_intent.experiment.shared_data`)."""
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from phri_intent.experiment import shared_data
+
+#: The shared data folder beside the repository (``../shared/data``).
+SHARED_BESIDE_REPO = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 
 def real_data_dir(arg: str | Path | None = None) -> Path:
@@ -16,10 +18,7 @@ def real_data_dir(arg: str | Path | None = None) -> Path:
     ``arg`` if given, else ``$PHRI_SHARED_DATA/real``, else ``real`` in the ``shared/data``
     folder beside the repository (``../shared/data``).
     """
-    if arg:
-        return Path(arg)
-    default = Path(__file__).resolve().parents[2] / "shared" / "data"
-    return Path(os.environ.get("PHRI_SHARED_DATA", default)) / "real"
+    return shared_data.real_data_dir(arg, SHARED_BESIDE_REPO)
 
 
 def person_means(
@@ -27,17 +26,8 @@ def person_means(
     rows: Sequence[str],
     persons: Iterable[str] | None = None,
 ) -> dict[str, dict[str, float]]:
-    """Each person's mean of every row's ``e_rms_h50_mm`` over their records, printed.
-
-    Args:
-        records: Dicts with ``person`` and ``e_rms_h50_mm`` (row -> mm).
-        rows: The rows to average.
-        persons: The persons, in print order (default: every person in ``records``, sorted).
-    """
-    order = sorted({r["person"] for r in records}) if persons is None else list(persons)
-    out: dict[str, dict[str, float]] = {}
-    for person in order:
-        mine = [r["e_rms_h50_mm"] for r in records if r["person"] == person]
-        out[person] = {row: float(np.mean([m[row] for m in mine])) for row in rows}
-        print(f"{person}: " + ", ".join(f"{k} {v:.2f}" for k, v in out[person].items()))
+    """Each person's mean of every row's ``e_rms_h50_mm`` over their records, printed."""
+    out = shared_data.person_means(records, rows, persons)
+    for person, means in out.items():
+        print(f"{person}: " + ", ".join(f"{k} {v:.2f}" for k, v in means.items()))
     return out

@@ -2,12 +2,10 @@
 
 The ``sim+twin`` row of the sim-to-real bench (docs/results-sim-to-real.md) cannot pick its
 epoch on the validation blocks of its training trials, because its twins run those very
-paths. Its recipe (number of twins, epochs, learning rate) is chosen here instead: for
-every ordered pair (j, i) of one person's trials, each learned row is trained on trial j
-alone (the twin row on trial j plus its twins, :func:`simulate_twins`), with the last
-epoch kept, and scored on trial i. Inside a fold of the sim-to-real bench, these are the
-pairs of its training trials: over all folds, every pair is one fold's inner pair, and no
-fold's held-out trial is scored by a model of that fold.
+paths. Its recipe (number of twins, epochs, learning rate) is chosen here instead, by
+:func:`phri_intent.experiment.sim_to_real.run_twin_pairs`: for every ordered pair (j, i) of
+one person's trials, each learned row is trained on trial j alone (the twin row on trial j
+plus its twins), with the last epoch kept, and scored on trial i.
 
     python bench/twin_pairs.py --base base.pt --json bench/results/twin_pairs.json
 """
@@ -26,27 +24,31 @@ import torch
 from phri_intent.data.io import load_episodes
 from phri_intent.experiment.sim_to_real import (
     SimToRealConfig,
-    fit_learned_rows,
+    TwinConfig,
     load_base,
-    simulate_twins,
+    run_twin_pairs,
 )
-from phri_intent.predict.baselines import make_baseline
-from phri_intent.predict.evaluate import evaluate
-from shared_data import person_means, real_data_dir
+from shared_data import real_data_dir
 
-ROWS = ("sim+ft-fc", "sim+ft-all", "sim+twin", "real-only", "sim-only", "constant-velocity")
+
+def _log(pair: dict[str, Any]) -> None:
+    print(
+        f"{pair['train']} -> {pair['test']}: "
+        + ", ".join(f"{k} {v:.2f}" for k, v in pair["e_rms_h50_mm"].items()),
+        flush=True,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
     """Train on each trial, score on each other trial of the person; print; optionally JSON."""
-    d = SimToRealConfig()
+    d = SimToRealConfig().twins
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--base", required=True, help="sim-pretrained checkpoint (sim-base, bench)")
     p.add_argument("--data", default=None, help="folder of real trials (default: shared data)")
     p.add_argument("--persons", default=None, help="comma-separated (default: everyone)")
-    p.add_argument("--twins", type=int, default=d.twins, help="simulated twins per trial")
-    p.add_argument("--twin-epochs", type=int, default=d.twin_epochs)
-    p.add_argument("--twin-lr", type=float, default=d.twin_lr)
+    p.add_argument("--twins", type=int, default=d.count, help="simulated twins per trial")
+    p.add_argument("--twin-epochs", type=int, default=d.epochs)
+    p.add_argument("--twin-lr", type=float, default=d.lr)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
@@ -55,39 +57,23 @@ def main(argv: list[str] | None = None) -> int:
     if not data.is_dir():
         raise SystemExit(f"real recordings not found at {data}: pass --data")
     base = load_base(args.base)
-    config = SimToRealConfig(twins=args.twins, twin_epochs=args.twin_epochs, twin_lr=args.twin_lr)
-    cv = make_baseline("constant-velocity", base.layout)
+    config = SimToRealConfig(
+        twins=TwinConfig(count=args.twins, epochs=args.twin_epochs, lr=args.twin_lr)
+    )
     real = load_episodes(data)
-    persons = args.persons.split(",") if args.persons else sorted({e.meta.subject for e in real})
     t0 = time.perf_counter()
-    pairs: list[dict[str, Any]] = []
-    for person in persons:
-        trials = [e for e in real if e.meta.subject == person]
-        if len(trials) < 2:
-            raise SystemExit(f"person {person!r} has {len(trials)} trial(s) in {data}: needs 2")
-        for train in trials:
-            twins = simulate_twins(train, config)
-            learned, _, _ = fit_learned_rows(base, [train], [], config, twins)
-            models: dict[str, Any] = {**learned, "sim-only": base, "constant-velocity": cv}
-            for test in trials:
-                if test is train:
-                    continue
-                h50 = {r: float(evaluate(models[r], [test]).e_rms(50)[0]) for r in ROWS}
-                pairs.append(
-                    {
-                        "person": person,
-                        "train": train.meta.episode_id,
-                        "test": test.meta.episode_id,
-                        "twins": len(twins),
-                        "e_rms_h50_mm": h50,
-                    }
-                )
-                print(
-                    f"{train.meta.episode_id} -> {test.meta.episode_id}: "
-                    + ", ".join(f"{k} {v:.2f}" for k, v in h50.items()),
-                    flush=True,
-                )
-    summary = person_means(pairs, ROWS, persons)
+    try:
+        out = run_twin_pairs(
+            base,
+            real,
+            config,
+            persons=args.persons.split(",") if args.persons else None,
+            on_pair=_log,
+        )
+    except ValueError as e:
+        raise SystemExit(f"{e} in {data}") from None
+    for person, means in out["summary"].items():
+        print(f"{person}: " + ", ".join(f"{k} {v:.2f}" for k, v in means.items()))
     if args.json:
         record = {
             "bench": "twin_pairs",
@@ -95,8 +81,8 @@ def main(argv: list[str] | None = None) -> int:
             "base": str(args.base),
             "config": {"twins": args.twins, "twin_epochs": args.twin_epochs, "lr": args.twin_lr},
             "wall_s": time.perf_counter() - t0,
-            "pairs": pairs,
-            "summary": summary,
+            "pairs": out["pairs"],
+            "summary": out["summary"],
         }
         Path(args.json).write_text(json.dumps(record, indent=1))
     return 0

@@ -28,17 +28,14 @@ from phri_intent.data.io import load_episodes
 from phri_intent.experiment.real_cv import (
     FOLD_KINDS,
     CVConfig,
-    choose_on_validation,
     default_recipes,
-    fold_record,
+    protocol_record,
     run_protocol,
-    summarize,
 )
 from phri_intent.experiment.sim_to_real import load_base
 from phri_intent.report.cv import render_unseen
+from phri_intent.report.notes import NOTES_MARK, preserved_notes
 from shared_data import real_data_dir
-
-NOTES_MARK = "<!-- notes -->"
 
 
 def _base(text: str) -> tuple[str, str]:
@@ -97,29 +94,20 @@ def main(argv: list[str] | None = None) -> int:
             )
 
         results = run_protocol(real, recipes, config, kinds=args.kinds, progress=progress)
-        learned = [r.name for r in recipes if r.learned]
-        record = {
+        head = {
             "bench": "unseen_trials",
             "command": "python bench/unseen_trials.py " + " ".join(argv or sys.argv[1:]),
             "date": dt.date.today().isoformat(),
             "wall_min": (time.perf_counter() - t0) / 60,
-            "config": {k: v for k, v in vars(config).items()},
-            "bases": dict(args.base),
-            "folds": [fold_record(r) for r in results],
-            "summary": summarize(results),
         }
-        if any(r.fold.kind in ("new-shape", "new-person") for r in results):
-            row, scores = choose_on_validation(results, learned)
-            record["chosen"] = {"row": row, "scores": scores}
-        record = json.loads(json.dumps(record))  # string keys, as a reader sees them
+        record = protocol_record(results, recipes, config, head=head, bases=dict(args.base))
         if args.json:
             Path(args.json).write_text(json.dumps(record, indent=1))
     page = render_unseen(record)
     if args.md:
         md = Path(args.md)
         # Hand-written notes after the mark survive a regeneration of the page.
-        old = md.read_text() if md.is_file() else ""
-        notes = old.split(NOTES_MARK, 1)[1] if NOTES_MARK in old else ""
+        notes = preserved_notes(md)
         md.write_text(page + "\n\n" + NOTES_MARK + notes.rstrip("\n") + "\n")
     else:
         print(page)

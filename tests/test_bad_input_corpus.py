@@ -163,7 +163,9 @@ class Env:
 
 
 def _tiny_lstm(layout: FeatureLayout):  # noqa: ANN202 - LSTMPredictor, imported lazily
-    from phri_intent.predict.model import LSTMPredictor, ModelConfig, Normalizer
+    from phri_intent.predict.config import ModelConfig
+    from phri_intent.predict.normalizer import Normalizer
+    from phri_intent.predict.window import LSTMPredictor
 
     torch.manual_seed(0)
     norm = Normalizer(np.zeros(8), np.full(8, 0.5), np.zeros(2), np.full(2, 0.01))
@@ -411,7 +413,8 @@ def test_real_process_prints_no_traceback(env):
 
 
 def test_training_stops_with_a_named_error_on_a_non_finite_loss():
-    from phri_intent.predict.train import TrainConfig, epoch_loop
+    from phri_intent.training.config import TrainConfig
+    from phri_intent.training.loop import epoch_loop
 
     module = torch.nn.Linear(2, 2)
     opt = torch.optim.SGD(module.parameters(), lr=0.1)

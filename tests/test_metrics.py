@@ -3,7 +3,16 @@ import math
 import numpy as np
 import pytest
 
-from phri_intent.metrics import e_max, e_rms, f_rms, horizon_errors, mean_std, window_rms
+from phri_intent.metrics import (
+    HORIZON_KEYS,
+    HORIZONS,
+    e_max,
+    e_rms,
+    f_rms,
+    horizon_errors,
+    mean_std,
+    window_rms,
+)
 
 
 def _pair(errors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -68,3 +77,8 @@ def test_f_rms_of_constant_and_piecewise_forces() -> None:
     assert f_rms(g) == pytest.approx(math.sqrt(8 / 3))
     with pytest.raises(ValueError, match="increasing"):
         f_rms(g, t=np.array([0.0, 0.0, 1.0]))
+
+
+def test_horizons_are_the_papers_and_record_keys_follow_them() -> None:
+    assert HORIZONS == (5, 10, 20, 50)  # 0.04, 0.08, 0.16 and 0.4 s at 8 ms
+    assert HORIZON_KEYS == ("5", "10", "20", "50")

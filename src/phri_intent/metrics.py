@@ -28,6 +28,9 @@ import numpy as np
 #: Horizons (samples) the paper evaluates: 0.04, 0.08, 0.16 and 0.4 s at 8 ms.
 HORIZONS: tuple[int, ...] = (5, 10, 20, 50)
 
+#: The same horizons as the keys of a JSON record (``"5"``, ``"10"``, ...).
+HORIZON_KEYS: tuple[str, ...] = tuple(str(h) for h in HORIZONS)
+
 #: Metres to millimetres.
 MM = 1000.0
 

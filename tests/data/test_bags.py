@@ -11,8 +11,10 @@ import torch
 from synth_logs import MakeTrial
 
 from phri_intent.data.bags import BagSupportError, is_bag, read_bag
-from phri_intent.data.csv_logs import LogFormatError, TopicMapping, read_trial
+from phri_intent.data.csv_logs import read_trial
 from phri_intent.data.io import load_episodes
+from phri_intent.data.logs import LogFormatError
+from phri_intent.data.mapping import TopicMapping
 
 torch.set_num_threads(1)
 rosbags = pytest.importorskip("rosbags", reason="the optional 'rosbags' package is not installed")
@@ -184,7 +186,7 @@ def test_missing_topic_names_bag_topic_and_lists_topics(tmp_path: Path) -> None:
 
 def test_missing_field_is_named(tmp_path: Path) -> None:
     path = write_bag(tmp_path / "s" / "t.bag", "ros1")
-    from phri_intent.data.csv_logs import ChannelSpec
+    from phri_intent.data.mapping import ChannelSpec
 
     mapping = TopicMapping(
         u_h=ChannelSpec("/human_wrench", "w.csv", ("wrench.force.x", "wrench.forc.y"))

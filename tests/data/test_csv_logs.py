@@ -1,4 +1,4 @@
-"""CSV trial folders: alignment on time, mapping configs, and clear errors on bad input."""
+"""CSV trial folders: alignment on time, 6-DoF mappings, and clear errors on bad input."""
 
 from __future__ import annotations
 
@@ -10,16 +10,9 @@ import pytest
 import torch
 from synth_logs import T0, MakeTrial, expected_field, signal, write_topic
 
-from phri_intent.data.csv_logs import (
-    ChannelSpec,
-    LogFormatError,
-    TopicMapping,
-    align_onto,
-    find_trials,
-    infer_trajectory,
-    quaternion_to_rpy,
-    read_trial,
-)
+from phri_intent.data.csv_logs import find_trials, read_trial
+from phri_intent.data.logs import LogFormatError
+from phri_intent.data.mapping import TopicMapping, quaternion_to_rpy
 
 torch.set_num_threads(1)
 
@@ -34,23 +27,6 @@ FIELDS = {
 def expected(field: str, t_rel: np.ndarray) -> np.ndarray:
     file, cols = FIELDS[field]
     return np.stack([signal(file, c, t_rel) for c in cols], axis=1)
-
-
-def test_align_onto_hand_made_case() -> None:
-    t_pose = np.array([0.0, 0.01, 0.02, 0.03])
-    t_src = np.array([0.005, 0.015, 0.035])
-    values = np.array([[1.0], [3.0], [7.0]])
-    out, rep = align_onto(t_pose, t_src, values, nominal_dt=0.01, field_name="u_h")
-    # t=0 is before the topic's range -> its first value; 0.01 halfway 1..3; 0.02 and 0.03
-    # a quarter and three quarters of the way 3..7.
-    np.testing.assert_allclose(out[:, 0], [1.0, 2.0, 4.0, 6.0])
-    assert rep.n_outside == 1
-    assert rep.n_samples == 3
-    assert rep.max_dt_s == pytest.approx(0.02)
-    assert rep.n_gaps == 0  # 0.02 s is not above 2.5 * 0.01 s
-    assert rep.max_offset_s == pytest.approx(0.005)
-    _, rep2 = align_onto(t_pose, t_src, values, nominal_dt=0.005)
-    assert rep2.n_gaps == 1  # of the gaps 0.01 and 0.02 s, only 0.02 s exceeds 2.5 * 0.005 s
 
 
 def test_read_trial_aligns_on_time_with_jitter_and_lost_samples(
@@ -206,39 +182,3 @@ def test_six_dof_mapping_converts_quaternions(tmp_path: Path, make_trial: MakeTr
     np.testing.assert_allclose(ep.xd[:, 3:], 0.25)
     np.testing.assert_allclose(ep.x[:, 2], 0.045, atol=1e-9)
     np.testing.assert_allclose(quaternion_to_rpy(q), rpy, atol=1e-9)
-
-
-def test_mapping_from_toml_and_validation(tmp_path: Path) -> None:
-    toml = tmp_path / "map.toml"
-    toml.write_text(
-        'preset = "6dof"\ntime_source = "receive"\n'
-        '[u_h]\ntopic = "/ft"\nfile = "ft.csv"\n'
-        'fields = ["f.x", "f.y", "f.z", "t.x", "t.y", "t.z"]\n'
-    )
-    m = TopicMapping.from_toml(toml)
-    assert m.dof == 6 and m.time_source == "receive"
-    assert m.u_h == ChannelSpec("/ft", "ft.csv", ("f.x", "f.y", "f.z", "t.x", "t.y", "t.z"))
-    assert m.x == TopicMapping.six_dof().x
-    assert TopicMapping.from_dict(m.to_dict()) == m
-    assert TopicMapping.from_dict({}) == TopicMapping()
-    with pytest.raises(ValueError, match="unknown keys.*'colour'"):
-        TopicMapping.from_dict({"colour": "red"})
-    with pytest.raises(ValueError, match="same number of axes"):
-        TopicMapping.from_dict({"u_h": {"topic": "/w", "file": "w.csv", "fields": ["a"]}})
-    with pytest.raises(ValueError, match="time_source"):
-        TopicMapping(time_source="wall")
-    bad = tmp_path / "bad.toml"
-    bad.write_text("preset = ")
-    with pytest.raises(ValueError, match="bad.toml"):
-        TopicMapping.from_toml(bad)
-
-
-def test_infer_trajectory() -> None:
-    s = np.linspace(0, 1, 400)[:, None]
-    line = np.hstack([0.5 * s, np.full_like(s, -0.6)])
-    there_back = np.hstack([0.4 * np.sin(np.pi * s), -0.6 + 0.2 * np.sin(np.pi * s) ** 2])
-    s_shape = np.hstack([0.5 * s, -0.6 + 0.15 * np.sin(2 * np.pi * s)])
-    assert infer_trajectory(line) == "linear"
-    assert infer_trajectory(there_back) == "curved"
-    assert infer_trajectory(s_shape) == "sine"
-    assert infer_trajectory(np.zeros((10, 2))) == "unknown"

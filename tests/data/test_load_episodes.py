@@ -10,11 +10,11 @@ import pytest
 import torch
 from synth_logs import MakeTrial
 
-from phri_intent.data.csv_logs import LogFormatError
 from phri_intent.data.episode import Episode, EpisodeError
 from phri_intent.data.io import detect_format, discover, load_episodes, load_with_report
+from phri_intent.data.logs import LogFormatError
 from phri_intent.data.storage import save_dataset
-from phri_intent.runtime.wrench import WrenchConfig
+from phri_intent.data.wrench import WrenchConfig
 
 torch.set_num_threads(1)
 
@@ -155,7 +155,7 @@ def test_wrench_default_leaves_the_recordings_bit_identical(real_data_dir: Path)
     assert len(eps) == len(raw) == 8
     assert all(_same_bits(a, b) for a, b in zip(raw, eps, strict=True))
     # A tare over 0.5 s (62 samples) on a real trial: 0 N while the bias is measured, then
-    # the raw force minus the mean of those samples (module docstring of runtime/wrench).
+    # the raw force minus the mean of those samples (module docstring of data/wrench).
     trial = real_data_dir / "davide" / "trial_3"
     (before,) = load_episodes(trial)
     (tared,) = load_episodes(trial, wrench=WrenchConfig(tare_samples=62))

@@ -11,7 +11,6 @@ import pyarrow.parquet as pq
 import pytest
 import torch
 
-from phri_intent.data import storage
 from phri_intent.data.episode import ARRAY_FIELDS, Episode, EpisodeMeta
 from phri_intent.data.storage import (
     DatasetError,
@@ -21,6 +20,7 @@ from phri_intent.data.storage import (
     read_metadata,
     save_dataset,
 )
+from phri_intent.data.storage import write as storage_write
 
 torch.set_num_threads(1)
 
@@ -100,7 +100,7 @@ def test_interrupted_write_leaves_no_complete_looking_dataset(
         path.write_text('{"format": "phri-intent-dataset", "sch')  # half written
         raise OSError("disk full")
 
-    monkeypatch.setattr(storage, "_write_metadata", crash)
+    monkeypatch.setattr(storage_write, "_write_metadata", crash)
     with pytest.raises(OSError, match="disk full"):
         save_dataset(eps, tmp_path / "ds")
     assert not (tmp_path / "ds").exists()
@@ -109,7 +109,7 @@ def test_interrupted_write_leaves_no_complete_looking_dataset(
     # An interrupted overwrite keeps the old dataset intact.
     monkeypatch.undo()
     save_dataset(eps, tmp_path / "ds")
-    monkeypatch.setattr(storage, "_write_metadata", crash)
+    monkeypatch.setattr(storage_write, "_write_metadata", crash)
     with pytest.raises(OSError):
         save_dataset([random_episode(rng, "b", 10)], tmp_path / "ds", overwrite=True)
     back = load_dataset(tmp_path / "ds")

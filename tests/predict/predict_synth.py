@@ -6,8 +6,8 @@ import numpy as np
 
 from phri_intent.data.episode import Episode, EpisodeMeta
 from phri_intent.data.layout import FeatureLayout
-from phri_intent.predict.model import ModelConfig
-from phri_intent.predict.train import TrainConfig
+from phri_intent.predict.config import ModelConfig
+from phri_intent.training.config import TrainConfig
 
 #: A short layout so that tests run in milliseconds: k = 16 past samples, N = 8 future.
 TINY = FeatureLayout(dof=2, window=16, horizon=8, dt=0.008)
@@ -69,3 +69,20 @@ def wavy_episode(seed: int, *, n: int = 200, dt: float = 0.008, intention: bool 
         x_ref_h=x + 0.001 if intention else np.full_like(x, np.nan),
         meta=EpisodeMeta(f"wavy-{seed}", source="sim"),
     )
+
+
+#: The streaming tests' layout: k = 20, N = 10.
+STREAM_LAYOUT = FeatureLayout(dof=2, window=20, horizon=10, dt=0.008)
+
+
+def stream_episode(length: int, seed: int, name: str) -> Episode:
+    """Smooth random sinusoids in STREAM_LAYOUT's sample period (the streaming tests)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(length) * STREAM_LAYOUT.dt
+    f = rng.uniform(0.3, 0.9, 2)
+    ph = rng.uniform(0, 6.28, 2)
+    x = 0.15 * np.sin(2 * np.pi * f * t[:, None] + ph)
+    xd = np.gradient(x, STREAM_LAYOUT.dt, axis=0)
+    u = 3.0 * np.cos(2 * np.pi * f * t[:, None] + ph)
+    nan = np.full((length, 2), np.nan)
+    return Episode(t, x, xd, u, nan, x + 0.01, nan, EpisodeMeta(name))

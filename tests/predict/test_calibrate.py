@@ -11,9 +11,11 @@ from predict_synth import TINY, TINY_MODEL, wavy_episode
 from phri_intent.data.windows import make_windows
 from phri_intent.predict.baselines import make_baseline
 from phri_intent.predict.calibrate import calibrate_residual, with_residual_gain
-from phri_intent.predict.checkpoint import load_predictor, save_checkpoint
-from phri_intent.predict.model import LSTMPredictor, ModelConfig, fit_normalizer
+from phri_intent.predict.checkpoint import save_checkpoint
+from phri_intent.predict.config import ModelConfig
+from phri_intent.predict.load import load_predictor
 from phri_intent.predict.ridge import RidgeConfig, fit_ridge
+from phri_intent.predict.window import LSTMPredictor, fit_normalizer
 
 torch.set_num_threads(1)
 

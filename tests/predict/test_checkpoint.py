@@ -11,12 +11,13 @@ from phri_intent.predict.checkpoint import (
     SCHEMA_VERSION,
     CheckpointError,
     checkpoint_payload,
-    load_predictor,
     read_checkpoint,
     save_checkpoint,
     write_checkpoint,
 )
-from phri_intent.predict.model import LSTMPredictor, ModelConfig, fit_normalizer
+from phri_intent.predict.config import ModelConfig
+from phri_intent.predict.load import load_predictor
+from phri_intent.predict.window import LSTMPredictor, fit_normalizer
 
 torch.set_num_threads(1)
 

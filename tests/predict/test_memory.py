@@ -110,14 +110,15 @@ def test_streaming_base_stays_streaming_and_adds_the_same_correction() -> None:
     import torch
 
     from phri_intent.data.windows import episode_features
-    from phri_intent.predict.model import Normalizer
-    from phri_intent.predict.streaming import StreamingConfig, StreamingPredictor
+    from phri_intent.predict.config import StreamingConfig
+    from phri_intent.predict.normalizer import Normalizer
+    from phri_intent.predict.streaming import StreamingLSTMPredictor
     from phri_intent.runtime.online import OnlinePredictor
 
     torch.manual_seed(0)
     norm = Normalizer(np.zeros(8), np.full(8, 0.3), np.zeros(2), np.full(2, 0.01))
     cfg = StreamingConfig(hidden=8, layers=1, fc=(8,), zero_init_head=False)
-    base = StreamingPredictor(cfg, TINY, norm)
+    base = StreamingLSTMPredictor(cfg, TINY, norm)
     ep = wavy_episode(4)
     mem = TaskMemory.fit(ConstantVelocity(TINY), [ep], k=3, radius=0.1)
     mp = with_memory(base, mem)
@@ -125,7 +126,7 @@ def test_streaming_base_stays_streaming_and_adds_the_same_correction() -> None:
     assert not isinstance(with_memory(ConstantVelocity(TINY), mem), StreamingMemoryPredictor)
     feats = episode_features(ep)
     mp.reset(1)
-    base_copy = StreamingPredictor(cfg, TINY, norm)
+    base_copy = StreamingLSTMPredictor(cfg, TINY, norm)
     base_copy.module.load_state_dict(base.module.state_dict())
     base_copy.reset(1)
     for i in range(40):

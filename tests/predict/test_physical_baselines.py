@@ -16,9 +16,11 @@ from phri_intent.predict.baselines import (
     make_baseline,
     rollout_coefficients,
 )
-from phri_intent.predict.checkpoint import load_predictor, read_checkpoint, save_checkpoint
+from phri_intent.predict.checkpoint import read_checkpoint, save_checkpoint
+from phri_intent.predict.config import ModelConfig
 from phri_intent.predict.evaluate import evaluate
-from phri_intent.predict.model import LSTMPredictor, ModelConfig, fit_normalizer
+from phri_intent.predict.load import load_predictor
+from phri_intent.predict.window import LSTMPredictor, fit_normalizer
 from phri_intent.robot import ImpedanceRobot
 
 torch.set_num_threads(1)
@@ -172,17 +174,15 @@ def test_checkpoint_of_an_older_base_loads_and_predicts_as_before(tmp_path: Path
     np.testing.assert_array_equal(old.predict(w.features), before)
 
 
-def _stream_model(base: str, *, zero_head: bool) -> "StreamingPredictor":  # noqa: F821
-    from phri_intent.predict.streaming import (
-        StreamingConfig,
-        StreamingPredictor,
-        fit_stream_normalizer,
-    )
+def _stream_model(base: str, *, zero_head: bool) -> "StreamingLSTMPredictor":  # noqa: F821
+    from phri_intent.predict.config import StreamingConfig
+    from phri_intent.predict.streaming import StreamingLSTMPredictor
+    from phri_intent.training.streaming import fit_stream_normalizer
 
     cfg = StreamingConfig(hidden=8, layers=1, fc=(8,), base=base, zero_init_head=zero_head)
     torch.manual_seed(0)
     eps = [wavy_episode(0), wavy_episode(1)]
-    return StreamingPredictor(cfg, TINY, fit_stream_normalizer(eps, TINY, cfg))
+    return StreamingLSTMPredictor(cfg, TINY, fit_stream_normalizer(eps, TINY, cfg))
 
 
 @pytest.mark.parametrize("base", ["impedance", "constant-acceleration"])

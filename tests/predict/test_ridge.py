@@ -9,8 +9,9 @@ from predict_synth import TINY, wavy_episode
 from phri_intent.data.windows import make_windows
 from phri_intent.metrics import horizon_errors
 from phri_intent.predict.baselines import make_baseline
-from phri_intent.predict.checkpoint import CheckpointError, load_predictor, save_checkpoint
-from phri_intent.predict.model import Normalizer
+from phri_intent.predict.checkpoint import CheckpointError, save_checkpoint
+from phri_intent.predict.load import load_predictor
+from phri_intent.predict.normalizer import Normalizer
 from phri_intent.predict.ridge import RidgeConfig, RidgeResidual, fit_ridge
 
 CFG = RidgeConfig(history=12, every=3)

@@ -3,41 +3,24 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from predict_synth import STREAM_LAYOUT as LAYOUT
+from predict_synth import stream_episode as _episode
 
-from phri_intent.data.episode import Episode, EpisodeMeta
-from phri_intent.data.layout import FeatureLayout
 from phri_intent.data.windows import episode_features, make_windows
-from phri_intent.predict.checkpoint import load_predictor, save_checkpoint
-from phri_intent.predict.model import Normalizer
-from phri_intent.predict.streaming import (
-    StreamingConfig,
-    StreamingPredictor,
-    streaming_validation_mm,
-    train_streaming,
-)
-from phri_intent.predict.train import TrainConfig
+from phri_intent.predict.checkpoint import save_checkpoint
+from phri_intent.predict.config import StreamingConfig
+from phri_intent.predict.load import load_predictor
+from phri_intent.predict.normalizer import Normalizer
+from phri_intent.predict.streaming import StreamingLSTMPredictor
 
 torch.set_num_threads(1)
-LAYOUT = FeatureLayout(dof=2, window=20, horizon=10, dt=0.008)
 
 
-def _episode(length: int, seed: int, name: str) -> Episode:
-    rng = np.random.default_rng(seed)
-    t = np.arange(length) * LAYOUT.dt
-    f = rng.uniform(0.3, 0.9, 2)
-    ph = rng.uniform(0, 6.28, 2)
-    x = 0.15 * np.sin(2 * np.pi * f * t[:, None] + ph)
-    xd = np.gradient(x, LAYOUT.dt, axis=0)
-    u = 3.0 * np.cos(2 * np.pi * f * t[:, None] + ph)
-    nan = np.full((length, 2), np.nan)
-    return Episode(t, x, xd, u, nan, x + 0.01, nan, EpisodeMeta(name))
-
-
-def _predictor(seed: int = 0, **kw) -> StreamingPredictor:
+def _predictor(seed: int = 0, **kw) -> StreamingLSTMPredictor:
     torch.manual_seed(seed)
     cfg = StreamingConfig(hidden=12, layers=2, fc=(12,), zero_init_head=False, **kw)
     norm = Normalizer(np.zeros(8), np.full(8, 0.3), np.zeros(2), np.full(2, 0.01))
-    return StreamingPredictor(cfg, LAYOUT, norm)
+    return StreamingLSTMPredictor(cfg, LAYOUT, norm)
 
 
 def test_step_by_step_equals_full_sequence_forward():
@@ -83,7 +66,7 @@ def test_checkpoint_round_trip(tmp_path):
     p = _predictor(seed=4)
     path = save_checkpoint(tmp_path / "s.pt", p)
     q = load_predictor(path)
-    assert isinstance(q, StreamingPredictor) and q.config == p.config
+    assert isinstance(q, StreamingLSTMPredictor) and q.config == p.config
     feats = episode_features(_episode(50, 5, "c"))[None]
     np.testing.assert_array_equal(q.predict_sequence(feats), p.predict_sequence(feats))
 
@@ -97,27 +80,8 @@ def test_config_validation():
         StreamingConfig.from_dict({"foo": 1})
 
 
-def test_training_beats_its_untrained_baseline():
-    train = [_episode(300, s, f"t{s}") for s in range(6)]
-    val = [_episode(300, 100 + s, f"v{s}") for s in range(2)]
-    cfg = StreamingConfig(
-        hidden=24, layers=1, fc=(24,), chunk=50, warmup=10, max_segment=150, episodes_per_batch=2
-    )
-    tc = TrainConfig(epochs=15, lr=3e-3, seed=0, augment_rotation=True)
-    res = train_streaming(train, val, config=cfg, train_config=tc, layout=LAYOUT)
-    assert [h.epoch for h in res.history] == list(range(16))
-    # Epoch 0 is the zero-initialised head, i.e. constant velocity.
-    assert res.history[-1].train_loss < 0.85 * res.history[0].train_loss
-    best = min(h.val_e_rms_mm for h in res.history)
-    assert res.history[0].val_e_rms_mm > best
-    assert streaming_validation_mm(res.predictor, val, 10) == pytest.approx(best, rel=1e-5)
-    # Same seed, same result.
-    again = train_streaming(train, val, config=cfg, train_config=tc, layout=LAYOUT)
-    assert [h.train_loss for h in again.history] == [h.train_loss for h in res.history]
-
-
 def test_from_model_config_copies_architecture():
-    from phri_intent.predict.model import ModelConfig
+    from phri_intent.predict.config import ModelConfig
 
     mc = ModelConfig(hidden=32, layers=2, fc=(16, 8), output="relative", activation="tanh")
     sc = StreamingConfig.from_model_config(mc, chunk=60)

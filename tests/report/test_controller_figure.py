@@ -12,9 +12,12 @@ pytest.importorskip("torch")
 
 from test_render import _stages  # noqa: E402  (the hand-made results of test_render.py)
 
+from phri_intent.experiment.claims import check_claims  # noqa: E402
 from phri_intent.experiment.config import experiment_preset  # noqa: E402
-from phri_intent.experiment.reproduce import assemble_results, check_claims  # noqa: E402
+from phri_intent.experiment.results import assemble_results  # noqa: E402
 from phri_intent.report.render import build_figures, write_report  # noqa: E402
+
+TINY = Path(__file__).parents[1] / "experiment" / "tiny.toml"
 
 
 def _with_mpc(f_mpc: float, f_alpha: float, d_mpc: float, p_mpc: float) -> dict[str, Any]:
@@ -33,7 +36,7 @@ def _with_mpc(f_mpc: float, f_alpha: float, d_mpc: float, p_mpc: float) -> dict[
     c["p_values_intent"] = {"mpc_tl_vs_cgt_tl": 0.03, "mpc_tl_alpha_vs_cgt_tl": 1e-3}
     c["max_alpha_force_step_n"] = 0.05
     c["alpha_force_step_bound_n"] = 1.0
-    return assemble_results(stages, experiment_preset("tiny"))
+    return assemble_results(stages, experiment_preset(TINY))
 
 
 def test_mpc_claims_follow_the_measured_figures() -> None:
@@ -54,7 +57,7 @@ def test_mpc_claims_follow_the_measured_figures() -> None:
 
 
 def test_old_results_without_mpc_render_without_the_figure(tmp_path: Path) -> None:
-    r = assemble_results(_stages(), experiment_preset("tiny"))
+    r = assemble_results(_stages(), experiment_preset(TINY))
     ids = {c["id"] for c in r["claims"]}
     assert "mpc_lowers_force" not in ids and "adaptive_alpha_helps" not in ids
     assert "fig_controllers" not in [s for s, _, _ in build_figures(r, tmp_path)]

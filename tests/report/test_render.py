@@ -11,9 +11,13 @@ import pytest
 
 pytest.importorskip("torch")
 
+from phri_intent.experiment.claims import check_claims  # noqa: E402
 from phri_intent.experiment.config import experiment_preset  # noqa: E402
-from phri_intent.experiment.reproduce import assemble_results, check_claims  # noqa: E402
+from phri_intent.experiment.results import assemble_results  # noqa: E402
 from phri_intent.report.render import write_report  # noqa: E402
+
+#: The test-only experiment preset (tests/experiment/tiny.toml).
+TINY = Path(__file__).parents[1] / "experiment" / "tiny.toml"
 
 H = ("5", "10", "20", "50")
 
@@ -73,7 +77,7 @@ def _stages() -> dict[str, dict[str, Any]]:
 
 
 def test_claims_follow_the_figures() -> None:
-    results = assemble_results(_stages(), experiment_preset("tiny"))
+    results = assemble_results(_stages(), experiment_preset(TINY))
     claims = {c["id"]: c for c in results["claims"]}
     assert claims["iterations_reduce_error"]["holds"]
     assert claims["error_grows_with_horizon"]["holds"]
@@ -93,7 +97,7 @@ def test_claims_follow_the_figures() -> None:
 
 
 def test_results_schema() -> None:
-    r = assemble_results(_stages(), experiment_preset("tiny"))
+    r = assemble_results(_stages(), experiment_preset(TINY))
     assert [it["model"] for it in r["iterations"]] == ["M0", "M1", "M2", "M3"]
     assert set(r["iterations"][0]["e_rms_mm"]) == set(H)
     for case in ("case_I", "case_II", "case_III"):
@@ -110,7 +114,7 @@ def test_results_schema() -> None:
 
 
 def test_report_written_with_embedded_figures(tmp_path: Path) -> None:
-    r = assemble_results(_stages(), experiment_preset("tiny"))
+    r = assemble_results(_stages(), experiment_preset(TINY))
     r["wall_s"] = 1.0
     md, html = write_report(r, tmp_path)
     text = md.read_text()

@@ -40,7 +40,9 @@ def small_layout() -> FeatureLayout:
 
 @pytest.fixture
 def small_lstm(small_layout: FeatureLayout):
-    from phri_intent.predict.model import LSTMPredictor, ModelConfig, Normalizer
+    from phri_intent.predict.config import ModelConfig
+    from phri_intent.predict.normalizer import Normalizer
+    from phri_intent.predict.window import LSTMPredictor
 
     torch.manual_seed(0)
     cfg = ModelConfig(hidden=16, layers=2, fc=(16,), zero_init_head=False)
@@ -50,10 +52,11 @@ def small_lstm(small_layout: FeatureLayout):
 
 @pytest.fixture
 def small_streaming(small_layout: FeatureLayout):
-    from phri_intent.predict.model import Normalizer
-    from phri_intent.predict.streaming import StreamingConfig, StreamingPredictor
+    from phri_intent.predict.config import StreamingConfig
+    from phri_intent.predict.normalizer import Normalizer
+    from phri_intent.predict.streaming import StreamingLSTMPredictor
 
     torch.manual_seed(0)
     cfg = StreamingConfig(hidden=16, layers=2, fc=(16,), zero_init_head=False, chunk=30, warmup=5)
     norm = Normalizer(np.zeros(8), np.full(8, 0.5), np.zeros(2), np.full(2, 0.01))
-    return StreamingPredictor(cfg, small_layout, norm)
+    return StreamingLSTMPredictor(cfg, small_layout, norm)

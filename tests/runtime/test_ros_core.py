@@ -7,17 +7,13 @@ from types import SimpleNamespace as NS
 import numpy as np
 import pytest
 
+from phri_intent.data.wrench import WrenchConfig
 from phri_intent.predict.checkpoint import save_checkpoint
 from phri_intent.runtime.online import OnlinePredictor
-from phri_intent.runtime.ros_core import (
-    NodeConfig,
-    NodeCore,
-    build_core,
-    output_poses,
-    rpy_to_quaternion,
-    stamp_seconds,
-)
-from phri_intent.runtime.wrench import WrenchConfig
+from phri_intent.runtime.ros_config import NodeConfig
+from phri_intent.runtime.ros_core import NodeCore, build_core
+from phri_intent.runtime.ros_messages import rpy_to_quaternion, stamp_seconds
+from phri_intent.runtime.ros_output import output_poses
 
 T0 = 1_668_680_000
 
@@ -190,7 +186,7 @@ def test_poses_faster_than_the_period_are_decimated(small_lstm, make_episode) ->
 
 
 def test_rpy_quaternion_round_trip() -> None:
-    from phri_intent.data.csv_logs import quaternion_to_rpy
+    from phri_intent.data.mapping import quaternion_to_rpy
 
     rpy = np.array([0.3, -0.4, 2.0])
     np.testing.assert_allclose(quaternion_to_rpy(rpy_to_quaternion(rpy)[None])[0], rpy, atol=1e-12)

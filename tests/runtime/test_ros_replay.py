@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from phri_intent.runtime.ros_core import stamp_seconds, trial_messages
+from phri_intent.runtime.ros_messages import stamp_seconds
+from phri_intent.runtime.ros_replay import trial_messages
 
 TRIAL = ("davide", "trial_2")  # 1983 samples (15.9 s), the shortest real trial
 REPO = Path(__file__).resolve().parents[2]
@@ -100,7 +101,9 @@ def checkpoint(tmp_path_factory) -> Path:
 
     from phri_intent.data.layout import FeatureLayout
     from phri_intent.predict.checkpoint import save_checkpoint
-    from phri_intent.predict.model import LSTMPredictor, ModelConfig, Normalizer
+    from phri_intent.predict.config import ModelConfig
+    from phri_intent.predict.normalizer import Normalizer
+    from phri_intent.predict.window import LSTMPredictor
 
     torch.manual_seed(0)
     layout = FeatureLayout(dof=2, window=25, horizon=25, dt=0.008)

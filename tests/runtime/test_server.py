@@ -12,7 +12,8 @@ from phri_intent.predict.checkpoint import save_checkpoint
 from phri_intent.runtime import protocol as wire
 from phri_intent.runtime.client import Client, ServerError
 from phri_intent.runtime.online import OnlinePredictor
-from phri_intent.runtime.server import ServeError, build_server, serve
+from phri_intent.runtime.protocol import ServeError
+from phri_intent.runtime.server import build_server, serve
 
 
 def test_protocol_round_trip():
@@ -146,7 +147,7 @@ def test_record_folder_is_never_overwritten(tmp_path, small_lstm):
 
 def test_recorder_flushes_chunks_in_background(tmp_path):
     from phri_intent.runtime.online import Forecast
-    from phri_intent.runtime.server import Recorder
+    from phri_intent.runtime.recorder import Recorder
 
     rec = Recorder(tmp_path / "r", dof=2, reference_index=1, flush_every=5)
     hz = np.zeros((3, 2))
@@ -197,7 +198,7 @@ _RECORDING = """
 import sys
 import numpy as np
 from phri_intent.runtime.online import Forecast
-from phri_intent.runtime.server import Recorder
+from phri_intent.runtime.recorder import Recorder
 rec = Recorder(sys.argv[1], dof=2, reference_index=1, flush_every=7)
 h = np.zeros((3, 2))
 i = 0
@@ -237,7 +238,7 @@ def test_kill_9_while_recording_keeps_episodes_and_forecasts_consistent(tmp_path
     import sys
     import time
 
-    from phri_intent.runtime.server import check_record_dir
+    from phri_intent.runtime.recorder import check_record_dir
 
     script = tmp_path / "rec.py"
     script.write_text(_RECORDING)

@@ -11,10 +11,11 @@ from __future__ import annotations
 
 from phri_intent import DT
 from phri_intent.control.arbitration import ArbitratedController, ArbitrationConfig
-from phri_intent.control.base import Controller
+from phri_intent.control.base import Controller, HorizonInput, PointInput
 from phri_intent.control.cgt import CGTConfig, CGTController, solve_lqr
 from phri_intent.control.impedance import IMPConfig, IMPController, MGController
-from phri_intent.control.mpc import MPCConfig, MPCConfigError, MPCController
+from phri_intent.control.mpc.config import MPCConfig, MPCConfigError
+from phri_intent.control.mpc.controller import MPCController
 from phri_intent.robot import ImpedanceParams, ImpedanceRobot
 
 #: Registered controller names.
@@ -40,12 +41,14 @@ __all__ = [
     "CGTConfig",
     "CGTController",
     "Controller",
+    "HorizonInput",
     "IMPConfig",
     "IMPController",
     "MGController",
     "MPCConfig",
     "MPCConfigError",
     "MPCController",
+    "PointInput",
     "check_controller_name",
     "make_controller",
     "solve_lqr",

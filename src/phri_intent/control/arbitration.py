@@ -33,9 +33,17 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from phri_intent.control.base import Controller, check_batch, check_state
+from phri_intent.control.base import (
+    Controller,
+    HorizonInput,
+    PointInput,
+    check_state,
+    nominal_where_nan,
+)
 from phri_intent.control.cgt import CGTConfig, CGTController
-from phri_intent.control.mpc import MPCConfig, MPCController, mpc_gains
+from phri_intent.control.mpc.config import MPCConfig
+from phri_intent.control.mpc.controller import MPCController
+from phri_intent.control.mpc.gains import mpc_gains
 from phri_intent.robot import ImpedanceRobot
 
 #: Policies of :class:`ArbitrationConfig`.
@@ -305,25 +313,18 @@ class ArbitratedController(Controller):
         self.alpha_log: list[np.ndarray] = []
         self.stats: dict[str, float] = {"steps": 0, "max_alpha_force_step_n": 0.0, "shortened": 0}
 
-    def effort(
-        self,
-        z: np.ndarray,
-        x_ref_r: np.ndarray,
-        xd_ref_r: np.ndarray,
-        x_ref_h: np.ndarray,
-        xd_ref_h: np.ndarray | None = None,
-    ) -> np.ndarray:
+    def _effort(self, z: np.ndarray, ref: PointInput) -> np.ndarray:
         """The point interface: references held over the horizon, no measured force."""
         d, n = self.dof, self.reference_horizon
-        b = check_state(z, d)
-        for name, a in (("x_ref_r", x_ref_r), ("xd_ref_r", xd_ref_r), ("x_ref_h", x_ref_h)):
-            check_batch(a, name, (b, d))
-        vh = np.zeros((b, d)) if xd_ref_h is None else xd_ref_h
+        b = ref.check(z, d)
+        vh = np.zeros((b, d)) if ref.xd_ref_h is None else ref.xd_ref_h
 
         def hold(a: np.ndarray) -> np.ndarray:
             return np.broadcast_to(a[:, None, :], (b, n, d))
 
-        return self.effort_trajectory(z, hold(x_ref_r), hold(xd_ref_r), hold(x_ref_h), hold(vh))
+        return self.effort_trajectory(
+            z, hold(ref.x_ref_r), hold(ref.xd_ref_r), hold(ref.x_ref_h), hold(vh)
+        )
 
     def _target(self, z: np.ndarray, x_h: np.ndarray, u_h: np.ndarray | None) -> np.ndarray:
         """The policy's target alpha (B,) before bounds, rate and bumpless limits."""
@@ -347,47 +348,36 @@ class ArbitratedController(Controller):
         s = np.clip((self._signal - lo) / (hi - lo), 0.0, 1.0)
         return a0 + s * (a1 - a0)
 
-    def effort_trajectory(
-        self,
-        z: np.ndarray,
-        x_ref_r_traj: np.ndarray,
-        xd_ref_r_traj: np.ndarray,
-        x_ref_h_traj: np.ndarray,
-        xd_ref_h_traj: np.ndarray,
-        *,
-        u_h: np.ndarray | None = None,
-        x_ref_r_now: np.ndarray | None = None,
-        xd_ref_r_now: np.ndarray | None = None,
-    ) -> np.ndarray:
+    def _effort_trajectory(self, z: np.ndarray, ref: HorizonInput) -> np.ndarray:
         """Effort at the policy's alpha, bounded, rate-limited and bumpless.
 
         Shapes as :meth:`Controller.effort_trajectory`; the trajectories must cover at least
-        :attr:`reference_horizon` steps. Returns (B, d) forces (N).
+        :attr:`reference_horizon` steps. A NaN forecast is replaced by the nominal reference
+        (as without a forecast), or raises a ValueError with ``strict``. Returns (B, d)
+        forces (N).
         """
         cfg, d = self.config, self.dof
         b = check_state(z, d)
         n = self.reference_horizon
         for name, a in (
-            ("x_ref_r_traj", x_ref_r_traj),
-            ("xd_ref_r_traj", xd_ref_r_traj),
-            ("x_ref_h_traj", x_ref_h_traj),
-            ("xd_ref_h_traj", xd_ref_h_traj),
+            ("x_ref_r_traj", ref.x_ref_r_traj),
+            ("xd_ref_r_traj", ref.xd_ref_r_traj),
+            ("x_ref_h_traj", ref.x_ref_h_traj),
+            ("xd_ref_h_traj", ref.xd_ref_h_traj),
         ):
             s = np.shape(a)
             if len(s) != 3 or s[0] != b or s[1] < n or s[2] != d:
                 raise ValueError(f"{name} must have shape ({b}, N >= {n}, {d}), got {s}")
-        xh_all = np.asarray(x_ref_h_traj)
-        xh, vh = xh_all, np.asarray(xd_ref_h_traj)
-        xr, vr = np.asarray(x_ref_r_traj), np.asarray(xd_ref_r_traj)
-        bad = ~(np.isfinite(xh).all(axis=(1, 2)) & np.isfinite(vh).all(axis=(1, 2)))
-        if bad.any():  # NaN forecast: the nominal reference, as without a forecast
-            xh = np.where(bad[:, None, None], xr, xh)
-            vh = np.where(bad[:, None, None], vr, vh)
+        xr, vr = np.asarray(ref.x_ref_r_traj), np.asarray(ref.xd_ref_r_traj)
+        xh, vh, _ = nominal_where_nan(
+            np.asarray(ref.x_ref_h_traj), np.asarray(ref.xd_ref_h_traj), xr, vr, strict=ref.strict
+        )
+        u_h = ref.u_h
         sch = self.schedule
         if sch.kind == "cgt":
             j = self.reference_index
-            x_now = xr[:, 0] if x_ref_r_now is None else x_ref_r_now
-            v_now = vr[:, 0] if xd_ref_r_now is None else xd_ref_r_now
+            x_now = xr[:, 0] if ref.x_ref_r_now is None else ref.x_ref_r_now
+            v_now = vr[:, 0] if ref.xd_ref_r_now is None else ref.xd_ref_r_now
             grid_u = sch.grid_efforts(z, x_now, v_now, xh[:, j], vh[:, j], u_h)
         else:
             m = sch.horizon

@@ -10,14 +10,110 @@ controller runs.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
 
 import numpy as np
 
 from phri_intent.robot import ImpedanceRobot
 
 
+@dataclass(frozen=True, eq=False)
+class PointInput:
+    """The point references of one step, as :meth:`Controller.effort` receives them.
+
+    Attributes:
+        x_ref_r: (B, d) nominal robot reference (m).
+        xd_ref_r: (B, d) its velocity (m/s).
+        x_ref_h: (B, d) human reference (m).
+        xd_ref_h: (B, d) its velocity (m/s); None means zero.
+    """
+
+    x_ref_r: np.ndarray
+    xd_ref_r: np.ndarray
+    x_ref_h: np.ndarray
+    xd_ref_h: np.ndarray | None = None
+
+    def check(self, z: np.ndarray, dof: int) -> int:
+        """The batch size B of ``z``; ValueError unless the three (B, d) references fit it.
+
+        ``xd_ref_h`` is not checked here (each controller checks it where it reads it).
+        """
+        b = check_state(z, dof)
+        for name, a in (
+            ("x_ref_r", self.x_ref_r),
+            ("xd_ref_r", self.xd_ref_r),
+            ("x_ref_h", self.x_ref_h),
+        ):
+            check_batch(a, name, (b, dof))
+        return b
+
+
+@dataclass(frozen=True, eq=False)
+class HorizonInput:
+    """The references along the horizon, as :meth:`Controller.effort_trajectory` receives them.
+
+    Attributes:
+        x_ref_r_traj: (B, N, d) nominal reference at T+1..T+N (m).
+        xd_ref_r_traj: (B, N, d) its velocity (m/s).
+        x_ref_h_traj: (B, N, d) forecast of the person's positions at T+1..T+N (m).
+        xd_ref_h_traj: (B, N, d) its velocity (m/s).
+        u_h: (B, d) measured human force now (N), or None.
+        x_ref_r_now: (B, d) nominal reference at T (m), or None.
+        xd_ref_r_now: (B, d) its velocity (m/s), or None.
+        strict: Raise on a non-finite forecast instead of falling back.
+    """
+
+    x_ref_r_traj: np.ndarray
+    xd_ref_r_traj: np.ndarray
+    x_ref_h_traj: np.ndarray
+    xd_ref_h_traj: np.ndarray
+    u_h: np.ndarray | None = None
+    x_ref_r_now: np.ndarray | None = None
+    xd_ref_r_now: np.ndarray | None = None
+    strict: bool = False
+
+
+def nominal_where_nan(
+    x_h: np.ndarray,
+    v_h: np.ndarray,
+    x_r: np.ndarray,
+    v_r: np.ndarray,
+    *,
+    strict: bool = False,
+    error: type[ValueError] = ValueError,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Replace the forecast of every episode whose forecast is not finite by the nominal path.
+
+    Args:
+        x_h: (B, N, d) forecast positions (m).
+        v_h: (B, N, d) forecast velocities (m/s).
+        x_r: (B, N, d) nominal positions (m).
+        v_r: (B, N, d) nominal velocities (m/s).
+        strict: Raise ``error`` naming the episodes instead of replacing.
+        error: The ValueError subclass raised in strict mode.
+
+    Returns:
+        ``(x_h, v_h, bad)``: the forecast with the bad episodes' rows replaced (the nominal
+        reference: the paper's behaviour without a forecast), and ``bad`` (B,) bool.
+    """
+    bad = ~(np.isfinite(x_h).all(axis=(1, 2)) & np.isfinite(v_h).all(axis=(1, 2)))
+    if strict and bad.any():
+        raise error(
+            f"x_ref_h_traj / xd_ref_h_traj hold NaN or inf for episodes "
+            f"{np.flatnonzero(bad).tolist()}"
+        )
+    if bad.any():
+        x_h = np.where(bad[:, None, None], x_r, x_h)
+        v_h = np.where(bad[:, None, None], v_r, v_h)
+    return x_h, v_h, bad
+
+
 class Controller(ABC):
     """Computes the robot effort u_r, batched over episodes.
+
+    The two entry points, :meth:`effort` and :meth:`effort_trajectory`, are defined here
+    once; a controller implements :meth:`_effort` (and, with a horizon,
+    :meth:`_effort_trajectory`) on the bundled inputs.
 
     Attributes:
         name: Registry name (``cgt``, ``imp``, ``mg``, ``mpc``).
@@ -39,7 +135,6 @@ class Controller(ABC):
         """Cartesian degrees of freedom."""
         return self.robot.dof
 
-    @abstractmethod
     def effort(
         self,
         z: np.ndarray,
@@ -61,6 +156,11 @@ class Controller(ABC):
         Returns:
             (B, d) u_r (N).
         """
+        return self._effort(z, PointInput(x_ref_r, xd_ref_r, x_ref_h, xd_ref_h))
+
+    @abstractmethod
+    def _effort(self, z: np.ndarray, ref: PointInput) -> np.ndarray:
+        """:meth:`effort` on the bundled references: (B, d) u_r (N)."""
 
     def effort_trajectory(
         self,
@@ -73,6 +173,7 @@ class Controller(ABC):
         u_h: np.ndarray | None = None,
         x_ref_r_now: np.ndarray | None = None,
         xd_ref_r_now: np.ndarray | None = None,
+        strict: bool = False,
     ) -> np.ndarray:
         """The effort from references along the horizon (controllers with a horizon).
 
@@ -89,6 +190,8 @@ class Controller(ABC):
             x_ref_r_now: (B, d) nominal reference at T (m), for controllers that also take
                 a point reference (None: the trajectory's first point).
             xd_ref_r_now: (B, d) its velocity (m/s).
+            strict: Raise a ValueError (the MPC: :class:`MPCInputError`) on a non-finite
+                forecast instead of falling back to the nominal reference.
 
         Returns:
             (B, d) u_r (N).
@@ -96,6 +199,22 @@ class Controller(ABC):
         Raises:
             NotImplementedError: The controller takes point references only.
         """
+        return self._effort_trajectory(
+            z,
+            HorizonInput(
+                x_ref_r_traj,
+                xd_ref_r_traj,
+                x_ref_h_traj,
+                xd_ref_h_traj,
+                u_h=u_h,
+                x_ref_r_now=x_ref_r_now,
+                xd_ref_r_now=xd_ref_r_now,
+                strict=strict,
+            ),
+        )
+
+    def _effort_trajectory(self, z: np.ndarray, ref: HorizonInput) -> np.ndarray:
+        """:meth:`effort_trajectory` on the bundled references (point-only controllers: none)."""
         raise NotImplementedError(
             f"controller {self.name!r} takes point references only (reference_horizon = 0); "
             "call effort()"

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from phri_intent.control.base import Controller, check_batch, check_state
+from phri_intent.control.base import Controller, PointInput, check_batch
 from phri_intent.robot import ImpedanceRobot, MatrixLike, as_square, check_symmetric
 
 #: Paper III-A, per axis: position weight 1, velocity weight 1e-4; input weight 5e-4.
@@ -225,14 +225,7 @@ class CGTController(Controller):
         """Eq. 11: the whole game input ``u = [u_h, u_r] = -K_gt (z - z_ref)``, shape (B, 2d)."""
         return (z_ref - z) @ self.K_gt.T
 
-    def effort(
-        self,
-        z: np.ndarray,
-        x_ref_r: np.ndarray,
-        xd_ref_r: np.ndarray,
-        x_ref_h: np.ndarray,
-        xd_ref_h: np.ndarray | None = None,
-    ) -> np.ndarray:
+    def _effort(self, z: np.ndarray, ref: PointInput) -> np.ndarray:
         """Robot slice of eq. 11 with ``z_ref`` from eq. 8.
 
         The robot reference is ``z_ref,r = [x_ref_r, xd_ref_r]``, the human one
@@ -240,12 +233,10 @@ class CGTController(Controller):
         Shapes: ``z`` (B, 2d), the references (B, d); returns (B, d) forces (N).
         """
         d = self.robot.dof
-        b = check_state(z, d)
-        for name, a in (("x_ref_r", x_ref_r), ("xd_ref_r", xd_ref_r), ("x_ref_h", x_ref_h)):
-            check_batch(a, name, (b, d))
+        b = ref.check(z, d)
         g_h, g_r = self._Gh, self._Gr
-        u = x_ref_h @ g_h[:d] + x_ref_r @ g_r[:d] + xd_ref_r @ g_r[d:] - z @ self._Kz
-        if xd_ref_h is not None:
-            check_batch(xd_ref_h, "xd_ref_h", (b, d))
-            u = u + xd_ref_h @ g_h[d:]
+        u = ref.x_ref_h @ g_h[:d] + ref.x_ref_r @ g_r[:d] + ref.xd_ref_r @ g_r[d:] - z @ self._Kz
+        if ref.xd_ref_h is not None:
+            check_batch(ref.xd_ref_h, "xd_ref_h", (b, d))
+            u = u + ref.xd_ref_h @ g_h[d:]
         return u

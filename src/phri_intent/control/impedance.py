@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from phri_intent.control.base import Controller, check_state
+from phri_intent.control.base import Controller, PointInput, check_state
 from phri_intent.robot import ImpedanceRobot, MatrixLike, as_square, check_symmetric
 
 
@@ -70,14 +70,7 @@ def critical_damping(M: np.ndarray, K: np.ndarray) -> np.ndarray:
 class PassiveController(Controller):
     """A controller whose robot adds no assistive effort (u_r = 0): IMP and MG (III-D)."""
 
-    def effort(
-        self,
-        z: np.ndarray,
-        x_ref_r: np.ndarray,
-        xd_ref_r: np.ndarray,
-        x_ref_h: np.ndarray,
-        xd_ref_h: np.ndarray | None = None,
-    ) -> np.ndarray:
+    def _effort(self, z: np.ndarray, ref: PointInput) -> np.ndarray:
         """Zero effort (B, d): any spring is part of the impedance law, not of u_r."""
         return np.zeros((check_state(z, self.robot.dof), self.robot.dof))
 

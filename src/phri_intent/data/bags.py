@@ -4,11 +4,11 @@ ROS 1 ``.bag`` files, ROS 2 bag folders (``metadata.yaml`` with sqlite3 ``.db3``
 ``.mcap`` storage) and bare ``.db3`` / ``.mcap`` files are read with ``rosbags``
 (``rosbags.highlevel.AnyReader``), imported only when a bag is read.
 
-Topics are picked by name with the same :class:`~phri_intent.data.csv_logs.TopicMapping`
+Topics are picked by name with the same :class:`~phri_intent.data.mapping.TopicMapping`
 as CSV logs (defaults ``/current_pose`` PoseStamped, ``/current_velocity`` TwistStamped,
 ``/human_wrench`` WrenchStamped, ``/robot_ref_pos`` PoseStamped); the message fields have
 the same dotted names as the CSV columns. They are aligned onto the pose timestamps as
-the CSVs are (:func:`~phri_intent.data.csv_logs.align_onto`). Time source:
+the CSVs are (:func:`~phri_intent.data.alignment.align_onto`). Time source:
 ``mapping.time_source = "header"`` (default) uses each message's ``header.stamp``;
 ``"receive"`` uses the time the recorder logged the message.
 """
@@ -21,16 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from phri_intent.data.csv_logs import (
-    MAPPED_FIELDS,
-    AlignmentReport,
-    LogFormatError,
-    TopicMapping,
-    channel_values,
-    logged_episode,
-)
-from phri_intent.data.episode import Episode
-from phri_intent.data.plausibility import PlausibilityLimits
+from phri_intent.data.logs import LogFormatError, LogReader, RawLog
+from phri_intent.data.mapping import MAPPED_FIELDS, TopicMapping, channel_values
 
 #: File suffixes read as bags.
 BAG_SUFFIXES: tuple[str, ...] = (".bag", ".mcap", ".db3")
@@ -88,130 +80,112 @@ def _header_stamp(msg: Any, *, where: str) -> float:
     return float(sec) + 1e-9 * float(nsec)
 
 
-def read_bag(
-    path: str | Path,
-    mapping: TopicMapping | None = None,
-    *,
-    allow_nonfinite: bool = False,
-    gap_factor: float = 2.5,
-    controller: str = "cgt",
-    limits: PlausibilityLimits | None = None,
-    allow_implausible: bool = False,
-) -> tuple[Episode, AlignmentReport]:
-    """Read one ROS bag as an :class:`Episode`.
+class BagReader(LogReader):
+    """Reads one ROS bag: a ROS 1 ``.bag`` file, a ROS 2 bag folder, a ``.db3`` / ``.mcap``.
 
-    Args:
-        path: A ROS 1 ``.bag`` file, a ROS 2 bag folder, or a ``.db3`` / ``.mcap`` file.
-        mapping: Topics and message fields (default: planar x, y on the project's topics).
-        allow_nonfinite: Accept NaN / inf in mapped fields; by default an error naming the
-            bag, topic, field and message index.
-        gap_factor: Gaps above ``gap_factor`` times the pose's median period are counted.
-        controller: Controller the trial was recorded with.
-        limits: Plausibility limits (default
-            :data:`phri_intent.data.plausibility.DEFAULT_LIMITS`).
-        allow_implausible: Accept suspicious values (logged as warnings) instead of
-            raising; impossible ones still raise.
-
-    Returns:
-        The episode (``t`` from 0 s; ``u_r``, ``x_ref_h`` NaN; ``episode_id =
-        "<parent folder>/<bag name>"``, ``subject`` the parent folder's name,
-        ``source = "bag"``) and its alignment report.
-
-    Raises:
-        BagSupportError: ``rosbags`` is not installed.
-        LogFormatError: The bag cannot be opened, lacks a mapped topic (the message lists
-            the topics it has), a field is missing or not finite, or times do not increase.
-        phri_intent.data.plausibility.ImplausibleDataError: Values or topic alignment
-            outside the limits (the message names the bag, topic and field).
+    Calling it (:data:`read_bag`) returns the episode, with ``episode_id = "<parent
+    folder>/<bag name>"``, ``subject`` the parent folder's name and ``source = "bag"``,
+    and its alignment report; see :meth:`LogReader.__call__` for the arguments. It raises
+    :class:`BagSupportError` when ``rosbags`` is not installed, and
+    :class:`LogFormatError` when the bag cannot be opened, lacks a mapped topic (the
+    message lists the topics it has), a field is missing or not finite, or times do not
+    increase (the message names the bag, topic, field and message index).
     """
-    highlevel, typesys = _import_rosbags()
-    path = Path(path)
-    mapping = mapping or TopicMapping()
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: no such bag")
-    store = typesys.Stores.ROS1_NOETIC if path.suffix == ".bag" else typesys.Stores.ROS2_HUMBLE
-    default_types = typesys.get_typestore(store)
-    topics = {name: mapping.channel(name).topic for name in MAPPED_FIELDS}
-    per_topic: dict[str, list[tuple[float, dict[str, float]]]] = {t: [] for t in topics.values()}
-    try:
-        reader = highlevel.AnyReader([path], default_typestore=default_types)
-        reader.open()
-    except Exception as e:  # rosbags raises several unrelated error types
-        raise LogFormatError(f"{path}: cannot be opened as a ROS bag: {e}") from e
-    try:
-        have = {c.topic: c.msgtype for c in reader.connections}
-        missing = [t for t in dict.fromkeys(topics.values()) if t not in have]
-        if missing:
-            raise LogFormatError(
-                f"{path}: bag has no topic(s) {missing}; it has "
-                f"{[f'{t} ({m})' for t, m in sorted(have.items())]}"
-            )
-        needed: dict[str, set[str]] = {t: set() for t in per_topic}
-        for name, topic in topics.items():
-            needed[topic].update(mapping.channel(name).columns)
-        conns = [c for c in reader.connections if c.topic in per_topic]
-        for conn, stamp_ns, raw in reader.messages(connections=conns):
-            where = f"{path}: topic {conn.topic!r} message {len(per_topic[conn.topic])}"
-            try:
-                msg = reader.deserialize(raw, conn.msgtype)
-            except Exception as e:
-                raise LogFormatError(f"{where}: cannot be decoded: {e}") from e
-            if mapping.time_source == "header":
-                t_msg = _header_stamp(msg, where=where)
-            else:
-                t_msg = 1e-9 * stamp_ns
-            per_topic[conn.topic].append(
-                (t_msg, {f: _get_field(msg, f, where=where) for f in sorted(needed[conn.topic])})
-            )
-    finally:
-        reader.close()
 
-    raw_channels: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    for name, topic in topics.items():
-        spec = mapping.channel(name)
-        samples = per_topic[topic]
-        if not samples:
-            raise LogFormatError(f"{path}: topic {topic!r} has no messages")
-        t = np.array([s[0] for s in samples], dtype=np.float64)
-        cols: Mapping[str, np.ndarray] = {
-            f: np.array([s[1][f] for s in samples], dtype=np.float64) for f in spec.columns
+    def read_raw(self, path: str | Path, mapping: TopicMapping, allow_nonfinite: bool) -> RawLog:
+        """Read the mapped topics of the bag ``path``."""
+        highlevel, typesys = _import_rosbags()
+        path = Path(path)
+        if not path.exists():
+            raise FileNotFoundError(f"{path}: no such bag")
+        store = typesys.Stores.ROS1_NOETIC if path.suffix == ".bag" else typesys.Stores.ROS2_HUMBLE
+        default_types = typesys.get_typestore(store)
+        topics = {name: mapping.channel(name).topic for name in MAPPED_FIELDS}
+        per_topic: dict[str, list[tuple[float, dict[str, float]]]] = {
+            t: [] for t in topics.values()
         }
-        if not allow_nonfinite:
-            for f, v in cols.items():
-                bad = ~np.isfinite(v)
-                if bad.any():
-                    i = int(np.argmax(bad))
-                    raise LogFormatError(
-                        f"{path}: topic {topic!r} field {f!r}, message {i}: {v[i]!r}; "
-                        f"expected a finite number ({int(bad.sum())} non-finite)"
+        try:
+            reader = highlevel.AnyReader([path], default_typestore=default_types)
+            reader.open()
+        except Exception as e:  # rosbags raises several unrelated error types
+            raise LogFormatError(f"{path}: cannot be opened as a ROS bag: {e}") from e
+        try:
+            have = {c.topic: c.msgtype for c in reader.connections}
+            missing = [t for t in dict.fromkeys(topics.values()) if t not in have]
+            if missing:
+                raise LogFormatError(
+                    f"{path}: bag has no topic(s) {missing}; it has "
+                    f"{[f'{t} ({m})' for t, m in sorted(have.items())]}"
+                )
+            needed: dict[str, set[str]] = {t: set() for t in per_topic}
+            for name, topic in topics.items():
+                needed[topic].update(mapping.channel(name).columns)
+            conns = [c for c in reader.connections if c.topic in per_topic]
+            for conn, stamp_ns, raw in reader.messages(connections=conns):
+                where = f"{path}: topic {conn.topic!r} message {len(per_topic[conn.topic])}"
+                try:
+                    msg = reader.deserialize(raw, conn.msgtype)
+                except Exception as e:
+                    raise LogFormatError(f"{where}: cannot be decoded: {e}") from e
+                if mapping.time_source == "header":
+                    t_msg = _header_stamp(msg, where=where)
+                else:
+                    t_msg = 1e-9 * stamp_ns
+                per_topic[conn.topic].append(
+                    (
+                        t_msg,
+                        {f: _get_field(msg, f, where=where) for f in sorted(needed[conn.topic])},
                     )
-        dt = np.diff(t)
-        if np.any(dt <= 0):
-            i = int(np.argmax(dt <= 0)) + 1
-            raise LogFormatError(
-                f"{path}: topic {topic!r}: {mapping.time_source} time must increase "
-                f"strictly; message {i} at {t[i]!r} s does not come after message {i - 1} "
-                f"at {t[i - 1]!r} s"
-            )
-        raw_channels[name] = (t, channel_values(spec, cols))
+                )
+        finally:
+            reader.close()
 
-    t_pose = raw_channels["x"][0]
-    if t_pose.size < 2:
-        raise LogFormatError(f"{path}: topic {topics['x']!r} needs >= 2 messages")
-    subject = path.resolve().parent.name or "unknown"
-    bag_name = path.name if path.is_dir() else path.stem
-    return logged_episode(
-        raw_channels,
-        dict(topics),
-        gap_factor=gap_factor,
-        episode_id=f"{subject}/{bag_name}",
-        subject=subject,
-        controller=controller,
-        source="bag",
-        path=path,
-        limits=limits,
-        allow_implausible=allow_implausible,
-    )
+        raw_channels: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        for name, topic in topics.items():
+            spec = mapping.channel(name)
+            samples = per_topic[topic]
+            if not samples:
+                raise LogFormatError(f"{path}: topic {topic!r} has no messages")
+            t = np.array([s[0] for s in samples], dtype=np.float64)
+            cols: Mapping[str, np.ndarray] = {
+                f: np.array([s[1][f] for s in samples], dtype=np.float64) for f in spec.columns
+            }
+            if not allow_nonfinite:
+                for f, v in cols.items():
+                    bad = ~np.isfinite(v)
+                    if bad.any():
+                        i = int(np.argmax(bad))
+                        raise LogFormatError(
+                            f"{path}: topic {topic!r} field {f!r}, message {i}: {v[i]!r}; "
+                            f"expected a finite number ({int(bad.sum())} non-finite)"
+                        )
+            dt = np.diff(t)
+            if np.any(dt <= 0):
+                i = int(np.argmax(dt <= 0)) + 1
+                raise LogFormatError(
+                    f"{path}: topic {topic!r}: {mapping.time_source} time must increase "
+                    f"strictly; message {i} at {t[i]!r} s does not come after message {i - 1} "
+                    f"at {t[i - 1]!r} s"
+                )
+            raw_channels[name] = (t, channel_values(spec, cols))
+
+        t_pose = raw_channels["x"][0]
+        if t_pose.size < 2:
+            raise LogFormatError(f"{path}: topic {topics['x']!r} needs >= 2 messages")
+        subject = path.resolve().parent.name or "unknown"
+        bag_name = path.name if path.is_dir() else path.stem
+        return RawLog(
+            channels=raw_channels,
+            sources=dict(topics),
+            episode_id=f"{subject}/{bag_name}",
+            subject=subject,
+            source="bag",
+            path=path,
+        )
 
 
-__all__ = ["BAG_SUFFIXES", "BagSupportError", "is_bag", "read_bag"]
+#: Read one ROS bag as an :class:`~phri_intent.data.episode.Episode` (see :class:`BagReader`).
+read_bag = BagReader()
+
+
+__all__ = ["BAG_SUFFIXES", "BagReader", "BagSupportError", "is_bag", "read_bag"]

@@ -15,7 +15,7 @@ skipped.
 
 With ``wrench=WrenchConfig(...)`` the human force of every episode read from a CSV log or
 a bag is conditioned (tare, deadband, low-pass:
-:func:`phri_intent.runtime.wrench.condition_episode`, the arithmetic the ROS node runs
+:func:`phri_intent.data.wrench.condition_episode`, the arithmetic the ROS node runs
 online) after the plausibility checks of the raw log. Project datasets are not
 conditioned: they store episodes as they were written (e.g. by ``serve --record``, whose
 samples were conditioned upstream already, or by an earlier conditioned load).
@@ -27,15 +27,14 @@ import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from phri_intent.data import bags, csv_logs, plausibility, storage
-from phri_intent.data.csv_logs import AlignmentReport, LogFormatError, TopicMapping
+from phri_intent.data.alignment import AlignmentReport
 from phri_intent.data.episode import Episode
+from phri_intent.data.logs import LogFormatError
+from phri_intent.data.mapping import TopicMapping
 from phri_intent.data.plausibility import PlausibilityLimits
-
-if TYPE_CHECKING:  # data/ sits below runtime/; the function is imported where it is used
-    from phri_intent.runtime.wrench import WrenchConfig
+from phri_intent.data.wrench import WrenchConfig, condition_episode
 
 logger = logging.getLogger(__name__)
 
@@ -164,7 +163,7 @@ def load_with_report(
             with a logged warning instead of an error; impossible values (beyond the
             limits' ``hard_factor``) are refused anyway.
         wrench: Conditioning of the human force ``u_h`` of every CSV / bag episode
-            (:class:`phri_intent.runtime.wrench.WrenchConfig`: tare, deadband, low-pass,
+            (:class:`phri_intent.data.wrench.WrenchConfig`: tare, deadband, low-pass,
             applied after the plausibility checks of the raw values); None or the
             default config (the identity) leave the logs as recorded. Not applied to
             project datasets. The config's ``dt`` is the sample period the filter
@@ -192,7 +191,6 @@ def load_with_report(
     mapping = mapping or TopicMapping()
     condition = None
     if wrench is not None and not wrench.is_identity:
-        from phri_intent.runtime.wrench import condition_episode
 
         def condition(ep: Episode) -> Episode:
             return condition_episode(ep, wrench)

@@ -44,14 +44,11 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from phri_intent.data.alignment import TopicAlignment
 from phri_intent.data.episode import Episode
-
-if TYPE_CHECKING:
-    from phri_intent.data.csv_logs import TopicAlignment
 
 logger = logging.getLogger(__name__)
 
@@ -299,7 +296,7 @@ def check_alignment(
 
     Args:
         ep: The episode built from the topics.
-        topics: Its :class:`phri_intent.data.csv_logs.TopicAlignment` entries.
+        topics: Its :class:`phri_intent.data.alignment.TopicAlignment` entries.
         limits: The limits (default :data:`DEFAULT_LIMITS`).
         sources: Per field, the file or topic it came from.
 

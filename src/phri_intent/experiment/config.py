@@ -1,17 +1,23 @@
 """Configuration of the paper's experiments (iterations, transfer, controller comparison).
 
-Presets are constructors (:func:`experiment_preset`), not flags spread through the code.
+Presets are TOML files (``presets/quick.toml``, ``presets/paper.toml``), the one preset
+form of the package (the predictor presets are TOML too); :func:`experiment_preset` reads
+a built-in name or a file.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass, field, replace
+import tomllib
+from dataclasses import asdict, dataclass, field, fields, replace
+from importlib import resources
+from pathlib import Path
+
+from phri_intent.metrics import HORIZONS
 
 TRAIN_TRAJECTORIES: tuple[str, ...] = ("linear", "curved", "sine")
 EVAL_TRAJECTORY = "eval"
-HORIZONS: tuple[int, ...] = (5, 10, 20, 50)
 
 
 @dataclass(frozen=True)
@@ -19,7 +25,7 @@ class ExperimentConfig:
     """Everything one run of the paper's procedure needs.
 
     Attributes:
-        name: Name of the experiment preset this came from (``quick``, ``paper``, ``tiny``).
+        name: Name of the experiment preset this came from (``quick``, ``paper``, or a file's).
         preset: Name of the predictor preset (``quick`` or ``paper``, or a TOML path).
         base_subject: Simulated subject that trains the base model.
         transfer_subjects: Subjects of transfer Case II, each gets its own fine-tuned model.
@@ -107,53 +113,115 @@ class ExperimentConfig:
         return hashlib.sha256(blob).hexdigest()[:16]
 
 
-def experiment_preset(name: str) -> ExperimentConfig:
-    """The ``quick`` (about 15 min on 2 cores) or ``paper`` (the paper's sizes) preset.
+#: Built-in experiment presets (``presets/<name>.toml`` inside this package).
+PRESETS: tuple[str, ...] = ("quick", "paper")
+
+_TUPLE_FIELDS = ("transfer_subjects", "trajectories")
+_FLOAT_FIELDS = ("tol_mm",)
+
+
+def config_from_toml(text: str, where: str) -> ExperimentConfig:
+    """An :class:`ExperimentConfig` from TOML text (top-level keys are its fields).
+
+    Fields not given keep their defaults; TOML arrays become tuples and integers given for
+    float fields become floats, so a file and the equal constructor call have the same
+    :meth:`~ExperimentConfig.fingerprint`.
 
     Raises:
-        ValueError: ``name`` is not a known preset.
+        ValueError: Invalid TOML, an unknown key (named with ``where``), or a bad value.
     """
-    if name == "quick":
-        return ExperimentConfig()
-    if name == "paper":
-        return ExperimentConfig(
-            name="paper",
-            preset="paper",
-            episodes_per_trajectory=20,
-            val_episodes_per_trajectory=3,
-            test_episodes_per_trajectory=5,
-            max_iterations=4,
-            transfer_episodes_per_trajectory=4,
-            transfer_test_episodes_per_trajectory=4,
-            transfer_epochs=15,
-            controller_trials_per_trajectory=10,
-            epochs=None,
-            window_stride=1,
-            threads=4,
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{where}: not valid TOML: {exc}") from exc
+    known = {f.name for f in fields(ExperimentConfig)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown}; allowed: {sorted(known)}")
+    for name in _TUPLE_FIELDS:
+        if name in data:
+            v = data[name]
+            if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+                raise ValueError(f"{where}: {name} must be an array of strings, got {v!r}")
+            data[name] = tuple(v)
+    for name in _FLOAT_FIELDS:
+        v = data.get(name)
+        if isinstance(v, int) and not isinstance(v, bool):
+            data[name] = float(v)
+    return ExperimentConfig(**data)
+
+
+def experiment_preset(name_or_path: str | Path) -> ExperimentConfig:
+    """A built-in experiment preset, or an experiment TOML file.
+
+    Built-in: ``quick`` (about 15 min on 2 cores) and ``paper`` (the paper's sizes).
+
+    Raises:
+        ValueError: ``name_or_path`` is neither a known preset nor an existing file, or the
+            file is invalid.
+    """
+    if isinstance(name_or_path, str) and name_or_path in PRESETS:
+        res = resources.files("phri_intent.experiment") / "presets" / f"{name_or_path}.toml"
+        return config_from_toml(res.read_text(encoding="utf-8"), f"preset {name_or_path!r}")
+    path = Path(name_or_path)
+    if not path.is_file():
+        raise ValueError(
+            f"unknown experiment preset {str(name_or_path)!r}; allowed: {list(PRESETS)} or an "
+            "existing TOML file"
         )
-    if name == "tiny":
-        # For tests: the whole procedure in well under a minute.
-        return ExperimentConfig(
-            name="tiny",
-            transfer_subjects=("gentle", "hasty"),
-            episodes_per_trajectory=1,
-            val_episodes_per_trajectory=1,
-            test_episodes_per_trajectory=1,
-            max_iterations=2,
-            min_iterations=2,
-            transfer_episodes_per_trajectory=1,
-            transfer_test_episodes_per_trajectory=1,
-            transfer_epochs=1,
-            controller_trials_per_trajectory=2,
-            epochs=1,
-            window_stride=25,
-            threads=1,
-            trajectories=("linear", "sine"),
-        )
-    raise ValueError(f"unknown experiment preset {name!r}; allowed: 'quick', 'paper', 'tiny'")
+    return config_from_toml(path.read_text(encoding="utf-8"), str(path))
 
 
 def with_overrides(config: ExperimentConfig, **changes: object) -> ExperimentConfig:
-    """A copy with the given fields replaced (None values are ignored)."""
-    kept = {k: v for k, v in changes.items() if v is not None}
-    return replace(config, **kept)  # type: ignore[arg-type]
+    """A copy with the given fields replaced; every value given is applied.
+
+    ``None`` is a value, not "keep": it is accepted only for the fields whose default is
+    ``None`` (``epochs``: the predictor preset's), and refused for any other field, so a
+    caller that means "not given" leaves the field out. An unknown field is refused.
+
+    Raises:
+        ValueError: An unknown field, or ``None`` for a field that does not take it.
+    """
+    by_name = {f.name: f for f in fields(ExperimentConfig)}
+    unknown = sorted(set(changes) - set(by_name))
+    if unknown:
+        raise ValueError(f"with_overrides: unknown field(s) {unknown}; allowed: {sorted(by_name)}")
+    refused = sorted(k for k, v in changes.items() if v is None and by_name[k].default is not None)
+    if refused:
+        raise ValueError(
+            f"with_overrides: None given for {refused}, which do not take None; leave a field "
+            "out to keep its value"
+        )
+    return replace(config, **changes)  # type: ignore[arg-type]
+
+
+def configure(
+    preset: str | Path,
+    *,
+    seed: int | None = None,
+    threads: int | None = None,
+    max_iterations: int | None = None,
+    min_iterations: int | None = None,
+    tol_mm: float | None = None,
+) -> ExperimentConfig:
+    """The preset (a name or a TOML file) with the settings that are given (not None).
+
+    ``min_iterations`` not given is capped at ``max_iterations``, so that ``--max-iterations
+    1`` alone runs one iteration rather than failing the preset's ``min <= max``.
+
+    Raises:
+        ValueError: An unknown preset, or a setting the config refuses.
+    """
+    given = {
+        "seed": seed,
+        "threads": threads,
+        "max_iterations": max_iterations,
+        "min_iterations": min_iterations,
+        "tol_mm": tol_mm,
+    }
+    cfg = experiment_preset(preset)
+    changes = {k: v for k, v in given.items() if v is not None}
+    if min_iterations is None:
+        top = cfg.max_iterations if max_iterations is None else max_iterations
+        changes["min_iterations"] = min(cfg.min_iterations, top)
+    return with_overrides(cfg, **changes)

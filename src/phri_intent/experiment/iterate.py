@@ -19,12 +19,14 @@ from typing import Any
 from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout
 from phri_intent.experiment.collect import Collection, collect
-from phri_intent.experiment.config import HORIZONS, ExperimentConfig
+from phri_intent.experiment.config import ExperimentConfig
+from phri_intent.metrics import HORIZONS
 from phri_intent.predict.base import Predictor
 from phri_intent.predict.baselines import BASELINES, make_baseline
 from phri_intent.predict.evaluate import evaluate
-from phri_intent.predict.model import LSTMPredictor
-from phri_intent.predict.train import load_preset, train_model
+from phri_intent.predict.window import LSTMPredictor
+from phri_intent.training.config import load_preset
+from phri_intent.training.window import train_model
 
 #: Callback for progress: (stage, message). Library code never prints.
 StageCallback = Callable[[str, str], None]

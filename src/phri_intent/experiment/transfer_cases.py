@@ -29,9 +29,10 @@ from phri_intent.experiment.iterate import (
 )
 from phri_intent.metrics import f_rms
 from phri_intent.predict.base import Predictor
-from phri_intent.predict.model import LSTMPredictor
-from phri_intent.predict.train import load_preset, train_model
-from phri_intent.predict.transfer import finetune
+from phri_intent.predict.window import LSTMPredictor
+from phri_intent.training.config import load_preset
+from phri_intent.training.transfer import finetune
+from phri_intent.training.window import train_model
 
 
 @dataclass

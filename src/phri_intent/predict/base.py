@@ -1,4 +1,10 @@
-"""The one predictor interface, shared by the learned model and every baseline."""
+"""The predictor interfaces, shared by the learned models and every baseline.
+
+:class:`Predictor` is the one forecasting interface; :class:`StreamingPredictor` adds the
+stateful ``reset`` / ``step`` API of the predictors that advance one sample at a time
+(the streaming LSTM, the physical rollouts, their memory-wrapped and ONNX twins);
+:func:`is_streaming` is the one test for it.
+"""
 
 from __future__ import annotations
 
@@ -34,6 +40,30 @@ class Predictor(Protocol):
             (B, N, dof) predicted positions x_{T+1..T+N} (m), float64.
         """
         ...
+
+
+@runtime_checkable
+class StreamingPredictor(Predictor, Protocol):
+    """A :class:`Predictor` that can also be fed one sample at a time, O(1) per step.
+
+    ``reset(batch)`` starts ``batch`` new episodes; ``step(features_t)`` advances each by
+    its current sample and forecasts its horizon. The forecast of ``step`` after the k
+    samples of a window equals :meth:`Predictor.predict` on that window for the predictors
+    whose ``predict`` starts from a fresh state (the streaming LSTM, the rollouts).
+    """
+
+    def reset(self, batch: int = 1) -> None:
+        """Start ``batch`` new episodes: forget any state."""
+        ...
+
+    def step(self, features_t: np.ndarray) -> np.ndarray:
+        """(B, 4*dof) current samples -> (B, N, dof) predicted positions (m), float64."""
+        ...
+
+
+def is_streaming(predictor: object) -> bool:
+    """True for predictors with the stateful ``reset(batch)`` / ``step(features_t)`` API."""
+    return isinstance(predictor, StreamingPredictor)
 
 
 @runtime_checkable

@@ -15,16 +15,19 @@ and never above the unweighted model's (s_j = 1 is a candidate of the fit).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 import torch
 
+from phri_intent.data.episode import Episode
 from phri_intent.data.layout import Windows
+from phri_intent.data.windows import make_windows
 from phri_intent.metrics import HORIZONS, horizon_errors
-from phri_intent.predict.model import LSTMPredictor, base_prediction
 from phri_intent.predict.ridge import RidgeResidual
+from phri_intent.predict.window import LSTMPredictor, base_prediction
 
 
 @dataclass(frozen=True)
@@ -128,3 +131,27 @@ def calibrate_residual(
 
     weighted = base + gain[None, :, None] * r  # what ``model`` forecasts, without a second pass
     return model, Calibration(gain, mm(base), mm(pred), mm(weighted))
+
+
+def calibrate_on_episodes(
+    predictor: Any, val_episodes: Sequence[Episode], *, stride: int = 2
+) -> tuple[Any, Calibration | None]:
+    """:func:`calibrate_residual` on the windows of validation episodes.
+
+    How ``train`` and ``finetune`` calibrate by default.
+
+    Args:
+        predictor: Any predictor; only residual LSTM+FC and ridge models are calibrated.
+        val_episodes: Validation episodes, unseen in training.
+        stride: Step between the calibration windows (samples); every 2nd by default.
+
+    Returns:
+        ``(model, calibration)``; ``(predictor, None)``, unchanged, without a residual or a
+        validation window.
+    """
+    if not val_episodes or not has_residual(predictor):
+        return predictor, None
+    windows = make_windows(val_episodes, predictor.layout, stride=stride)
+    if len(windows) == 0:
+        return predictor, None
+    return calibrate_residual(predictor, windows)

@@ -9,8 +9,12 @@ back with ``torch.load(weights_only=True)`` (no pickled code is ever executed). 
 - ``extra`` (dict: ``name``, ``provenance`` of the training run, ...),
 - ``library_version`` (the phri-intent version that wrote it).
 
-Writers: :func:`save_checkpoint` for any predictor with a ``to_checkpoint()`` method, or
-:func:`checkpoint_payload` + :func:`write_checkpoint` directly. Reader: :func:`load_predictor`.
+This module is the format only: the schema and its versions, the atomic write, the
+validation (errors name the file and the key). Writers: :func:`save_checkpoint` for any
+predictor with a ``to_checkpoint()`` method, or :func:`checkpoint_payload` +
+:func:`write_checkpoint` directly. Readers: :func:`read_checkpoint` (the validated payload)
+and :func:`rebuild_predictor` (a learned predictor from it); which class a ``kind`` is, and
+the one loader, live in :mod:`phri_intent.predict.load`.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ import torch
 
 from phri_intent import __version__
 from phri_intent.data.layout import FeatureLayout
-from phri_intent.predict.base import Predictor
+from phri_intent.predict.normalizer import Normalizer
 
 #: Version of the checkpoint layout; bump when keys or their meaning change.
 SCHEMA_VERSION = 1
@@ -67,8 +71,8 @@ def checkpoint_payload(
     """Assemble the dict that :func:`write_checkpoint` stores.
 
     Args:
-        kind: ``window`` (:class:`~phri_intent.predict.model.LSTMPredictor`) or
-            ``streaming`` (:class:`phri_intent.predict.streaming.StreamingPredictor`).
+        kind: One of :data:`KINDS` (``window``, ``streaming``, ``ridge``; the classes are
+            in :mod:`phri_intent.predict.load`).
         config_dict: The model config as plain python (lists, not tuples).
         state_dict: The torch module's weights.
         normalizer_dict: The normaliser as plain python.
@@ -90,6 +94,38 @@ def checkpoint_payload(
         "layout": layout.to_dict(),
         "extra": dict(extra or {}),
     }
+
+
+class _LearnedModel(Protocol):
+    """What :func:`learned_payload` reads of a learned torch predictor."""
+
+    kind: str
+    name: str
+    layout: FeatureLayout
+    normalizer: Normalizer
+    provenance: dict[str, Any]
+
+    @property
+    def config(self) -> Any:
+        """Its config (with ``to_dict()``)."""
+        ...
+
+    @property
+    def module(self) -> torch.nn.Module:
+        """The torch module holding the weights."""
+        ...
+
+
+def learned_payload(predictor: _LearnedModel) -> dict[str, Any]:
+    """The payload of a learned torch predictor (window or streaming LSTM+FC)."""
+    return checkpoint_payload(
+        kind=predictor.kind,
+        config_dict=predictor.config.to_dict(),
+        state_dict=predictor.module.state_dict(),
+        normalizer_dict=predictor.normalizer.to_dict(),
+        layout=predictor.layout,
+        extra={"name": predictor.name, "provenance": predictor.provenance},
+    )
 
 
 class _Learned(Protocol):
@@ -122,8 +158,6 @@ def rebuild_predictor(
     Raises:
         ValueError: The config, normaliser or weights do not fit together.
     """
-    from phri_intent.predict.model import Normalizer
-
     extra = d.get("extra") or {}
     pred = cls(
         config,
@@ -241,40 +275,3 @@ def _validate(payload: object, path: Path) -> None:
         raise CheckpointError(
             f"checkpoint {path}: bad layout {payload['layout']!r}: {exc}"
         ) from exc
-
-
-def load_predictor(path: str | Path) -> Predictor:
-    """Load a checkpoint as a ready predictor (in eval mode).
-
-    Dispatches on ``kind``: ``window`` -> :class:`~phri_intent.predict.model.LSTMPredictor`,
-    ``streaming`` -> ``phri_intent.predict.streaming.StreamingPredictor``, ``ridge`` ->
-    :class:`phri_intent.predict.ridge.RidgeResidual`.
-
-    Raises:
-        CheckpointError: See :func:`read_checkpoint`; also when the config, normaliser and
-            weights do not fit together.
-    """
-    path = Path(path)
-    payload = read_checkpoint(path)
-    kind = payload["kind"]
-    try:
-        if kind == "window":
-            from phri_intent.predict.model import LSTMPredictor
-
-            predictor: Any = LSTMPredictor.from_checkpoint_dict(payload)
-        elif kind == "ridge":
-            from phri_intent.predict.ridge import RidgeResidual
-
-            predictor = RidgeResidual.from_checkpoint_dict(payload)
-        else:
-            from phri_intent.predict.streaming import StreamingPredictor
-
-            predictor = StreamingPredictor.from_checkpoint_dict(payload)
-    except CheckpointError:
-        raise
-    except (KeyError, TypeError, ValueError) as exc:
-        raise CheckpointError(f"checkpoint {path} (kind {kind!r}): {exc}") from exc
-    module = getattr(predictor, "module", None)
-    if isinstance(module, torch.nn.Module):
-        module.eval()
-    return predictor

@@ -28,7 +28,8 @@ from scipy.spatial import cKDTree
 from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout
 from phri_intent.data.windows import make_windows
-from phri_intent.predict.base import Predictor
+from phri_intent.predict.base import Predictor, is_streaming
+from phri_intent.predict.evaluate import evaluate
 
 #: Format tag of saved memories.
 FORMAT = "phri-intent-task-memory/1"
@@ -271,8 +272,6 @@ def cross_fit(
     Raises:
         ValueError: No trial, no radius, or a radius that is not positive.
     """
-    from phri_intent.predict.evaluate import evaluate
-
     radii = check_radii(radii)
 
     def fit(eps: Sequence[Episode]) -> TaskMemory:
@@ -352,5 +351,39 @@ def check_fitted_on(memory: TaskMemory, predictor: Predictor, source: str = "mem
 
 def with_memory(base: Predictor, memory: TaskMemory) -> MemoryPredictor:
     """``base`` corrected by ``memory``; streaming when ``base`` is (``reset``/``step``)."""
-    streaming = callable(getattr(base, "step", None)) and callable(getattr(base, "reset", None))
-    return (StreamingMemoryPredictor if streaming else MemoryPredictor)(base, memory)
+    return (StreamingMemoryPredictor if is_streaming(base) else MemoryPredictor)(base, memory)
+
+
+def fit_memory(
+    predictor: Predictor,
+    episodes: Sequence[Episode],
+    *,
+    blocks: Sequence[Episode] | None = None,
+    radius: float | None = None,
+    k: int,
+    tau: float,
+    stride: int,
+) -> tuple[TaskMemory, float | None]:
+    """Fit a task memory, choosing its radius where validation blocks are given.
+
+    Args:
+        predictor: The predictor whose errors are stored.
+        episodes: The person's own trials.
+        blocks: Validation blocks to cross-fit the radius on among :data:`RADII`; None: use
+            ``radius``.
+        radius: Radius (m) without ``blocks``; None: ``RADII[0]``.
+        k: Neighbours averaged (as :meth:`TaskMemory.fit`).
+        tau: Time scale of the state key (s, as :meth:`TaskMemory.fit`).
+        stride: Step between the stored windows (samples).
+
+    Returns:
+        ``(memory, score)``: ``score`` is the cross-fitted e_RMS (mm) at the last horizon,
+        None without ``blocks``.
+    """
+    if blocks is not None:
+        memory, score = cross_fit(
+            predictor, episodes, blocks, radii=RADII, k=k, tau=tau, stride=stride
+        )
+        return memory, score
+    r = RADII[0] if radius is None else radius
+    return TaskMemory.fit(predictor, episodes, stride=stride, k=k, tau=tau, radius=r), None

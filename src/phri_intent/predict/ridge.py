@@ -4,8 +4,8 @@ Ridge regression of the N future positions minus a rollout (by default the robot
 impedance model, :class:`~phri_intent.predict.baselines.PhysicalRollout`) on a short,
 subsampled history of the window: the last ``history`` samples, every ``every``-th, of
 position relative to x_T, velocity, human force and nominal reference relative to x_T
-(the window model's relative inputs, :func:`~phri_intent.predict.model.transform_inputs`),
-each column scaled by the same :class:`~phri_intent.predict.model.Normalizer` the LSTM
+(the window model's relative inputs, :func:`~phri_intent.predict.window.transform_inputs`),
+each column scaled by the same :class:`~phri_intent.predict.normalizer.Normalizer` the LSTM
 uses. It is fitted in closed form (``scipy.linalg.solve`` of the regularised normal
 equations) in seconds, and a zero weight matrix *is* the rollout: the floor every deeper
 model must clear.
@@ -16,8 +16,8 @@ Saved as a checkpoint of its own kind, ``ridge`` (see :mod:`phri_intent.predict.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, replace
-from typing import Any
+from dataclasses import dataclass, replace
+from typing import Any, ClassVar
 
 import numpy as np
 import scipy.linalg
@@ -28,14 +28,11 @@ from phri_intent.data.layout import FeatureLayout, Windows
 from phri_intent.data.windows import make_windows
 from phri_intent.metrics import HORIZONS, horizon_errors
 from phri_intent.predict.baselines import ACC_SAMPLES, ROLLOUTS, check_features
-from phri_intent.predict.model import (
-    ModelConfig,
-    Normalizer,
-    base_prediction,
-    config_from_dict,
-    fit_normalizer,
-)
-from phri_intent.predict.model import transform_inputs as _transform_inputs
+from phri_intent.predict.checkpoint import checkpoint_payload
+from phri_intent.predict.config import ConfigDict, ModelConfig
+from phri_intent.predict.normalizer import Normalizer
+from phri_intent.predict.window import base_prediction, fit_normalizer
+from phri_intent.predict.window import transform_inputs as _transform_inputs
 
 #: Ridge weights (per training sample) tried by :func:`fit_ridge` when validation windows are
 #: given; the one with the lowest validation e_RMS at the horizon N is kept.
@@ -43,7 +40,7 @@ ALPHAS: tuple[float, ...] = (1e-4, 1e-3, 1e-2, 1e-1)
 
 
 @dataclass(frozen=True)
-class RidgeConfig:
+class RidgeConfig(ConfigDict):
     """The linear residual model.
 
     Attributes:
@@ -58,6 +55,9 @@ class RidgeConfig:
         residual_gain: Per-step weights in [0, 1] on the correction (N values; empty: 1),
             see :func:`phri_intent.predict.calibrate.calibrate_residual`.
     """
+
+    _where: ClassVar[str] = "ridge config"
+    _tuple_fields: ClassVar[tuple[str, ...]] = ("residual_gain",)
 
     base: str = "impedance"
     history: int = 50
@@ -111,17 +111,6 @@ class RidgeConfig:
             raise ValueError(
                 f"ridge.acc_samples ({self.acc_samples}) must be < the window k = {layout.window}"
             )
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain dict for checkpoints."""
-        d = asdict(self)
-        d["residual_gain"] = list(self.residual_gain)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any], *, where: str = "ridge config") -> RidgeConfig:
-        """Build from a dict, rejecting unknown keys (naming them and ``where``)."""
-        return config_from_dict(cls, d, where=where, tuples=("residual_gain",))
 
 
 def _design(
@@ -217,8 +206,6 @@ class RidgeResidual:
 
     def to_checkpoint(self) -> dict[str, Any]:
         """The checkpoint payload (kind ``ridge``), see :mod:`.checkpoint`."""
-        from phri_intent.predict.checkpoint import checkpoint_payload
-
         return checkpoint_payload(
             kind=self.kind,
             config_dict=self.config.to_dict(),

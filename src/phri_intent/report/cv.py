@@ -9,14 +9,14 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from phri_intent.metrics import HORIZON_KEYS
+
 #: Section titles per fold kind, in report order.
 KIND_TITLES = {
     "new-shape": "New path shape (inside a person: every trial of one shape held out)",
     "new-person": "New person (every trial of one person held out)",
     "trial": "Leave one trial out (inside a person)",
 }
-
-HORIZON_KEYS = ("5", "10", "20", "50")
 
 
 def _pct(v: float) -> str:

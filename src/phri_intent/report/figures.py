@@ -15,7 +15,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-HORIZONS = ("5", "10", "20", "50")
+from phri_intent.metrics import HORIZON_KEYS  # noqa: E402
+
 DT = 0.008
 
 
@@ -24,7 +25,7 @@ def fig5_iterations(results: dict[str, Any]) -> Figure:
     its = results["iterations"]
     fig, axes = plt.subplots(1, 4, figsize=(13, 3.2), sharey=False)
     x = np.arange(len(its))
-    for ax, h in zip(axes, HORIZONS, strict=True):
+    for ax, h in zip(axes, HORIZON_KEYS, strict=True):
         m = [it["e_rms_mm"][h] for it in its]
         s = [it["e_rms_std_mm"][h] for it in its]
         ax.bar(x, m, yerr=s, color="tab:blue", alpha=0.8, capsize=3, label="LSTM+FC")

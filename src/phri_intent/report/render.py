@@ -15,17 +15,14 @@ from typing import Any
 import matplotlib.pyplot as plt
 from matplotlib.figure import Figure
 
+from phri_intent.experiment.traces import load_trace
 from phri_intent.report import figures
 from phri_intent.report.tables import Table, all_tables
 
 
 def _load_trace(path: Path) -> dict[str, Any] | None:
-    import numpy as np
-
-    if not path.exists():
-        return None
-    with np.load(path) as z:
-        return {k: z[k] for k in z.files}
+    """A saved horizon trace, or None where the run saved none."""
+    return load_trace(path) if path.exists() else None
 
 
 def build_figures(results: dict[str, Any], out: Path) -> list[tuple[str, str, Figure]]:

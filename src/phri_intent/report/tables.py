@@ -9,7 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-HORIZON_KEYS: tuple[str, ...] = ("5", "10", "20", "50")
+from phri_intent.metrics import HORIZON_KEYS
+
 BASELINE_LABELS = {
     "hold": "hold",
     "constant-velocity": "const. vel.",

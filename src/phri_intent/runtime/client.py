@@ -1,4 +1,8 @@
-"""Small Python client of the forecast server (the reference for other languages)."""
+"""Small Python client of the forecast server (the reference for other languages).
+
+It imports the wire format (:mod:`phri_intent.runtime.protocol`) and ZeroMQ only: no torch
+and no predictor on the robot side.
+"""
 
 from __future__ import annotations
 
@@ -6,9 +10,9 @@ import json
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from phri_intent.runtime import protocol as wire
-from phri_intent.runtime.server import DEFAULT_ENDPOINT
 
 
 class ServerError(RuntimeError):
@@ -35,7 +39,7 @@ class Client:
             REQ socket cannot send again before it got its reply) and TimeoutError raised.
     """
 
-    def __init__(self, endpoint: str = DEFAULT_ENDPOINT, *, timeout_s: float = 2.0) -> None:
+    def __init__(self, endpoint: str = wire.DEFAULT_ENDPOINT, *, timeout_s: float = 2.0) -> None:
         import zmq
 
         if not timeout_s > 0:
@@ -96,19 +100,24 @@ class Client:
     def step(
         self,
         t: float,
-        x: np.ndarray,
-        xd: np.ndarray,
-        u_h: np.ndarray,
-        x_ref_r: np.ndarray,
-        ref_future: np.ndarray | None = None,
+        x: ArrayLike,
+        xd: ArrayLike,
+        u_h: ArrayLike,
+        x_ref_r: ArrayLike,
+        ref_future: ArrayLike | None = None,
     ) -> wire.ForecastMsg:
         """Send one sample (arrays (dof,), SI units) and return the forecast.
+
+        The arguments are those of :meth:`phri_intent.runtime.online.OnlinePredictor.step`
+        (the server hands them to it); anything numpy reads as float64 will do.
 
         Raises:
             ServerError: The server rejected the sample (the message says why).
             TimeoutError: No reply in time.
         """
-        frame = wire.encode_sample(self._next_seq(), t, x, xd, u_h, x_ref_r, ref_future)
+        x, xd, u_h, x_ref_r = (np.asarray(a, dtype=np.float64) for a in (x, xd, u_h, x_ref_r))
+        rf = None if ref_future is None else np.asarray(ref_future, dtype=np.float64)
+        frame = wire.encode_sample(self._next_seq(), t, x, xd, u_h, x_ref_r, rf)
         return wire.decode_forecast(self._checked(frame, wire.MsgType.FORECAST))
 
     def reset(self) -> None:

@@ -43,6 +43,7 @@ import torch
 from phri_intent.data.layout import FeatureLayout
 from phri_intent.data.plausibility import DEFAULT_LIMITS, PlausibilityLimits
 from phri_intent.predict.base import Predictor
+from phri_intent.predict.baselines import make_baseline
 
 Source = Literal["model", "fallback"]
 
@@ -131,8 +132,6 @@ class OnlinePredictor:
         max_fill: int = 25,
         limits: PlausibilityLimits | None = None,
     ) -> None:
-        from phri_intent.predict.baselines import make_baseline
-
         layout = predictor.layout
         if not 0 <= reference_index < layout.horizon:
             raise ValueError(

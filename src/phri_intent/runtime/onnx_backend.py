@@ -1,9 +1,9 @@
 """ONNX export of the predictors and ONNX Runtime inference (optional extra ``onnx``).
 
-* Window model (:class:`~phri_intent.predict.model.LSTMPredictor`): one graph
+* Window model (:class:`~phri_intent.predict.window.LSTMPredictor`): one graph
   ``features (B, k, 4*dof) -> horizon (B, N, dof)``, normalisation and output decoding
   included, so a C++ controller can run it with ONNX Runtime alone.
-* Streaming model (:class:`~phri_intent.predict.streaming.StreamingPredictor`): the
+* Streaming model (:class:`~phri_intent.predict.streaming.StreamingLSTMPredictor`): the
   one-step cell ``(features_t (B, 4*dof), h, c, prev_x (B, dof * (1 + L))) -> (horizon
   (B, N, dof), h, c, prev)``: ``prev_x`` is the previous position followed, for a base with
   an acceleration, by the last L velocities (metadata ``lag`` = L). A new episode starts
@@ -17,6 +17,7 @@ The layout, name and kind are stored in the ONNX file's metadata, so
 from __future__ import annotations
 
 import json
+import tempfile
 import warnings
 from pathlib import Path
 from typing import Any
@@ -26,7 +27,8 @@ import torch
 from torch import nn
 
 from phri_intent.data.layout import FeatureLayout
-from phri_intent.predict.streaming import initial_prev
+from phri_intent.predict.streaming import StreamingLSTMPredictor, initial_prev
+from phri_intent.predict.window import LSTMPredictor
 
 OPSET = 17
 
@@ -64,8 +66,8 @@ def export_onnx(predictor: Any, path: str | Path, *, opset: int = OPSET) -> Path
     """Export a window or streaming predictor to an ONNX file.
 
     Args:
-        predictor: An :class:`~phri_intent.predict.model.LSTMPredictor` or a
-            :class:`~phri_intent.predict.streaming.StreamingPredictor`.
+        predictor: An :class:`~phri_intent.predict.window.LSTMPredictor` or a
+            :class:`~phri_intent.predict.streaming.StreamingLSTMPredictor`.
         path: Output ``.onnx`` file (parent folders are created).
         opset: ONNX opset version.
 
@@ -76,16 +78,13 @@ def export_onnx(predictor: Any, path: str | Path, *, opset: int = OPSET) -> Path
         TypeError: A predictor without a torch module (e.g. a baseline).
         OnnxUnavailableError: The ``onnx`` package is missing.
     """
-    from phri_intent.predict.model import LSTMPredictor
-    from phri_intent.predict.streaming import StreamingPredictor
-
     try:
         import onnx
     except ImportError as exc:
         raise OnnxUnavailableError(
             "onnx is not installed; install the optional extra: pip install 'phri-intent[onnx]'"
         ) from exc
-    if not isinstance(predictor, LSTMPredictor | StreamingPredictor):
+    if not isinstance(predictor, LSTMPredictor | StreamingLSTMPredictor):
         raise TypeError(
             f"export_onnx: {type(predictor).__name__} {getattr(predictor, 'name', '')!r} "
             "is not a learned window or streaming predictor"
@@ -142,7 +141,7 @@ def export_onnx(predictor: Any, path: str | Path, *, opset: int = OPSET) -> Path
     model = onnx.load(str(path))
     meta = {"phri_intent_kind": kind, "layout": json.dumps(layout.to_dict())}
     meta["name"] = str(predictor.name)
-    if isinstance(predictor, StreamingPredictor):
+    if isinstance(predictor, StreamingLSTMPredictor):
         meta["layers"] = str(predictor.config.layers)
         meta["hidden"] = str(predictor.config.hidden)
         meta["lag"] = str(predictor.config.lag)
@@ -214,7 +213,7 @@ class OnnxStreamingPredictor:
     """A streaming cell exported by :func:`export_onnx`, run by ONNX Runtime (CPU).
 
     Offers the stateful ``reset(batch)`` / ``step(features_t)`` API of
-    :class:`~phri_intent.predict.streaming.StreamingPredictor`, so
+    :class:`~phri_intent.predict.streaming.StreamingLSTMPredictor`, so
     :class:`~phri_intent.runtime.online.OnlinePredictor` can drive it, plus ``predict``
     on windows (run from a zero state over each window, as the torch model does).
     """
@@ -274,12 +273,8 @@ def to_onnx(predictor: Any, *, threads: int = 1) -> OnnxWindowPredictor | OnnxSt
         :class:`OnnxWindowPredictor` or :class:`OnnxStreamingPredictor`; outputs agree
         with the torch model to about 1e-6 m.
     """
-    import tempfile
-
-    from phri_intent.predict.streaming import StreamingPredictor
-
     with tempfile.TemporaryDirectory(prefix="phri-onnx-") as tmp:
         path = export_onnx(predictor, Path(tmp) / "model.onnx")
-        if isinstance(predictor, StreamingPredictor):
+        if isinstance(predictor, StreamingLSTMPredictor):
             return OnnxStreamingPredictor(path, threads=threads)
         return OnnxWindowPredictor(path, threads=threads)

@@ -33,6 +33,9 @@ Payloads:
 * ``OK`` (server -> client): empty, acknowledges RESET.
 * ``ERROR`` (server -> client): UTF-8 message saying what was wrong; ``code`` in the
   header.
+
+The endpoint (:data:`DEFAULT_ENDPOINT`, :data:`TRANSPORTS`, :func:`check_endpoint`) is part
+of the protocol too, so that a client needs nothing but this module (no torch).
 """
 
 from __future__ import annotations
@@ -50,6 +53,46 @@ VERSION = 1
 HEADER = struct.Struct("<4sBBBBIHH")
 HEADER_SIZE = HEADER.size  # 16
 FLAG_FALLBACK = 0x01
+
+#: Default endpoint: TCP on the loopback interface (works on every OS; ``ipc://`` is a
+#: little faster on Linux).
+DEFAULT_ENDPOINT = "tcp://127.0.0.1:5557"
+
+#: ZeroMQ transports the server binds to.
+TRANSPORTS = ("tcp://", "ipc://", "inproc://")
+
+
+class ServeError(ValueError):
+    """The server cannot start: a bad endpoint, an endpoint in use, a bad record folder."""
+
+
+def check_endpoint(endpoint: str) -> str:
+    """Refuse an endpoint ZeroMQ cannot bind before anything is loaded.
+
+    Args:
+        endpoint: ``tcp://HOST:PORT``, ``ipc://PATH`` or ``inproc://NAME``.
+
+    Returns:
+        The endpoint.
+
+    Raises:
+        ServeError: Another transport, or a TCP endpoint without a port in 1-65535.
+    """
+    if not isinstance(endpoint, str) or not endpoint.startswith(TRANSPORTS):
+        raise ServeError(
+            f"endpoint {endpoint!r}: expected tcp://HOST:PORT (e.g. {DEFAULT_ENDPOINT}), "
+            "ipc://PATH or inproc://NAME"
+        )
+    rest = endpoint.split("://", 1)[1]
+    if not rest:
+        raise ServeError(f"endpoint {endpoint!r}: nothing after the transport")
+    if endpoint.startswith("tcp://"):
+        host, _, port = rest.rpartition(":")
+        if not host or not (port.isdigit() and 1 <= int(port) <= 65535) and port != "*":
+            raise ServeError(
+                f"endpoint {endpoint!r}: expected tcp://HOST:PORT with a port in 1-65535"
+            )
+    return endpoint
 
 
 class MsgType(enum.IntEnum):

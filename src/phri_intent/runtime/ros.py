@@ -37,14 +37,10 @@ from typing import Any
 
 import numpy as np
 
-from phri_intent.runtime.ros_core import (
-    NodeConfig,
-    NodeCore,
-    NodeOutput,
-    ReplayMessage,
-    build_core,
-    output_poses,
-)
+from phri_intent.runtime.ros_config import NodeConfig
+from phri_intent.runtime.ros_core import NodeCore, build_core
+from phri_intent.runtime.ros_output import NodeOutput, output_poses
+from phri_intent.runtime.ros_replay import ReplayMessage
 
 
 class RosUnavailableError(ImportError):

@@ -3,18 +3,16 @@
 Everything that does not need a ROS client library lives here, so that the ROS 1 node
 (:mod:`phri_intent.runtime.ros`) is a thin adapter and a ROS 2 one would be another:
 
-* **Configuration**: :class:`NodeConfig` (frozen, validated), from ROS parameters and/or
-  the ``[ros]`` table of a TOML file (:meth:`NodeConfig.from_dict`, :meth:`from_toml`).
-* **Conversion**: a message is read by the dotted field names of the project's
-  :class:`~phri_intent.data.csv_logs.TopicMapping` (``pose.position.x``, ...), the same
-  names the CSV and bag readers use, with plain ``getattr``: any object with those
-  attributes works (rospy and rclpy messages alike; ``header.stamp`` may have
-  ``secs / nsecs`` (ROS 1) or ``sec / nanosec`` (ROS 2)).
+* **Configuration**: :class:`~phri_intent.runtime.ros_config.NodeConfig` (frozen,
+  validated), from ROS parameters and/or the ``[ros]`` table of a TOML file.
+* **Conversion**: :mod:`phri_intent.runtime.ros_messages` reads a message by the dotted
+  field names of the project's :class:`~phri_intent.data.mapping.TopicMapping`.
+* **Output**: :class:`~phri_intent.runtime.ros_output.NodeOutput` per period.
 * **Scheduling** (:class:`NodeCore`): the pose topic (``/current_pose``) drives the
   loop. Each pose message is one control step, and one forecast is made per step once
   every other topic has caught up with its stamp: a message with the same stamp is used
   as it is, otherwise the topic is linearly interpolated at the pose stamp (as the log
-  readers align topics, :func:`~phri_intent.data.csv_logs.align_onto`), so a replayed
+  readers align topics, :func:`~phri_intent.data.alignment.align_onto`), so a replayed
   recording gives exactly the offline forecasts. A step whose other topics have not
   caught up within ``sync_timeout_s`` (receive time) takes their latest value, or NaN
   when that is older than ``stale_after_s``. The authors' controllers publish one pose
@@ -39,22 +37,28 @@ Everything that does not need a ROS client library lives here, so that the ROS 1
 from __future__ import annotations
 
 import math
-import tomllib
 from collections import deque
-from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from phri_intent.data.csv_logs import MAPPED_FIELDS, ChannelSpec, TopicMapping, quaternion_to_rpy
-from phri_intent.runtime.online import Forecast, OnlineInputError, OnlinePredictor
-from phri_intent.runtime.wrench import WrenchConditioner, WrenchConfig, WrenchFrameError
+from phri_intent.data.mapping import MAPPED_FIELDS
+from phri_intent.data.wrench import WrenchConditioner, WrenchFrameError
+from phri_intent.runtime.online import OnlineInputError, OnlinePredictor
+from phri_intent.runtime.ros_config import NodeConfig
+from phri_intent.runtime.ros_messages import (
+    MessageError,
+    channel_value,
+    field_or,
+    frame_of,
+    stamp_of,
+    stamp_seconds,
+)
+from phri_intent.runtime.ros_output import NodeOutput, NodeStats
 
 #: Modes the node reports.
 MODES: tuple[str, ...] = ("waiting", "model", "fallback", "watchdog")
-BACKENDS: tuple[str, ...] = ("torch", "onnx")
 #: Most messages kept per topic for the alignment onto the pose stamps (8 s at 125 Hz);
 #: messages before the last step's stamp are pruned, so normally 1 or 2 are kept.
 _HISTORY = 1000
@@ -62,258 +66,6 @@ _HISTORY = 1000
 #: bound; steps are normally forced by ``sync_timeout_s``, in receive time, so a burst of
 #: queued callbacks after a stall does not force them).
 _MAX_PENDING = 125
-
-
-class MessageError(ValueError):
-    """A message lacks a mapped field or a usable header stamp."""
-
-
-# ------------------------------------------------------------------------ configuration
-@dataclass(frozen=True)
-class NodeConfig:
-    """Settings of the ROS node (ROS parameters ``~name`` or TOML ``[ros]`` keys).
-
-    Attributes:
-        model: Checkpoint (``.pt``) of a window or streaming predictor.
-        backend: ``torch`` or ``onnx`` (exported to ONNX Runtime at start, one thread).
-        threads: Threads of the backend (>= 1).
-        mapping: Input topics and message fields (the log readers' mapping; the four
-            inputs default to ``/current_pose``, ``/current_velocity``,
-            ``/human_wrench``, ``/robot_ref_pos``). ROS remapping works on top of it.
-        target_topic: PoseArray of the forecast over the horizon (the authors' MPC reads
-            ``/human_target``).
-        point_topic: PoseStamped of the point the CGT controller uses
-            (``horizon[reference_index]``).
-        alpha_topic: Float32 topic of the assistance level, published when ``alpha`` is
-            set.
-        alpha: The assistance level to publish each period (in [0, 1]), or None: none.
-        diagnostics_topic: ``diagnostic_msgs/DiagnosticArray`` topic.
-        fallback: Baseline of the OnlinePredictor (``hold``, ``constant-velocity``).
-        reference_index: 0-based horizon index of the CGT point (19: the 20th).
-        gap_factor: Gaps above ``gap_factor * dt`` are lost samples (filled in). 2.5 (20
-            ms): the shared recordings have gaps up to 18.6 ms with consecutive
-            ``header.seq``, i.e. jitter, not loss.
-        max_fill: Most lost samples filled in before the history restarts.
-        stale_after_s: Watchdog limit (s): a pose older than this trips the watchdog; an
-            other topic older than this at a step is handed on as NaN.
-        sync_timeout_s: How long (s, receive time) a step waits for the other topics.
-        min_period_s: Poses stamped closer than this to the last step are skipped (s;
-            0: every pose is a step).
-        input_frame: Frame the pose, velocity and reference messages must be in, or None.
-        wrench: Wrench conditioning (tare, deadband, low-pass, frame check).
-    """
-
-    model: str
-    backend: str = "torch"
-    threads: int = 1
-    mapping: TopicMapping = field(default_factory=TopicMapping)
-    target_topic: str = "/human_target"
-    point_topic: str = "/human_target_point"
-    alpha_topic: str = "/alpha"
-    alpha: float | None = None
-    diagnostics_topic: str = "/diagnostics"
-    fallback: str = "constant-velocity"
-    reference_index: int = 19
-    gap_factor: float = 2.5
-    max_fill: int = 25
-    stale_after_s: float = 0.05
-    sync_timeout_s: float = 0.02
-    min_period_s: float = 0.0
-    input_frame: str | None = None
-    wrench: WrenchConfig = field(default_factory=WrenchConfig)
-
-    def __post_init__(self) -> None:
-        def bad(name: str, want: str) -> ValueError:
-            return ValueError(f"parameter {name!r}: expected {want}, got {getattr(self, name)!r}")
-
-        if not isinstance(self.model, str) or not self.model:
-            raise bad("model", "a checkpoint path")
-        if self.backend not in BACKENDS:
-            raise bad("backend", f"one of {list(BACKENDS)}")
-        if isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 1:
-            raise bad("threads", "an int >= 1")
-        for name in ("target_topic", "point_topic", "alpha_topic", "diagnostics_topic"):
-            if not isinstance(getattr(self, name), str) or not getattr(self, name):
-                raise bad(name, "a non-empty topic name")
-        if self.alpha is not None and not (
-            isinstance(self.alpha, int | float) and 0.0 <= self.alpha <= 1.0
-        ):
-            raise bad("alpha", "a number in [0, 1] or none")
-        if self.fallback not in ("hold", "constant-velocity", "nominal"):
-            raise bad("fallback", "'hold', 'constant-velocity' or 'nominal'")
-        if isinstance(self.reference_index, bool) or not isinstance(self.reference_index, int):
-            raise bad("reference_index", "an int")
-        if self.reference_index < 0:
-            raise bad("reference_index", "an int >= 0")
-        for name in ("gap_factor", "stale_after_s", "sync_timeout_s", "min_period_s"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise bad(name, "a finite number")
-        if not self.gap_factor > 1.0:
-            raise bad("gap_factor", "a number > 1 (a multiple of dt)")
-        if not self.stale_after_s > 0:
-            raise bad("stale_after_s", "a time > 0 s")
-        if not self.sync_timeout_s >= 0:
-            raise bad("sync_timeout_s", "a time >= 0 s")
-        if not self.min_period_s >= 0:
-            raise bad("min_period_s", "a time >= 0 s")
-        if isinstance(self.max_fill, bool) or not isinstance(self.max_fill, int):
-            raise bad("max_fill", "an int >= 0")
-        if self.max_fill < 0:
-            raise bad("max_fill", "an int >= 0")
-        if self.input_frame is not None and not isinstance(self.input_frame, str):
-            raise bad("input_frame", "a frame name or none")
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any], *, where: str = "ros parameters") -> NodeConfig:
-        """Build from flat parameters; ``mapping`` and ``wrench`` may be nested tables.
-
-        Unknown keys are an error naming them. ROS-style empty strings mean None for
-        ``alpha`` and ``input_frame``.
-        """
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ValueError(f"{where}: unknown parameter(s) {unknown}; allowed: {sorted(names)}")
-        kw: dict[str, Any] = dict(d)
-        for opt in ("alpha", "input_frame"):
-            if kw.get(opt) == "":
-                kw[opt] = None
-        if "model" not in kw:
-            raise ValueError(f"{where}: parameter 'model' (a checkpoint path) is required")
-        if "mapping" in kw and not isinstance(kw["mapping"], TopicMapping):
-            kw["mapping"] = TopicMapping.from_dict(kw["mapping"], where=f"{where}: mapping")
-        if "wrench" in kw and not isinstance(kw["wrench"], WrenchConfig):
-            w = dict(kw["wrench"])
-            if w.get("cutoff_hz") in ("", 0, 0.0):
-                w["cutoff_hz"] = None
-            if w.get("frame_id") == "":
-                w["frame_id"] = None
-            kw["wrench"] = WrenchConfig.from_dict(w, where=f"{where}: wrench")
-        try:
-            return cls(**kw)
-        except (TypeError, ValueError) as e:
-            raise ValueError(f"{where}: {e}") from e
-
-    @classmethod
-    def from_toml(cls, path: str | Path, overrides: Mapping[str, Any] | None = None) -> NodeConfig:
-        """Read the ``[ros]`` table of a TOML file, then apply ``overrides`` (ROS params).
-
-        A nested override (``wrench``, ``mapping``) is merged key by key into the table.
-        """
-        path = Path(path)
-        try:
-            doc = tomllib.loads(path.read_text())
-        except FileNotFoundError as e:
-            raise ValueError(f"parameter 'config': {path}: no such file") from e
-        except tomllib.TOMLDecodeError as e:
-            raise ValueError(f"{path}: not valid TOML: {e}") from e
-        table = dict(doc.get("ros", {}))
-        for k, v in (overrides or {}).items():
-            if isinstance(v, Mapping) and isinstance(table.get(k), Mapping):
-                table[k] = {**table[k], **v}
-            else:
-                table[k] = v
-        return cls.from_dict(table, where=f"{path} [ros] + ROS parameters")
-
-
-# ------------------------------------------------------------------------ conversion
-def stamp_of(msg: Any) -> tuple[int, int]:
-    """``(sec, nsec)`` of a message's ``header.stamp`` (ROS 1 or ROS 2 field names)."""
-    stamp = getattr(getattr(msg, "header", None), "stamp", None)
-    if stamp is None:
-        raise MessageError(f"message {type(msg).__name__} has no header.stamp")
-    sec = getattr(stamp, "secs", getattr(stamp, "sec", None))
-    nsec = getattr(stamp, "nsecs", getattr(stamp, "nanosec", None))
-    if sec is None or nsec is None:
-        raise MessageError(f"header.stamp {stamp!r} has no secs/nsecs (or sec/nanosec)")
-    return int(sec), int(nsec)
-
-
-def stamp_seconds(sec: int, nsec: int) -> float:
-    """A stamp in seconds, computed as the log readers do (so times agree bit for bit)."""
-    return float(sec) + 1e-9 * float(nsec)
-
-
-def frame_of(msg: Any) -> str:
-    """The message's ``header.frame_id`` ('' when it has none)."""
-    return str(getattr(getattr(msg, "header", None), "frame_id", "") or "")
-
-
-def _field(msg: Any, dotted: str) -> float:
-    obj = msg
-    for part in dotted.split("."):
-        if not hasattr(obj, part):
-            raise MessageError(f"message {type(msg).__name__} has no field {dotted!r}")
-        obj = getattr(obj, part)
-    return float(obj)
-
-
-def channel_value(msg: Any, spec: ChannelSpec) -> np.ndarray:
-    """(n_axes,) values of one channel from one message (quaternion -> roll, pitch, yaw).
-
-    Online there is no unwrapping over time (the offline readers unwrap roll/pitch/yaw),
-    so a 6-DoF angle near +-pi can differ from the offline one by 2 pi.
-    """
-    vals = [_field(msg, f) for f in spec.fields]
-    if spec.quaternion is not None:
-        q = np.array([[_field(msg, f) for f in spec.quaternion]])
-        vals.extend(quaternion_to_rpy(q)[0].tolist())
-    return np.asarray(vals, dtype=np.float64)
-
-
-def rpy_to_quaternion(rpy: np.ndarray) -> np.ndarray:
-    """(x, y, z, w) of fixed-axis XYZ roll, pitch, yaw (rad), the inverse of the readers'."""
-    r, p, y = (0.5 * float(a) for a in rpy)
-    cr, sr, cp, sp, cy, sy = (
-        math.cos(r),
-        math.sin(r),
-        math.cos(p),
-        math.sin(p),
-        math.cos(y),
-        math.sin(y),
-    )
-    return np.array(
-        [
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy,
-            cr * cp * cy + sr * sp * sy,
-        ]
-    )
-
-
-# ------------------------------------------------------------------------ scheduling
-@dataclass(frozen=True, eq=False)
-class NodeOutput:
-    """What the adapter publishes for one control period.
-
-    Attributes:
-        stamp: ``(sec, nsec)`` of the pose the forecast was made at (the watchdog's:
-            the last pose's plus the time elapsed), to stamp the messages.
-        t: The same stamp in seconds.
-        horizon: (N, dof) forecast positions (m); always finite.
-        reference: (dof,) the CGT point, ``horizon[reference_index]`` (m).
-        source: ``model``, ``fallback`` or ``watchdog``.
-        reason: Why the fallback / watchdog was used, or a note; None when all is well.
-        position: (3,) position of the last pose message (m): the axes not predicted.
-        orientation: (4,) quaternion (x, y, z, w) of the last pose message.
-        frame_id: Frame of the last pose message (the forecast's frame).
-        events: Mode switches and dropped messages since the last output, as text.
-        forecast: The OnlinePredictor's forecast (None for the watchdog's).
-    """
-
-    stamp: tuple[int, int]
-    t: float
-    horizon: np.ndarray
-    reference: np.ndarray
-    source: str
-    reason: str | None
-    position: np.ndarray
-    orientation: np.ndarray
-    frame_id: str
-    events: tuple[str, ...] = ()
-    forecast: Forecast | None = None
 
 
 @dataclass
@@ -332,27 +84,6 @@ class _Pose:
     position: np.ndarray
     orientation: np.ndarray
     frame_id: str
-
-
-@dataclass
-class NodeStats:
-    """Counters reported in the diagnostics."""
-
-    forecasts: int = 0
-    model: int = 0
-    fallback: int = 0
-    watchdog: int = 0
-    wrong_frame: int = 0
-    bad_message: int = 0
-    duplicates: int = 0
-    decimated: int = 0
-    time_jumps: int = 0
-    forced_steps: int = 0
-    input_errors: int = 0
-
-    def as_dict(self) -> dict[str, int]:
-        """The counters by name."""
-        return {f.name: int(getattr(self, f.name)) for f in fields(self)}
 
 
 class NodeCore:
@@ -489,9 +220,9 @@ class NodeCore:
             elif t - last.t < self.config.min_period_s:
                 self.stats.decimated += 1
                 return out
-        pos = np.array([_get(msg, f"pose.position.{a}", 0.0) for a in "xyz"])
+        pos = np.array([field_or(msg, f"pose.position.{a}", 0.0) for a in "xyz"])
         ori = np.array(
-            [_get(msg, f"pose.orientation.{a}", 1.0 if a == "w" else 0.0) for a in "xyzw"]
+            [field_or(msg, f"pose.orientation.{a}", 1.0 if a == "w" else 0.0) for a in "xyzw"]
         )
         pose = _Pose(t, stamp, value, now, pos, ori, frame)
         self._last_pose = pose
@@ -668,29 +399,6 @@ class NodeCore:
         return d
 
 
-def _get(msg: Any, dotted: str, default: float) -> float:
-    try:
-        return _field(msg, dotted)
-    except (MessageError, TypeError, ValueError):
-        return default
-
-
-def output_poses(out: NodeOutput, dof: int) -> tuple[np.ndarray, np.ndarray]:
-    """Positions (N, 3) and quaternions (N, 4) of the horizon's poses.
-
-    The predicted axes (x, y[, z]) come from the forecast; the others from the last pose
-    message. With dof 6 the orientation is the predicted roll, pitch, yaw.
-    """
-    n = out.horizon.shape[0]
-    pos = np.repeat(out.position[None], n, axis=0)
-    pos[:, : min(dof, 3)] = out.horizon[:, : min(dof, 3)]
-    if dof >= 6:
-        quat = np.stack([rpy_to_quaternion(r) for r in out.horizon[:, 3:6]])
-    else:
-        quat = np.repeat(out.orientation[None], n, axis=0)
-    return pos, quat
-
-
 # ------------------------------------------------------------------------ building
 def build_core(config: NodeConfig) -> NodeCore:
     """Load the model of ``config`` and build the core (the node's start-up, ROS-free).
@@ -699,9 +407,11 @@ def build_core(config: NodeConfig) -> NodeCore:
         ValueError: A parameter is wrong (the message names it), or the model does not
             load (named ``model``).
     """
+    # Lazy: the core itself runs on any predictor object without torch (the ROS adapter and
+    # the tests build it so); only a node that loads its model from a file needs torch.
     import torch
 
-    from phri_intent.predict.checkpoint import load_predictor
+    from phri_intent.predict.load import load_predictor
 
     torch.set_num_threads(config.threads)
     try:
@@ -727,93 +437,4 @@ def build_core(config: NodeConfig) -> NodeCore:
     return NodeCore(online, config)
 
 
-# ------------------------------------------------------------------------ replay source
-@dataclass(frozen=True)
-class ReplayMessage:
-    """One message of a recorded trial, as its CSV row has it.
-
-    Attributes:
-        channel: ``x``, ``xd``, ``u_h`` or ``x_ref_r``.
-        stamp: ``(sec, nsec)`` header stamp.
-        receive_time: The recorder's ``Time`` (s).
-        frame_id: ``header.frame_id``.
-        fields: Every flattened message field of the row (``pose.position.x``, ...).
-    """
-
-    channel: str
-    stamp: tuple[int, int]
-    receive_time: float
-    frame_id: str
-    fields: dict[str, float]
-
-
-def trial_messages(folder: str | Path, mapping: TopicMapping | None = None) -> list[ReplayMessage]:
-    """The messages of a CSV trial folder, in header-stamp order (pose first on ties).
-
-    Args:
-        folder: A trial folder of per-topic CSVs (see :mod:`phri_intent.data.csv_logs`).
-        mapping: Files per channel (default planar mapping).
-
-    Raises:
-        FileNotFoundError: A topic's CSV is missing.
-        ValueError: A CSV lacks the header stamp columns.
-    """
-    import pandas as pd
-
-    mapping = mapping or TopicMapping()
-    folder = Path(folder)
-    out: list[tuple[int, int, int, ReplayMessage]] = []
-    for order, channel in enumerate(MAPPED_FIELDS):
-        path = folder / mapping.channel(channel).file
-        if not path.is_file():
-            raise FileNotFoundError(f"{path}: no such file (channel {channel!r})")
-        df = pd.read_csv(path, keep_default_na=False)
-        for col in ("header.stamp.secs", "header.stamp.nsecs"):
-            if col not in df.columns:
-                raise ValueError(f"{path}: no column {col!r}")
-        value_cols = [
-            c
-            for c in df.columns
-            if c not in ("Time", "header.seq", "header.frame_id")
-            and not c.startswith("header.stamp")
-        ]
-        secs = df["header.stamp.secs"].to_numpy(dtype=np.int64)
-        nsecs = df["header.stamp.nsecs"].to_numpy(dtype=np.int64)
-        recv = df["Time"].to_numpy(dtype=np.float64) if "Time" in df.columns else np.zeros(len(df))
-        frames = df["header.frame_id"].astype(str).to_numpy() if "header.frame_id" in df else None
-        vals = {c: pd.to_numeric(df[c]).to_numpy(dtype=np.float64) for c in value_cols}
-        for i in range(len(df)):
-            out.append(
-                (
-                    int(secs[i]),
-                    int(nsecs[i]),
-                    order,
-                    ReplayMessage(
-                        channel,
-                        (int(secs[i]), int(nsecs[i])),
-                        float(recv[i]),
-                        "" if frames is None else str(frames[i]),
-                        {c: float(v[i]) for c, v in vals.items()},
-                    ),
-                )
-            )
-    out.sort(key=lambda r: (r[0], r[1], r[2]))
-    return [r[3] for r in out]
-
-
-__all__ = [
-    "MODES",
-    "MessageError",
-    "NodeConfig",
-    "NodeCore",
-    "NodeOutput",
-    "NodeStats",
-    "ReplayMessage",
-    "build_core",
-    "channel_value",
-    "output_poses",
-    "rpy_to_quaternion",
-    "stamp_of",
-    "stamp_seconds",
-    "trial_messages",
-]
+__all__ = ["MODES", "NodeCore", "build_core"]

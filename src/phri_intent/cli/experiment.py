@@ -1,0 +1,165 @@
+"""Experiment commands: ``sim-base``, ``iterate`` and ``reproduce``.
+
+``sim-base`` simulates the randomised base dataset and pre-trains on it, ``iterate`` runs
+Algorithm 1, ``reproduce`` the paper end to end with its report.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from phri_intent.cli.common import CLIError, add_threads, check_out_file, set_threads
+
+
+def _stage_printer(stage: str, message: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {stage:<11} {message}", file=sys.stderr, flush=True)
+
+
+def _experiment_config(a: argparse.Namespace) -> Any:
+    from phri_intent.experiment.config import configure
+
+    return configure(
+        a.preset,
+        seed=a.seed,
+        threads=a.threads,
+        max_iterations=getattr(a, "max_iterations", None),
+        min_iterations=getattr(a, "min_iterations", None),
+        tol_mm=getattr(a, "tol", None),
+    )
+
+
+def cmd_sim_base(a: argparse.Namespace) -> None:
+    """Simulate the domain-randomised base dataset and pre-train the model on it."""
+    from phri_intent.data.storage import save_dataset
+    from phri_intent.experiment.sim_to_real import SimToRealConfig, pretrain, simulate_base
+    from phri_intent.predict.checkpoint import save_checkpoint
+
+    set_threads(a.threads)
+    out = check_out_file("--out", a.out)
+    for path in (out, Path(a.save_data) if a.save_data else None):
+        if path is not None and path.exists() and not a.force:
+            raise CLIError(f"{path} exists: pass --force to replace it")
+    changes: dict[str, Any] = {"seed": a.seed, "preset": a.preset}
+    if a.epochs is not None:
+        changes["pretrain_epochs"] = a.epochs
+    if a.wide_fraction is not None:
+        changes["wide_fraction"] = a.wide_fraction
+    config = SimToRealConfig.from_dict(changes)  # flat keys, as in the run records
+    t0 = time.perf_counter()
+    episodes = simulate_base(config)
+    robot_min = sum(e.duration for e in episodes) / 60
+    print(
+        f"simulated {len(episodes)} episodes ({robot_min:.0f} min of robot time) in "
+        f"{time.perf_counter() - t0:.0f} s",
+        file=sys.stderr,
+        flush=True,
+    )
+    if a.save_data:
+        save_dataset(episodes, a.save_data, overwrite=a.force)
+    result = pretrain(episodes, config, progress=True)
+    path = save_checkpoint(out, result.predictor)
+    best = result.history[result.best_epoch]
+    print(
+        f"pre-trained on {len(episodes)} simulated episodes in {result.wall_s:.0f} s (best "
+        f"epoch {result.best_epoch} of {config.pretrain.epochs}, validation e_RMS "
+        f"{best.val_e_rms_mm:.2f} mm on held-out simulated episodes); wrote {path}"
+        + (f" and the dataset {a.save_data}" if a.save_data else "")
+    )
+
+
+def cmd_iterate(a: argparse.Namespace) -> None:
+    """Algorithm 1: iterative training with the model in the loop."""
+    from phri_intent.experiment.iterate import run_iterations
+    from phri_intent.predict.checkpoint import save_checkpoint
+
+    if a.max_iterations is not None and a.max_iterations < 1:
+        raise CLIError(f"--max-iterations must be >= 1, got {a.max_iterations}")
+    if a.tol is not None and not a.tol > 0:
+        raise CLIError(f"--tol must be positive, got {a.tol}")
+    cfg = _experiment_config(a)
+    out = Path(a.out)
+    if out.exists() and any(out.iterdir()) and not a.force:
+        raise CLIError(f"{out} exists and is not empty; pass --force to write into it")
+    out.mkdir(parents=True, exist_ok=True)
+    set_threads(cfg.threads)
+    records = run_iterations(cfg, on_stage=_stage_printer)
+    summary = []
+    for r in records:
+        save_checkpoint(out / f"{r.model}.pt", r.predictor)
+        summary.append({"model": r.model, "scores": r.scores, "train_wall_s": r.train_wall_s})
+    (out / "iterations.json").write_text(json.dumps(summary, indent=2))
+    for r in records:
+        e = r.scores["horizons"]
+        print(f"{r.model}: e_RMS " + ", ".join(f"H{h} {e[h]['e_rms_mm']:.2f}" for h in e) + " mm")
+    print(f"wrote {len(records)} models and iterations.json to {out}")
+
+
+def cmd_reproduce(a: argparse.Namespace) -> None:
+    """Run the paper's experiments end to end and write the report."""
+    from phri_intent.experiment.reproduce import run_reproduce
+    from phri_intent.report.render import write_report
+
+    cfg = _experiment_config(a)
+    out = Path(a.out)
+    results = run_reproduce(out, cfg, force=a.force, on_stage=_stage_printer)
+    md, html = write_report(results, out)
+    n_hold = sum(c["holds"] for c in results["claims"])
+    print(f"{n_hold} of {len(results['claims'])} claims hold:")
+    for c in results["claims"]:
+        print(f"  [{'x' if c['holds'] else ' '}] {c['text']}  ({c['evidence']})")
+    print(f"wrote {out / 'results.json'}, {md} and {html} in {results['wall_s'] / 60:.1f} min")
+
+
+def add_sim_base_parser(sub: Any) -> None:
+    """Register ``sim-base``."""
+    sb = sub.add_parser(
+        "sim-base",
+        help="simulate the randomised base dataset (6 subjects, 3 trajectories, 36 robots, "
+        "75 %% of the tasks with a wide obstacle) and pre-train on it: the starting point for "
+        "fine-tuning to a real person",
+    )
+    sb.add_argument("--out", required=True, help="checkpoint file to write (.pt)")
+    sb.add_argument("--epochs", type=int, default=None, help="pre-training epochs (default 40)")
+    sb.add_argument("--preset", default="quick", help="model / training preset")
+    sb.add_argument(
+        "--wide-fraction",
+        type=float,
+        default=None,
+        help="fraction of the simulated batches with a wide obstacle (0.05-0.4 m half-width; "
+        "default: the measured recipe's)",
+    )
+    sb.add_argument("--seed", type=int, default=0)
+    sb.add_argument("--save-data", default=None, metavar="DIR", help="also save the episodes")
+    sb.add_argument("--force", action="store_true", help="replace an existing output")
+    add_threads(sb, default=2)
+    sb.set_defaults(func=cmd_sim_base)
+
+
+def add_iterate_parser(sub: Any) -> None:
+    """Register ``iterate``."""
+    it = sub.add_parser("iterate", help="Algorithm 1: iterative training, model in the loop")
+    it.add_argument("--out", required=True)
+    it.add_argument("--preset", default="quick", help="quick or paper")
+    it.add_argument("--max-iterations", type=int, default=None)
+    it.add_argument("--min-iterations", type=int, default=None)
+    it.add_argument("--tol", type=float, default=None, help="stop tolerance on e_RMS (mm)")
+    it.add_argument("--seed", type=int, default=None)
+    it.add_argument("--force", action="store_true")
+    add_threads(it)
+    it.set_defaults(func=cmd_iterate)
+
+
+def add_reproduce_parser(sub: Any) -> None:
+    """Register ``reproduce``."""
+    r = sub.add_parser("reproduce", help="the paper's experiments end to end, with a report")
+    r.add_argument("--preset", default="quick", help="quick (~15 min here) or paper")
+    r.add_argument("--out", default="runs/reproduce")
+    r.add_argument("--seed", type=int, default=None)
+    r.add_argument("--force", action="store_true", help="replace an earlier run in --out")
+    add_threads(r)
+    r.set_defaults(func=cmd_reproduce)

@@ -1,0 +1,114 @@
+"""``finetune``: transfer learning of a window LSTM+FC checkpoint to new data."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from phri_intent.cli.common import (
+    CLIError,
+    add_data_args,
+    add_threads,
+    check_out_file,
+    data_for,
+    set_threads,
+)
+from phri_intent.cli.train import calibrated
+
+
+def cmd_finetune(a: argparse.Namespace) -> None:
+    """Transfer learning: freeze the LSTM, fine-tune the FC layers."""
+    from phri_intent.predict.checkpoint import save_checkpoint
+    from phri_intent.predict.load import load_predictor
+    from phri_intent.predict.window import LSTMPredictor
+    from phri_intent.training.config import load_preset
+    from phri_intent.training.transfer import (
+        finetune,
+        finetune_split,
+        finetune_train_config,
+        finetune_validation,
+    )
+
+    set_threads(a.threads)
+    check_out_file("--out", a.out)
+    base = load_predictor(a.model)
+    if not isinstance(base, LSTMPredictor):
+        raise CLIError(f"{a.model}: finetune needs a window LSTM+FC checkpoint, got {base.name!r}")
+    episodes = data_for(base, a)
+    mode, frac = finetune_validation(len(episodes), a.validation, a.val_fraction)
+    try:
+        train_eps, val_eps = finetune_split(
+            episodes, base.layout, mode, frac, val_blocks=a.val_blocks, split_seed=a.split_seed
+        )
+    except ValueError as exc:
+        if mode != "blocks":
+            raise
+        raise CLIError(f"{exc}; pass --validation episodes") from exc
+    if mode == "blocks":
+        where = f"{a.val_blocks} block(s) of {frac:.0%} cut from each of {len(episodes)} trials"
+    else:
+        where = f"{len(val_eps)} of {len(episodes)} episodes held out"
+    _, train_config = load_preset(a.preset)
+    train_config, freeze = finetune_train_config(
+        train_config, freeze=a.freeze, epochs=a.epochs, lr=a.lr, stride=a.stride
+    )
+    result = finetune(
+        base, train_eps, val_eps, train_config=train_config, freeze=freeze, progress=True
+    )
+    model = calibrated(a, result.predictor, val_eps)
+    path = save_checkpoint(a.out, model)
+    best = result.history[result.best_epoch]
+    layers = "FC layers" if freeze == "lstm" else "all layers"
+    print(
+        f"fine-tuned the {layers} for {train_config.epochs} epochs (lr {train_config.lr:g}) in "
+        f"{result.wall_s:.0f} s; validation on {where}: e_RMS {best.val_e_rms_mm:.2f} mm at "
+        f"epoch {result.best_epoch} (epoch 0 is the base model); wrote {path}"
+    )
+
+
+def add_finetune_parser(sub: Any) -> None:
+    """Register ``finetune``."""
+    f = sub.add_parser("finetune", help="transfer learning: freeze the LSTM, fine-tune the FC")
+    f.add_argument("--model", required=True)
+    add_data_args(f)
+    f.add_argument("--out", required=True)
+    f.add_argument("--epochs", type=int, default=None, help="default 20")
+    f.add_argument(
+        "--lr", type=float, default=None, help="default 2e-3 (--freeze lstm), 3e-4 (none)"
+    )
+    f.add_argument("--preset", default="quick", help="training preset for the optimiser settings")
+    f.add_argument("--stride", type=int, default=None, help="window stride, default 8")
+    f.add_argument(
+        "--freeze",
+        choices=("lstm", "none"),
+        default=None,
+        help="lstm: the paper's TL (FC layers only); none: every layer (the default, chosen on "
+        "the validation blocks of new-shape and new-person folds, docs/results-unseen.md)",
+    )
+    f.add_argument(
+        "--no-calibrate",
+        dest="calibrate",
+        action="store_false",
+        help="keep the raw residual (default: shrink it per step towards the impedance "
+        "rollout where the validation blocks say it does not help)",
+    )
+    f.add_argument(
+        "--validation",
+        choices=("auto", "blocks", "episodes"),
+        default="auto",
+        help="blocks: cut validation blocks out of every trial (all trials train); episodes: "
+        "hold whole episodes out; auto: blocks with fewer than 5 episodes",
+    )
+    f.add_argument(
+        "--val-blocks", type=int, default=2, help="blocks per trial (--validation blocks)"
+    )
+    f.add_argument(
+        "--val-fraction",
+        type=float,
+        default=None,
+        help="share of each trial in its blocks (default 0.25), or of the episodes held out "
+        "(default 0.2)",
+    )
+    f.add_argument("--split-seed", type=int, default=0)
+    add_threads(f)
+    f.set_defaults(func=cmd_finetune)

@@ -1,0 +1,203 @@
+"""Training commands: ``train`` (window, streaming or ridge) and ``finetune``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import replace
+from typing import Any
+
+from phri_intent.cli.common import (
+    CLIError,
+    add_data_args,
+    add_threads,
+    check_out_file,
+    load,
+    set_threads,
+)
+
+
+def _train_configs(a: argparse.Namespace) -> tuple[Any, Any]:
+    from phri_intent.training.config import load_preset
+
+    model_config, train_config = load_preset(a.config or a.preset)
+    changes: dict[str, Any] = {}
+    if a.epochs is not None:
+        changes["epochs"] = a.epochs
+    if a.stride is not None:
+        changes["stride"] = a.stride
+    if a.seed is not None:
+        changes["seed"] = a.seed
+    if changes:
+        train_config = replace(train_config, **changes)
+    return model_config, train_config
+
+
+def _continued(path: str | None, *, streaming: bool) -> Any:
+    """The model ``train --from`` continues (None without it); CLIError for another kind."""
+    from phri_intent.predict.load import load_predictor
+    from phri_intent.predict.streaming import StreamingLSTMPredictor
+    from phri_intent.predict.window import LSTMPredictor
+
+    if path is None:
+        return None
+    model = load_predictor(path)
+    kind, what = (StreamingLSTMPredictor, "streaming") if streaming else (LSTMPredictor, "window")
+    if not isinstance(model, kind):
+        raise CLIError(
+            f"--from {path}: holds a {type(model).__name__}, train --mode "
+            f"{'streaming' if streaming else 'window'} continues only {what} checkpoints"
+        )
+    return model
+
+
+def cmd_train(a: argparse.Namespace) -> None:
+    """Train a predictor on datasets, CSV logs or bags."""
+    from phri_intent.data.layout import FeatureLayout
+    from phri_intent.data.windows import split_by_episode
+    from phri_intent.predict.checkpoint import save_checkpoint
+
+    set_threads(a.threads)
+    check_out_file("--out", a.out)
+    layout = FeatureLayout()
+    episodes = load(
+        a.data, min_length=layout.window + layout.horizon, allow_implausible=a.allow_implausible
+    )
+    tr, va, _ = split_by_episode(len(episodes), val_fraction=a.val_fraction, seed=a.split_seed)
+    train_eps = [episodes[i] for i in tr]
+    val_eps = [episodes[i] for i in va]
+    if not val_eps:
+        print("warning: no validation episode: the last epoch is kept", file=sys.stderr)
+    model_config, train_config = _train_configs(a)
+    if a.from_model:
+        model_config = None  # continuing: the checkpoint's own architecture
+    result: Any
+    if a.mode == "ridge":
+        _train_ridge(a, train_eps, val_eps, layout)
+        return
+    if a.mode == "streaming":
+        from phri_intent.predict.config import StreamingConfig
+        from phri_intent.training.streaming import train_streaming
+
+        result = train_streaming(
+            train_eps,
+            val_eps,
+            config=None
+            if model_config is None
+            else StreamingConfig.from_model_config(model_config),
+            train_config=train_config,
+            layout=layout,
+            init=_continued(a.from_model, streaming=True),
+            progress=True,
+        )
+    else:
+        from phri_intent.training.window import train_model
+
+        result = train_model(
+            train_eps,
+            val_eps,
+            model_config=model_config,
+            train_config=train_config,
+            layout=layout,
+            init=_continued(a.from_model, streaming=False),
+            init_source=a.from_model,
+            progress=True,
+        )
+    model = result.predictor if a.mode == "streaming" else calibrated(a, result.predictor, val_eps)
+    path = save_checkpoint(a.out, model)
+    best = result.history[result.best_epoch]
+    print(
+        f"trained on {len(train_eps)} episodes, validated on {len(val_eps)}; best epoch "
+        f"{result.best_epoch}/{len(result.history) - 1} (val e_RMS {best.val_e_rms_mm:.2f} mm) "
+        f"in {result.wall_s:.0f} s; wrote {path}"
+    )
+
+
+def calibrated(a: argparse.Namespace, model: Any, val_eps: list[Any]) -> Any:
+    """``model`` with its residual calibrated on the validation episodes (unless disabled).
+
+    Prints the validation e_RMS per horizon of the physical base, the raw and the calibrated
+    model, and a warning where the model does not beat its base.
+    """
+    from phri_intent.predict.calibrate import calibrate_on_episodes
+
+    if not getattr(a, "calibrate", True):
+        return model
+    out, cal = calibrate_on_episodes(model, val_eps)
+    if cal is None:
+        return model
+    rows = ", ".join(
+        f"H{h} {cal.base_mm[h]:.2f} / {cal.raw_mm[h]:.2f} / {cal.calibrated_mm[h]:.2f}"
+        for h in cal.base_mm
+    )
+    print(
+        f"validation e_RMS (mm), base rollout / model / calibrated: {rows}; residual weight "
+        f"per step {cal.gain.min():.2f}-{cal.gain.max():.2f}",
+        file=sys.stderr,
+    )
+    worse = [h for h in cal.base_mm if cal.calibrated_mm[h] > cal.base_mm[h]]
+    if worse:
+        print(
+            f"warning: on validation the model does not beat its physical base at "
+            f"H{', H'.join(map(str, worse))}; consider `phri-intent sim-base` + `finetune`, or "
+            "the base alone (`--baseline impedance`)",
+            file=sys.stderr,
+        )
+    return out
+
+
+def _train_ridge(
+    a: argparse.Namespace, train_eps: list[Any], val_eps: list[Any], layout: Any
+) -> None:
+    """``train --mode ridge``: the linear residual over the impedance rollout."""
+    from phri_intent.predict.checkpoint import save_checkpoint
+    from phri_intent.predict.ridge import fit_ridge
+
+    if a.from_model:
+        raise CLIError("--from continues an LSTM; a ridge model is refitted from scratch")
+    t0 = time.perf_counter()
+    fit = fit_ridge(
+        train_eps, val_eps or None, layout=layout, stride=2 if a.stride is None else a.stride
+    )
+    path = save_checkpoint(a.out, calibrated(a, fit.predictor, val_eps))
+    alpha = fit.predictor.config.alpha
+    msg = f"fitted the linear residual on {len(train_eps)} episodes (alpha {alpha:g}"
+    if fit.val_horizons_mm:
+        base = fit.base_val_e_rms_mm
+        vs = ", ".join(f"H{h} {v:.2f} vs {base[h]:.2f}" for h, v in fit.val_horizons_mm.items())
+        msg += f", chosen on {len(val_eps)} validation episodes; e_RMS mm vs the rollout: {vs}"
+    print(f"{msg}) in {time.perf_counter() - t0:.1f} s; wrote {path}")
+
+
+def add_train_parser(sub: Any) -> None:
+    """Register ``train``."""
+    t = sub.add_parser("train", help="train the LSTM+FC predictor")
+    add_data_args(t)
+    t.add_argument("--out", required=True, help="checkpoint file to write (.pt)")
+    t.add_argument("--preset", default="quick", help="paper or quick")
+    t.add_argument(
+        "--config", default=None, help="TOML with [model] and [train] (e.g. from tune --best)"
+    )
+    t.add_argument("--epochs", type=int, default=None)
+    t.add_argument("--stride", type=int, default=None, help="window stride (samples)")
+    t.add_argument("--seed", type=int, default=None)
+    t.add_argument("--from", dest="from_model", default=None, help="continue from this checkpoint")
+    t.add_argument(
+        "--mode",
+        choices=("window", "streaming", "ridge"),
+        default="window",
+        help="window: the LSTM+FC; streaming: the streaming LSTM; ridge: the linear residual "
+        "over the impedance rollout (closed form, seconds; the floor a deeper model must clear)",
+    )
+    t.add_argument("--val-fraction", type=float, default=0.2, help="episodes kept for validation")
+    t.add_argument("--split-seed", type=int, default=0)
+    t.add_argument(
+        "--no-calibrate",
+        dest="calibrate",
+        action="store_false",
+        help="keep the raw residual (default: shrink it per step towards the physical base "
+        "where the validation episodes say it does not help; window and ridge modes)",
+    )
+    add_threads(t)
+    t.set_defaults(func=cmd_train)

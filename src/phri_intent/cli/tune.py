@@ -1,0 +1,77 @@
+"""``tune``: hyperparameter search with Optuna, one worker per call."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from phri_intent.cli.common import CLIError, add_threads, load, set_threads
+
+
+def cmd_tune(a: argparse.Namespace) -> None:
+    """Optuna search (one worker), or write the best trial as a config with --best."""
+    from phri_intent.data.layout import FeatureLayout
+    from phri_intent.tuning.best import write_best_config
+    from phri_intent.tuning.space import TuneConfig
+    from phri_intent.tuning.storage import TuneError
+    from phri_intent.tuning.study import tune
+
+    try:
+        if a.best:
+            if not a.out:
+                raise CLIError("--best needs --out CONFIG.toml")
+            path = write_best_config(a.storage, a.study, a.out, overwrite=a.force)
+            print(f"wrote the best trial of study {a.study!r} to {path}")
+            return
+        if not a.data or a.trials is None:
+            raise CLIError("a search needs --data PATH [PATH ...] and --trials N")
+        set_threads(a.threads)
+        layout = FeatureLayout()  # the layout `tune` searches with (the library default)
+        episodes = load(a.data, min_length=layout.window + layout.horizon)
+        study = tune(
+            episodes,
+            n_trials=a.trials,
+            storage=a.storage,
+            study_name=a.study,
+            timeout=a.timeout,
+            base_preset=a.preset,
+            seed=a.seed,
+            config=TuneConfig(val_fraction=a.val_fraction, split_seed=a.split_seed),
+        )
+    except TuneError as e:
+        raise CLIError(str(e)) from e
+    import optuna
+
+    states: dict[str, int] = {}
+    for t in study.trials:
+        states[t.state.name] = states.get(t.state.name, 0) + 1
+    print(f"study {a.study!r} in {a.storage}: " + ", ".join(f"{v} {k}" for k, v in states.items()))
+    done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    if done:
+        best = min(done, key=lambda t: t.value if t.value is not None else float("inf"))
+        print(f"best: trial {best.number}, validation e_RMS {best.value:.3f} mm, {best.params}")
+
+
+def add_tune_parser(sub: Any) -> None:
+    """Register ``tune``."""
+    from phri_intent.tuning.storage import DEFAULT_STORAGE
+
+    tu = sub.add_parser("tune", help="hyperparameter search with Optuna (one worker per call)")
+    tu.add_argument("--data", nargs="+", default=None, help="training data (not with --best)")
+    tu.add_argument("--trials", type=int, default=None, help="finished trials the study needs")
+    tu.add_argument(
+        "--storage",
+        default=DEFAULT_STORAGE,
+        help="journal file path (default) or a database URL (postgresql://...)",
+    )
+    tu.add_argument("--study", default="phri-intent")
+    tu.add_argument("--timeout", type=float, default=None, help="stop starting trials after S s")
+    tu.add_argument("--preset", default="quick", help="base preset of the search")
+    tu.add_argument("--seed", type=int, default=0)
+    tu.add_argument("--val-fraction", type=float, default=0.25)
+    tu.add_argument("--split-seed", type=int, default=0)
+    tu.add_argument("--best", action="store_true", help="write the best trial as a config")
+    tu.add_argument("--out", default=None, help="config file for --best")
+    tu.add_argument("--force", action="store_true", help="overwrite --out")
+    add_threads(tu)
+    tu.set_defaults(func=cmd_tune)

@@ -1,0 +1,164 @@
+"""Settings of the ``phri-intent ros`` node: ROS parameters and the ``[ros]`` TOML table."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from phri_intent.data.mapping import TopicMapping
+from phri_intent.data.wrench import WrenchConfig
+
+#: Inference backends of the node.
+BACKENDS: tuple[str, ...] = ("torch", "onnx")
+
+
+@dataclass(frozen=True)
+class NodeConfig:
+    """Settings of the ROS node (ROS parameters ``~name`` or TOML ``[ros]`` keys).
+
+    Attributes:
+        model: Checkpoint (``.pt``) of a window or streaming predictor.
+        backend: ``torch`` or ``onnx`` (exported to ONNX Runtime at start, one thread).
+        threads: Threads of the backend (>= 1).
+        mapping: Input topics and message fields (the log readers' mapping; the four
+            inputs default to ``/current_pose``, ``/current_velocity``,
+            ``/human_wrench``, ``/robot_ref_pos``). ROS remapping works on top of it.
+        target_topic: PoseArray of the forecast over the horizon (the authors' MPC reads
+            ``/human_target``).
+        point_topic: PoseStamped of the point the CGT controller uses
+            (``horizon[reference_index]``).
+        alpha_topic: Float32 topic of the assistance level, published when ``alpha`` is
+            set.
+        alpha: The assistance level to publish each period (in [0, 1]), or None: none.
+        diagnostics_topic: ``diagnostic_msgs/DiagnosticArray`` topic.
+        fallback: Baseline of the OnlinePredictor (``hold``, ``constant-velocity``).
+        reference_index: 0-based horizon index of the CGT point (19: the 20th).
+        gap_factor: Gaps above ``gap_factor * dt`` are lost samples (filled in). 2.5 (20
+            ms): the shared recordings have gaps up to 18.6 ms with consecutive
+            ``header.seq``, i.e. jitter, not loss.
+        max_fill: Most lost samples filled in before the history restarts.
+        stale_after_s: Watchdog limit (s): a pose older than this trips the watchdog; an
+            other topic older than this at a step is handed on as NaN.
+        sync_timeout_s: How long (s, receive time) a step waits for the other topics.
+        min_period_s: Poses stamped closer than this to the last step are skipped (s;
+            0: every pose is a step).
+        input_frame: Frame the pose, velocity and reference messages must be in, or None.
+        wrench: Wrench conditioning (tare, deadband, low-pass, frame check).
+    """
+
+    model: str
+    backend: str = "torch"
+    threads: int = 1
+    mapping: TopicMapping = field(default_factory=TopicMapping)
+    target_topic: str = "/human_target"
+    point_topic: str = "/human_target_point"
+    alpha_topic: str = "/alpha"
+    alpha: float | None = None
+    diagnostics_topic: str = "/diagnostics"
+    fallback: str = "constant-velocity"
+    reference_index: int = 19
+    gap_factor: float = 2.5
+    max_fill: int = 25
+    stale_after_s: float = 0.05
+    sync_timeout_s: float = 0.02
+    min_period_s: float = 0.0
+    input_frame: str | None = None
+    wrench: WrenchConfig = field(default_factory=WrenchConfig)
+
+    def __post_init__(self) -> None:
+        def bad(name: str, want: str) -> ValueError:
+            return ValueError(f"parameter {name!r}: expected {want}, got {getattr(self, name)!r}")
+
+        if not isinstance(self.model, str) or not self.model:
+            raise bad("model", "a checkpoint path")
+        if self.backend not in BACKENDS:
+            raise bad("backend", f"one of {list(BACKENDS)}")
+        if isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 1:
+            raise bad("threads", "an int >= 1")
+        for name in ("target_topic", "point_topic", "alpha_topic", "diagnostics_topic"):
+            if not isinstance(getattr(self, name), str) or not getattr(self, name):
+                raise bad(name, "a non-empty topic name")
+        if self.alpha is not None and not (
+            isinstance(self.alpha, int | float) and 0.0 <= self.alpha <= 1.0
+        ):
+            raise bad("alpha", "a number in [0, 1] or none")
+        if self.fallback not in ("hold", "constant-velocity", "nominal"):
+            raise bad("fallback", "'hold', 'constant-velocity' or 'nominal'")
+        if isinstance(self.reference_index, bool) or not isinstance(self.reference_index, int):
+            raise bad("reference_index", "an int")
+        if self.reference_index < 0:
+            raise bad("reference_index", "an int >= 0")
+        for name in ("gap_factor", "stale_after_s", "sync_timeout_s", "min_period_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise bad(name, "a finite number")
+        if not self.gap_factor > 1.0:
+            raise bad("gap_factor", "a number > 1 (a multiple of dt)")
+        if not self.stale_after_s > 0:
+            raise bad("stale_after_s", "a time > 0 s")
+        if not self.sync_timeout_s >= 0:
+            raise bad("sync_timeout_s", "a time >= 0 s")
+        if not self.min_period_s >= 0:
+            raise bad("min_period_s", "a time >= 0 s")
+        if isinstance(self.max_fill, bool) or not isinstance(self.max_fill, int):
+            raise bad("max_fill", "an int >= 0")
+        if self.max_fill < 0:
+            raise bad("max_fill", "an int >= 0")
+        if self.input_frame is not None and not isinstance(self.input_frame, str):
+            raise bad("input_frame", "a frame name or none")
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any], *, where: str = "ros parameters") -> NodeConfig:
+        """Build from flat parameters; ``mapping`` and ``wrench`` may be nested tables.
+
+        Unknown keys are an error naming them. ROS-style empty strings mean None for
+        ``alpha`` and ``input_frame``.
+        """
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"{where}: unknown parameter(s) {unknown}; allowed: {sorted(names)}")
+        kw: dict[str, Any] = dict(d)
+        for opt in ("alpha", "input_frame"):
+            if kw.get(opt) == "":
+                kw[opt] = None
+        if "model" not in kw:
+            raise ValueError(f"{where}: parameter 'model' (a checkpoint path) is required")
+        if "mapping" in kw and not isinstance(kw["mapping"], TopicMapping):
+            kw["mapping"] = TopicMapping.from_dict(kw["mapping"], where=f"{where}: mapping")
+        if "wrench" in kw and not isinstance(kw["wrench"], WrenchConfig):
+            w = dict(kw["wrench"])
+            if w.get("cutoff_hz") in ("", 0, 0.0):
+                w["cutoff_hz"] = None
+            if w.get("frame_id") == "":
+                w["frame_id"] = None
+            kw["wrench"] = WrenchConfig.from_dict(w, where=f"{where}: wrench")
+        try:
+            return cls(**kw)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"{where}: {e}") from e
+
+    @classmethod
+    def from_toml(cls, path: str | Path, overrides: Mapping[str, Any] | None = None) -> NodeConfig:
+        """Read the ``[ros]`` table of a TOML file, then apply ``overrides`` (ROS params).
+
+        A nested override (``wrench``, ``mapping``) is merged key by key into the table.
+        """
+        path = Path(path)
+        try:
+            doc = tomllib.loads(path.read_text())
+        except FileNotFoundError as e:
+            raise ValueError(f"parameter 'config': {path}: no such file") from e
+        except tomllib.TOMLDecodeError as e:
+            raise ValueError(f"{path}: not valid TOML: {e}") from e
+        table = dict(doc.get("ros", {}))
+        for k, v in (overrides or {}).items():
+            if isinstance(v, Mapping) and isinstance(table.get(k), Mapping):
+                table[k] = {**table[k], **v}
+            else:
+                table[k] = v
+        return cls.from_dict(table, where=f"{path} [ros] + ROS parameters")

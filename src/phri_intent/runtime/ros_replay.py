@@ -1,0 +1,83 @@
+"""A recorded CSV trial as the stream of messages the node would have received (replay)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from phri_intent.data.mapping import MAPPED_FIELDS, TopicMapping
+
+
+@dataclass(frozen=True)
+class ReplayMessage:
+    """One message of a recorded trial, as its CSV row has it.
+
+    Attributes:
+        channel: ``x``, ``xd``, ``u_h`` or ``x_ref_r``.
+        stamp: ``(sec, nsec)`` header stamp.
+        receive_time: The recorder's ``Time`` (s).
+        frame_id: ``header.frame_id``.
+        fields: Every flattened message field of the row (``pose.position.x``, ...).
+    """
+
+    channel: str
+    stamp: tuple[int, int]
+    receive_time: float
+    frame_id: str
+    fields: dict[str, float]
+
+
+def trial_messages(folder: str | Path, mapping: TopicMapping | None = None) -> list[ReplayMessage]:
+    """The messages of a CSV trial folder, in header-stamp order (pose first on ties).
+
+    Args:
+        folder: A trial folder of per-topic CSVs (see :mod:`phri_intent.data.csv_logs`).
+        mapping: Files per channel (default planar mapping).
+
+    Raises:
+        FileNotFoundError: A topic's CSV is missing.
+        ValueError: A CSV lacks the header stamp columns.
+    """
+    import pandas as pd
+
+    mapping = mapping or TopicMapping()
+    folder = Path(folder)
+    out: list[tuple[int, int, int, ReplayMessage]] = []
+    for order, channel in enumerate(MAPPED_FIELDS):
+        path = folder / mapping.channel(channel).file
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: no such file (channel {channel!r})")
+        df = pd.read_csv(path, keep_default_na=False)
+        for col in ("header.stamp.secs", "header.stamp.nsecs"):
+            if col not in df.columns:
+                raise ValueError(f"{path}: no column {col!r}")
+        value_cols = [
+            c
+            for c in df.columns
+            if c not in ("Time", "header.seq", "header.frame_id")
+            and not c.startswith("header.stamp")
+        ]
+        secs = df["header.stamp.secs"].to_numpy(dtype=np.int64)
+        nsecs = df["header.stamp.nsecs"].to_numpy(dtype=np.int64)
+        recv = df["Time"].to_numpy(dtype=np.float64) if "Time" in df.columns else np.zeros(len(df))
+        frames = df["header.frame_id"].astype(str).to_numpy() if "header.frame_id" in df else None
+        vals = {c: pd.to_numeric(df[c]).to_numpy(dtype=np.float64) for c in value_cols}
+        for i in range(len(df)):
+            out.append(
+                (
+                    int(secs[i]),
+                    int(nsecs[i]),
+                    order,
+                    ReplayMessage(
+                        channel,
+                        (int(secs[i]), int(nsecs[i])),
+                        float(recv[i]),
+                        "" if frames is None else str(frames[i]),
+                        {c: float(v[i]) for c, v in vals.items()},
+                    ),
+                )
+            )
+    out.sort(key=lambda r: (r[0], r[1], r[2]))
+    return [r[3] for r in out]

@@ -1,0 +1,203 @@
+"""The closed loop of Fig. 1, stepped for a batch of episodes at once.
+
+:func:`closed_loop` takes the parts as objects: an operator model
+(:class:`phri_intent.operator.OperatorModel`, the force the F/T sensor reads), a controller
+(:class:`phri_intent.control.base.Controller`, with the impedance model it runs), the padded
+tasks (the nominal references) and optionally a predictor. It knows nothing of how they
+were drawn; :mod:`phri_intent.sim.batch` builds them from a :class:`SimConfig`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from phri_intent.control.base import Controller
+from phri_intent.operator import OperatorModel
+from phri_intent.predict.base import Predictor
+from phri_intent.tasks.instance import TaskInstance
+
+#: Steps between two progress callbacks.
+_PROGRESS_EVERY = 100
+
+
+@dataclass(frozen=True, eq=False)
+class LoopTrace:
+    """What the closed loop recorded, step-major.
+
+    Attributes:
+        x: (T, B, d) tip position at each step (m).
+        xd: (T, B, d) tip velocity (m/s).
+        u_h: (T, B, d) force the F/T sensor measured (N).
+        u_r: (T, B, d) robot effort (N).
+    """
+
+    x: np.ndarray
+    xd: np.ndarray
+    u_h: np.ndarray
+    u_r: np.ndarray
+
+
+def closed_loop(
+    ctrl: Controller,
+    ops: OperatorModel,
+    padded: Sequence[TaskInstance],
+    *,
+    predictor: Predictor | None = None,
+    window: int = 125,
+    horizon: int = 50,
+    reference_index: int = 19,
+    progress: Callable[[int, int], None] | None = None,
+) -> LoopTrace:
+    """Step B episodes of the closed loop together, from rest on the nominal reference.
+
+    Each 8 ms step: the operator's force at the tip (``ops.force``), the predictor's
+    forecast (if any, and only for a controller that reads a human reference) from the last
+    ``window`` samples, the controller's effort, and one exact step of the robot's impedance
+    law (``ctrl.robot``, eq. 1-2).
+
+    Args:
+        ctrl: The controller, with the impedance model it runs.
+        ops: The B people (:class:`phri_intent.operator.OperatorModel`), one per task.
+        padded: B tasks of equal length T (:func:`phri_intent.tasks.pad_task`): the nominal
+            references.
+        predictor: Forecaster of the person's motion, or None (the nominal reference is
+            taken as the human's).
+        window: k, past samples the predictor needs before it is consulted.
+        horizon: N, samples it predicts (and the reference ahead a horizon controller reads).
+        reference_index: Which predicted point the controller takes as the human reference.
+        progress: Called with (steps done, total steps) every 100 steps and at the end.
+
+    Returns:
+        The recorded states and forces.
+
+    Raises:
+        ValueError: The predictor returns the wrong shape.
+    """
+    robot = ctrl.robot
+    use_pred = predictor is not None and ctrl.uses_human_reference
+    pred_name = predictor.name if use_pred and predictor is not None else "none"
+    d, k, N = robot.dof, window, horizon
+    j = reference_index
+    dt = robot.dt
+    B = len(padded)
+    T = len(padded[0])
+
+    # References as (T, B, d): each step reads one contiguous (B, d) block.
+    ref = np.ascontiguousarray(np.stack([p.x_ref_r for p in padded], axis=1))
+    ref_d = np.ascontiguousarray(np.stack([p.xd_ref_r for p in padded], axis=1))
+    ref_dd = np.ascontiguousarray(np.stack([p.xdd_ref_r for p in padded], axis=1))
+
+    rec_x = np.empty((T, B, d))
+    rec_xd = np.empty((T, B, d))
+    rec_uh = np.empty((T, B, d))
+    rec_ur = np.empty((T, B, d))
+    # A controller with a horizon (the MPC, an online alpha) reads whole trajectories.
+    horizon_ctrl = ctrl.reference_horizon > 0
+    if use_pred:
+        # Every sample's features, (B, T, 4d) float32 as the training windows are: the window
+        # ending at step i is the view feats[:, i-k+1:i+1] (no copying of history).
+        feats = np.zeros((B, T, 4 * d), dtype=np.float32)
+    if use_pred or horizon_ctrl:
+        # Nominal reference ahead, held after the end: (B, T + N, d).
+        ref_ahead = np.concatenate(
+            [ref.transpose(1, 0, 2), np.repeat(ref[-1][:, None, :], N, axis=1)], axis=1
+        )
+    if horizon_ctrl:
+        # Its velocity ahead (at rest after the end), (B, T + N, d).
+        refd_ahead = np.concatenate([ref_d.transpose(1, 0, 2), np.zeros((B, N, d))], axis=1)
+
+    z = np.concatenate([ref[0], np.zeros((B, d))], axis=1)  # at rest on the reference
+    xdd = np.zeros((B, d))
+    for i in range(T):
+        x, xd = z[:, :d], z[:, d:]
+        u_h = ops.force(i, x, xd, xdd)  # (B, d) N, what the F/T sensor reads
+        x_r, xd_r = ref[i], ref_d[i]
+        x_h, xd_h = x_r, xd_r  # no forecast: the nominal reference is taken as the human's
+        forecast = None
+        if use_pred:
+            row = feats[:, i]
+            row[:, :d] = x
+            row[:, d : 2 * d] = xd
+            row[:, 2 * d : 3 * d] = u_h
+            row[:, 3 * d :] = x_r
+            if i >= k - 1:
+                # A contiguous copy (B*k*4d floats): torch's LSTM runs several times slower
+                # on the strided view of the (B, T, 4d) history.
+                past = np.ascontiguousarray(feats[:, i - k + 1 : i + 1])
+                pred = predictor.predict(  # type: ignore[union-attr]
+                    past, ref_ahead[:, i + 1 : i + N + 1]
+                )
+                if np.shape(pred) != (B, N, d):
+                    raise ValueError(
+                        f"predictor {pred_name!r} returned shape {np.shape(pred)}, expected "
+                        f"(B, N, dof) = {(B, N, d)}"
+                    )
+                x_h, xd_h = _reference_and_velocity(np.asarray(pred), x, j, dt)
+                forecast = np.asarray(pred)
+        if horizon_ctrl:
+            xr_traj = ref_ahead[:, i + 1 : i + N + 1]
+            vr_traj = refd_ahead[:, i + 1 : i + N + 1]
+            if forecast is None:
+                xh_traj, vh_traj = xr_traj, vr_traj
+            else:
+                xh_traj, vh_traj = forecast, trajectory_velocity(forecast, x, dt)
+            u_r = ctrl.effort_trajectory(
+                z, xr_traj, vr_traj, xh_traj, vh_traj, u_h=u_h, x_ref_r_now=x_r, xd_ref_r_now=xd_r
+            )
+        else:
+            u_r = ctrl.effort(z, x_r, xd_r, x_h, xd_h)
+        rec_x[i] = x
+        rec_xd[i] = xd
+        rec_uh[i] = u_h
+        rec_ur[i] = u_r
+        eq = ctrl.equilibrium(x_r, xd_r, ref_dd[i])
+        z_next = robot.step(z, u_h, u_r, *eq) if eq is not None else robot.step(z, u_h, u_r)
+        xdd = (z_next[:, d:] - xd) / dt  # mean acceleration over the step
+        z = z_next
+        if progress is not None and ((i + 1) % _PROGRESS_EVERY == 0 or i + 1 == T):
+            progress(i + 1, T)
+
+    return LoopTrace(x=rec_x, xd=rec_xd, u_h=rec_uh, u_r=rec_ur)
+
+
+def trajectory_velocity(pred: np.ndarray, x: np.ndarray, dt: float) -> np.ndarray:
+    """Velocity along a forecast, point by point as :func:`_reference_and_velocity` takes it.
+
+    Args:
+        pred: (B, N, d) predicted positions at T+1..T+N (m).
+        x: (B, d) position at T (m), the point before the forecast.
+        dt: Sample period (s).
+
+    Returns:
+        (B, N, d) velocities (m/s): central differences, the current position before the
+        start, one-sided at the end.
+    """
+    padded = np.concatenate([x[:, None, :], pred, pred[:, -1:]], axis=1)  # (B, N + 2, d)
+    v = (padded[:, 2:] - padded[:, :-2]) / (2.0 * dt)
+    v[:, -1] = (pred[:, -1] - padded[:, -3]) / dt
+    return v
+
+
+def _reference_and_velocity(
+    pred: np.ndarray, x: np.ndarray, j: int, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The j-th predicted point and its velocity from the forecast's own differences.
+
+    Args:
+        pred: (B, N, d) predicted positions at T+1..T+N (m).
+        x: (B, d) position at T (m), the point before the forecast.
+        j: Index into the horizon.
+        dt: Sample period (s).
+
+    Returns:
+        ``(x_h, xd_h)``, two (B, d): the point and the central difference around it (one-sided
+        at the end of the horizon; the current position stands before its start).
+    """
+    n = pred.shape[1]
+    before = pred[:, j - 1] if j >= 1 else x
+    if j + 1 < n:
+        return pred[:, j], (pred[:, j + 1] - before) / (2.0 * dt)
+    return pred[:, j], (pred[:, j] - before) / dt
