@@ -1,4 +1,4 @@
-"""Training commands: ``train`` (window, streaming or ridge) and ``finetune``."""
+"""Training commands: ``train`` (window, streaming or ridge)."""
 
 from __future__ import annotations
 

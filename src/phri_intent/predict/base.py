@@ -83,3 +83,22 @@ class EpisodeAware(Protocol):
 def for_episode(predictor: Predictor, ep: Episode) -> Predictor:
     """``predictor.for_episode(ep)`` for an :class:`EpisodeAware` predictor, else itself."""
     return predictor.for_episode(ep) if isinstance(predictor, EpisodeAware) else predictor
+
+
+def check_windows(name: str, layout: FeatureLayout, features: np.ndarray) -> np.ndarray:
+    """``features`` as an array of (B, k, 4*dof) windows, its dtype kept.
+
+    Raises:
+        ValueError: Another shape; the message names the predictor ``name``.
+    """
+    features = np.asarray(features)
+    k, f = layout.window, layout.n_features
+    if features.ndim != 3 or features.shape[1:] != (k, f):
+        raise ValueError(f"{name}: features must have shape (B, {k}, {f}), got {features.shape}")
+    return features
+
+
+def count_parameters(module: object, *, trainable_only: bool = False) -> int:
+    """Number of (trainable) weights of a torch module."""
+    params = module.parameters()  # type: ignore[attr-defined]
+    return sum(p.numel() for p in params if p.requires_grad or not trainable_only)

@@ -37,6 +37,7 @@ from torch import nn
 from phri_intent.data.episode import Episode, EpisodeError
 from phri_intent.data.layout import FeatureLayout
 from phri_intent.data.windows import episode_features
+from phri_intent.predict.base import check_windows, count_parameters
 from phri_intent.predict.baselines import rollout_coefficients
 from phri_intent.predict.checkpoint import learned_payload, rebuild_predictor
 from phri_intent.predict.config import ACC_BASES, ModelConfig, StreamingConfig
@@ -349,12 +350,7 @@ class StreamingLSTMPredictor:
             (B, N, dof) the forecast at each window's last sample (m), float64.
         """
         del ref_future
-        features = np.asarray(features)
-        k, f = self.layout.window, self.layout.n_features
-        if features.ndim != 3 or features.shape[1:] != (k, f):
-            raise ValueError(
-                f"{self.name}: features must have shape (B, {k}, {f}), got {features.shape}"
-            )
+        features = check_windows(self.name, self.layout, features)
         out = np.empty((features.shape[0], self.layout.horizon, self.layout.dof))
         for i in range(0, features.shape[0], batch):
             out[i : i + batch] = self.predict_sequence(features[i : i + batch])[:, -1]
@@ -362,9 +358,7 @@ class StreamingLSTMPredictor:
 
     def n_parameters(self, *, trainable_only: bool = False) -> int:
         """Number of (trainable) weights."""
-        return sum(
-            p.numel() for p in self.module.parameters() if p.requires_grad or not trainable_only
-        )
+        return count_parameters(self.module, trainable_only=trainable_only)
 
     # ------------------------------------------------------------ checkpoints
     def to_checkpoint(self) -> dict[str, Any]:

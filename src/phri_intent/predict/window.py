@@ -31,6 +31,7 @@ import torch
 from torch import nn
 
 from phri_intent.data.layout import FeatureLayout
+from phri_intent.predict.base import check_windows, count_parameters
 from phri_intent.predict.baselines import RolloutRobot, rollout_coefficients
 from phri_intent.predict.checkpoint import learned_payload, rebuild_predictor
 from phri_intent.predict.config import ModelConfig
@@ -326,12 +327,7 @@ class LSTMPredictor:
             (B, N, dof) predicted positions x_{T+1..T+N} (m), float64.
         """
         del ref_future
-        features = np.asarray(features)
-        k, f = self.layout.window, self.layout.n_features
-        if features.ndim != 3 or features.shape[1:] != (k, f):
-            raise ValueError(
-                f"{self.name}: features must have shape (B, {k}, {f}), got {features.shape}"
-            )
+        features = check_windows(self.name, self.layout, features)
         out = np.empty((features.shape[0], self.layout.horizon, self.layout.dof))
         was_training = self.module.training
         self.module.eval()
@@ -346,9 +342,7 @@ class LSTMPredictor:
 
     def n_parameters(self, *, trainable_only: bool = False) -> int:
         """Number of (trainable) weights."""
-        return sum(
-            p.numel() for p in self.module.parameters() if p.requires_grad or not trainable_only
-        )
+        return count_parameters(self.module, trainable_only=trainable_only)
 
     def to_checkpoint(self) -> dict[str, Any]:
         """The checkpoint payload (plain python + state dict), see :mod:`.checkpoint`."""

@@ -16,8 +16,8 @@ import math
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, Generic, TypeVar
 
 import torch
 from tqdm import tqdm
@@ -184,6 +184,28 @@ def optimizer_step(
     if grad_clip > 0:
         torch.nn.utils.clip_grad_norm_(params, grad_clip)
     opt.step()
+
+
+#: The kind of predictor a trainer returns.
+PredictorT = TypeVar("PredictorT")
+
+
+@dataclass
+class TrainResult(Generic[PredictorT]):
+    """What a trainer returns (window, streaming, fine-tuning).
+
+    Attributes:
+        predictor: The model with the weights of the best validation epoch (the last epoch
+            without validation episodes).
+        history: One :class:`EpochStats` per epoch, from epoch 0.
+        best_epoch: Epoch whose weights ``predictor`` holds.
+        wall_s: Total training time (s).
+    """
+
+    predictor: PredictorT
+    history: list[EpochStats] = field(default_factory=list)
+    best_epoch: int = 0
+    wall_s: float = 0.0
 
 
 @dataclass

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -31,6 +31,7 @@ from phri_intent.predict.streaming import (
 from phri_intent.training.config import TrainConfig
 from phri_intent.training.loop import (
     EpochStats,
+    TrainResult,
     augment,
     check_init,
     epoch_loop,
@@ -86,22 +87,8 @@ def fit_stream_normalizer(
     return Normalizer.fitted(mean_in, std_in, mean_t, std_t)
 
 
-@dataclass
-class StreamingTrainResult:
-    """What :func:`train_streaming` returns.
-
-    Attributes:
-        predictor: The model with the weights of the best validation epoch (the last
-            epoch without validation episodes).
-        history: One :class:`~phri_intent.training.loop.EpochStats` per epoch, from 0.
-        best_epoch: Epoch whose weights ``predictor`` holds.
-        wall_s: Total training time (s).
-    """
-
-    predictor: StreamingLSTMPredictor
-    history: list[EpochStats] = field(default_factory=list)
-    best_epoch: int = 0
-    wall_s: float = 0.0
+#: What :func:`train_streaming` returns.
+StreamingTrainResult = TrainResult[StreamingLSTMPredictor]
 
 
 @dataclass(frozen=True, eq=False)

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -26,6 +25,7 @@ from phri_intent.predict.window import LSTMPredictor, fit_normalizer
 from phri_intent.training.config import TrainConfig
 from phri_intent.training.loop import (
     EpochStats,
+    TrainResult,
     augment,
     check_disjoint,
     check_init,
@@ -37,23 +37,8 @@ from phri_intent.training.loop import (
     validation_horizon,
 )
 
-
-@dataclass
-class TrainResult:
-    """What training returns.
-
-    Attributes:
-        predictor: The model with the weights of the best validation epoch (the last epoch
-            without validation episodes).
-        history: One :class:`~phri_intent.training.loop.EpochStats` per epoch, from epoch 0.
-        best_epoch: Epoch whose weights ``predictor`` holds.
-        wall_s: Total training time (s).
-    """
-
-    predictor: LSTMPredictor
-    history: list[EpochStats] = field(default_factory=list)
-    best_epoch: int = 0
-    wall_s: float = 0.0
+#: What :func:`train_model` and :func:`run_training` return.
+WindowTrainResult = TrainResult[LSTMPredictor]
 
 
 def train_model(
@@ -67,7 +52,7 @@ def train_model(
     init_source: str | None = None,
     on_epoch: Callable[[EpochStats], None] | None = None,
     progress: bool = False,
-) -> TrainResult:
+) -> WindowTrainResult:
     """Train the LSTM+FC predictor (or continue training one).
 
     Args:
@@ -185,7 +170,7 @@ def run_training(
     on_epoch: Callable[[EpochStats], None] | None = None,
     progress: bool = False,
     provenance: dict[str, Any] | None = None,
-) -> TrainResult:
+) -> WindowTrainResult:
     """The training loop, on an already built predictor (its normaliser is not touched).
 
     Only parameters with ``requires_grad`` are optimised (transfer learning freezes the
