@@ -11,11 +11,12 @@ import torch
 
 from phri_intent import tasks
 from phri_intent.control import CGTConfig, IMPConfig, make_controller
+from phri_intent.control.reference import reference_and_velocity
 from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout
 from phri_intent.data.windows import episode_features
 from phri_intent.predict.base import Predictor
-from phri_intent.sim import SimConfig, batch, loop, simulate, simulate_many
+from phri_intent.sim import SimConfig, batch, simulate, simulate_many
 from phri_intent.sim import config as sim_config
 
 torch.set_num_threads(1)
@@ -351,12 +352,12 @@ def test_bad_predictor_rejected(fake_operator):
 def test_reference_velocity_from_forecast():
     pred = np.cumsum(np.ones((2, 6, 3)), axis=1) * 0.01  # 1 cm per step on every axis
     x = np.zeros((2, 3))
-    x_h, xd_h = loop._reference_and_velocity(pred, x, 2, 0.01)
+    x_h, xd_h = reference_and_velocity(pred, x, 2, 0.01)
     np.testing.assert_allclose(x_h, 0.03)
     np.testing.assert_allclose(xd_h, 1.0)
-    _, xd_end = loop._reference_and_velocity(pred, x, 5, 0.01)
+    _, xd_end = reference_and_velocity(pred, x, 5, 0.01)
     np.testing.assert_allclose(xd_end, 1.0)
-    _, xd_first = loop._reference_and_velocity(pred, x, 0, 0.01)
+    _, xd_first = reference_and_velocity(pred, x, 0, 0.01)
     np.testing.assert_allclose(xd_first, 1.0)
 
 

@@ -53,6 +53,7 @@ def cmd_serve(a: argparse.Namespace) -> None:
         backend=a.backend,
         threads=a.threads,
         memory_path=a.memory,
+        controller=a.controller,
     )
     print(
         f"answered {summary.requests} requests ({summary.errors} errors), recorded "
@@ -98,6 +99,13 @@ def add_runtime_parsers(sub: Any) -> None:
         default="constant-velocity",
         choices=BASELINES,
         help="baseline before k samples and when the model cannot forecast",
+    )
+    sv.add_argument(
+        "--controller",
+        choices=("cgt", "imp", "mg", "mpc"),
+        default=None,
+        help="also return this controller's effort u_r (N) to samples that ask for it "
+        "(wire-format flag bit 1; docs/runtime.md)",
     )
     sv.add_argument("--reference-index", type=int, default=19, help="0-based; 19 is the 20th")
     sv.add_argument("--flush-every", type=int, default=0, help="write chunks of N samples")

@@ -220,6 +220,10 @@ class Controller(ABC):
             "call effort()"
         )
 
+    def reset(self) -> None:
+        """Start new episodes: forget any state kept between steps (stateless: nothing)."""
+        return None  # a stateless controller keeps nothing; stateful ones override this
+
     def equilibrium(
         self, x_ref_r: np.ndarray, xd_ref_r: np.ndarray, xdd_ref_r: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:

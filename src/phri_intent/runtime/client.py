@@ -105,11 +105,15 @@ class Client:
         u_h: ArrayLike,
         x_ref_r: ArrayLike,
         ref_future: ArrayLike | None = None,
+        *,
+        want_effort: bool = False,
     ) -> wire.ForecastMsg:
         """Send one sample (arrays (dof,), SI units) and return the forecast.
 
         The arguments are those of :meth:`phri_intent.runtime.online.OnlinePredictor.step`
-        (the server hands them to it); anything numpy reads as float64 will do.
+        (the server hands them to it); anything numpy reads as float64 will do. With
+        ``want_effort`` the reply's ``effort`` holds the server's controller's u_r (N) for
+        this sample (a server started with ``--controller``; else a ServerError).
 
         Raises:
             ServerError: The server rejected the sample (the message says why).
@@ -117,7 +121,9 @@ class Client:
         """
         x, xd, u_h, x_ref_r = (np.asarray(a, dtype=np.float64) for a in (x, xd, u_h, x_ref_r))
         rf = None if ref_future is None else np.asarray(ref_future, dtype=np.float64)
-        frame = wire.encode_sample(self._next_seq(), t, x, xd, u_h, x_ref_r, rf)
+        frame = wire.encode_sample(
+            self._next_seq(), t, x, xd, u_h, x_ref_r, rf, want_effort=want_effort
+        )
         return wire.decode_forecast(self._checked(frame, wire.MsgType.FORECAST))
 
     def reset(self) -> None:

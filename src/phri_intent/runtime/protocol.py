@@ -13,7 +13,8 @@ offset type   field
 4      uint8  version (:data:`VERSION`)
 5      uint8  message type (:class:`MsgType`)
 6      uint8  dof
-7      uint8  flags: bit 0 set in a FORECAST reply = fallback forecast
+7      uint8  flags: FORECAST bit 0 = fallback forecast, bit 1 = carries the effort;
+              SAMPLE bit 1 = asks for the controller's effort (:data:`FLAG_EFFORT`)
 8      uint32 seq: chosen by the client, echoed in the reply
 12     uint16 n: SAMPLE: rows of ref_future (0 or N); FORECAST: horizon N; else 0
 14     uint16 code: ERROR: :class:`ErrorCode`; else 0
@@ -23,13 +24,18 @@ Payloads:
 
 * ``SAMPLE`` (client -> server): ``t`` (s), then ``x, xd, u_h, x_ref_r`` (``4*dof``
   values, m, m/s, N, m), then ``n * dof`` values of ``ref_future`` (m) row by row.
-  Size ``8 * (1 + 4*dof + n*dof)``.
+  Size ``8 * (1 + 4*dof + n*dof)``. Flag bit 1 asks for the controller's effort in the
+  reply; a server started without a controller answers such a sample with an ``INPUT``
+  error.
 * ``RESET`` (client -> server): empty. Ends the episode (the recorder flushes it).
 * ``INFO`` (client -> server): empty. The reply is ``INFO`` with a UTF-8 JSON payload
   (protocol version, model name, layout).
 * ``FORECAST`` (server -> client): ``t`` (s, echoed), ``latency_s`` (server-side step
   time, s), ``n * dof`` horizon values (m) row by row, ``dof`` values of the reference
-  point (m), then a UTF-8 ``reason`` (the rest of the frame; empty when none).
+  point (m), then, only when flag bit 1 is set (the sample asked for it), ``dof`` values
+  of the controller's effort u_r (N, eq. 1: the force the robot should add this period,
+  from the forecast just sent), then a UTF-8 ``reason`` (the rest of the frame; empty when
+  none). A sample that does not ask gets the reply of before, byte for byte.
 * ``OK`` (server -> client): empty, acknowledges RESET.
 * ``ERROR`` (server -> client): UTF-8 message saying what was wrong; ``code`` in the
   header.
@@ -53,6 +59,8 @@ VERSION = 1
 HEADER = struct.Struct("<4sBBBBIHH")
 HEADER_SIZE = HEADER.size  # 16
 FLAG_FALLBACK = 0x01
+#: SAMPLE: the client asks for the effort; FORECAST: the reply carries it.
+FLAG_EFFORT = 0x02
 
 #: Default endpoint: TCP on the loopback interface (works on every OS; ``ipc://`` is a
 #: little faster on Linux).
@@ -151,11 +159,16 @@ class SampleMsg:
     u_h: np.ndarray
     x_ref_r: np.ndarray
     ref_future: np.ndarray | None
+    want_effort: bool = False
 
 
 @dataclass(frozen=True, eq=False)
 class ForecastMsg:
-    """A decoded FORECAST reply: ``horizon`` (n, dof), ``reference`` (dof,)."""
+    """A decoded FORECAST reply.
+
+    ``horizon`` (n, dof) m, ``reference`` (dof,) m, ``effort`` (dof,) N when the sample
+    asked for it, else None.
+    """
 
     seq: int
     t: float
@@ -164,6 +177,7 @@ class ForecastMsg:
     reference: np.ndarray
     fallback: bool
     reason: str
+    effort: np.ndarray | None = None
 
 
 def _header(
@@ -206,8 +220,13 @@ def encode_sample(
     u_h: np.ndarray,
     x_ref_r: np.ndarray,
     ref_future: np.ndarray | None = None,
+    *,
+    want_effort: bool = False,
 ) -> bytes:
-    """Encode a SAMPLE request (arrays (dof,), ``ref_future`` (n, dof))."""
+    """Encode a SAMPLE request (arrays (dof,), ``ref_future`` (n, dof)).
+
+    ``want_effort`` asks for the controller's effort in the reply (flag bit 1).
+    """
     parts = [np.asarray(a, dtype="<f8").ravel() for a in (x, xd, u_h, x_ref_r)]
     dof = parts[0].size
     for name, p in zip(("xd", "u_h", "x_ref_r"), parts[1:], strict=True):
@@ -221,7 +240,8 @@ def encode_sample(
             raise ProtocolError(f"ref_future must have shape (n, {dof}), got {rf.shape}")
         n = rf.shape[0]
         body.append(rf.ravel())
-    return _header(MsgType.SAMPLE, dof, seq, n=n) + np.concatenate(body).tobytes()
+    flags = FLAG_EFFORT if want_effort else 0
+    return _header(MsgType.SAMPLE, dof, seq, flags=flags, n=n) + np.concatenate(body).tobytes()
 
 
 def encode_reset(seq: int = 0, dof: int = 0) -> bytes:
@@ -263,6 +283,7 @@ def decode_sample(frame: bytes, h: Header | None = None) -> SampleMsg:
         u_h=v[1 + 2 * d : 1 + 3 * d],
         x_ref_r=v[1 + 3 * d : 1 + 4 * d],
         ref_future=ref,
+        want_effort=bool(h.flags & FLAG_EFFORT),
     )
 
 
@@ -276,14 +297,28 @@ def encode_forecast(
     *,
     fallback: bool,
     reason: str | None,
+    effort: np.ndarray | None = None,
 ) -> bytes:
-    """Encode a FORECAST reply (``horizon`` (n, dof), ``reference`` (dof,))."""
+    """Encode a FORECAST reply (``horizon`` (n, dof), ``reference`` (dof,)).
+
+    ``effort`` (dof,) N, or None: without it the frame is that of a server without a
+    controller, byte for byte.
+    """
     hz = np.asarray(horizon, dtype="<f8")
     n, dof = hz.shape
-    head = _header(MsgType.FORECAST, dof, seq, flags=FLAG_FALLBACK if fallback else 0, n=n)
-    nums = np.concatenate(
-        [np.array([t, latency_s], dtype="<f8"), hz.ravel(), np.asarray(reference, "<f8").ravel()]
-    )
+    flags = (FLAG_FALLBACK if fallback else 0) | (FLAG_EFFORT if effort is not None else 0)
+    head = _header(MsgType.FORECAST, dof, seq, flags=flags, n=n)
+    parts = [
+        np.array([t, latency_s], dtype="<f8"),
+        hz.ravel(),
+        np.asarray(reference, "<f8").ravel(),
+    ]
+    if effort is not None:
+        eff = np.asarray(effort, "<f8").ravel()
+        if eff.size != dof:
+            raise ProtocolError(f"effort has {eff.size} values, the forecast has dof {dof}")
+        parts.append(eff)
+    nums = np.concatenate(parts)
     return head + nums.tobytes() + (reason or "").encode("utf-8")
 
 
@@ -297,18 +332,21 @@ def decode_forecast(frame: bytes) -> ForecastMsg:
     if h.type != MsgType.FORECAST:
         raise ProtocolError(f"message type {h.type} is not FORECAST")
     n, d = h.n, h.dof
-    count = 2 + n * d + d
+    has_effort = bool(h.flags & FLAG_EFFORT)
+    count = 2 + n * d + d + (d if has_effort else 0)
     if len(frame) < HEADER_SIZE + 8 * count:
         raise ProtocolError(f"FORECAST of {len(frame)} bytes is truncated (n={n}, dof={d})")
     v = _floats(frame, HEADER_SIZE, count)
+    end = 2 + n * d + d
     return ForecastMsg(
         seq=h.seq,
         t=float(v[0]),
         latency_s=float(v[1]),
         horizon=v[2 : 2 + n * d].reshape(n, d),
-        reference=v[2 + n * d :],
+        reference=v[2 + n * d : end],
         fallback=bool(h.flags & FLAG_FALLBACK),
         reason=frame[HEADER_SIZE + 8 * count :].decode("utf-8", errors="replace"),
+        effort=v[end:] if has_effort else None,
     )
 
 

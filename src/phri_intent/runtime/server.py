@@ -36,9 +36,11 @@ from typing import Any
 
 import numpy as np
 
+from phri_intent.control import CONTROLLERS
 from phri_intent.predict.load import load_predictor
 from phri_intent.predict.memory import TaskMemory, check_fitted_on, with_memory
 from phri_intent.runtime import protocol as wire
+from phri_intent.runtime.assist import OnlineAssist, build_assist
 from phri_intent.runtime.online import OnlineInputError, OnlinePredictor, TimeOrderError
 from phri_intent.runtime.onnx_backend import to_onnx
 from phri_intent.runtime.protocol import DEFAULT_ENDPOINT, ServeError, check_endpoint
@@ -102,6 +104,8 @@ class ForecastServer:
         load_error: Why it did not load (sent back in every ERROR reply).
         recorder: Keeps samples and forecasts, if recording.
         model_name: Name reported by INFO.
+        assist: The controller whose effort a sample may ask for (``serve --controller``),
+            or None.
     """
 
     def __init__(
@@ -111,8 +115,10 @@ class ForecastServer:
         load_error: str | None = None,
         recorder: Recorder | None = None,
         model_name: str = "",
+        assist: OnlineAssist | None = None,
     ) -> None:
         self.online = online
+        self.assist = assist
         self.load_error = load_error
         self.recorder = recorder
         self.model_name = model_name
@@ -127,6 +133,7 @@ class ForecastServer:
             d["mode"] = "streaming" if self.online.streaming else "window"
             d["reference_index"] = self.online.reference_index
             d["fallback"] = self.online.fallback_name
+        d["controller"] = None if self.assist is None else self.assist.controller.name
         if self.load_error:
             d["error"] = self.load_error
         return d
@@ -151,6 +158,8 @@ class ForecastServer:
             if h.type == wire.MsgType.RESET:
                 self._end_episode()
                 self.online.reset()
+                if self.assist is not None:
+                    self.assist.reset()
                 return wire.encode_ok(seq)
             return self._sample(frame, h)
         except wire.ProtocolError as exc:
@@ -172,6 +181,13 @@ class ForecastServer:
                 f"ref_future has {h.n} rows; expected 0 (none) or N = {layout.horizon}"
             )
         msg = wire.decode_sample(frame, h)
+        if msg.want_effort and self.assist is None:
+            return self._error(
+                h.seq,
+                wire.ErrorCode.INPUT,
+                "the sample asks for the controller's effort, but this server runs no "
+                "controller: start it with --controller cgt|imp|mg|mpc",
+            )
         try:
             fc = self.online.step(msg.t, msg.x, msg.xd, msg.u_h, msg.x_ref_r, msg.ref_future)
         except TimeOrderError as exc:
@@ -184,6 +200,11 @@ class ForecastServer:
                 self.recorder.add(msg.t, sample, fc)
             else:
                 self.recorder.dropped()
+        effort = None
+        if msg.want_effort and self.assist is not None:
+            effort = self.assist.step(
+                msg.x, msg.xd, msg.u_h, msg.x_ref_r, msg.ref_future, fc.horizon
+            )
         return wire.encode_forecast(
             h.seq,
             fc.t,
@@ -192,6 +213,7 @@ class ForecastServer:
             fc.reference,
             fallback=fc.source == "fallback",
             reason=fc.reason,
+            effort=effort,
         )
 
     def _error(self, seq: int, code: wire.ErrorCode, message: str) -> bytes:
@@ -217,6 +239,7 @@ def build_server(
     flush_every: int = 0,
     backend: str = "torch",
     memory_path: str | Path | None = None,
+    controller: str | None = None,
 ) -> ForecastServer:
     """Load the model and build the handler; a model that does not load is kept as an error.
 
@@ -231,13 +254,17 @@ def build_server(
         memory_path: A task memory (``.npz``, :mod:`phri_intent.predict.memory`) fitted on
             this model, added to its forecasts; None: none. One that does not load or was
             fitted on another model is a load error like a bad checkpoint.
+        controller: ``cgt``, ``imp``, ``mg`` or ``mpc`` (the paper's robot, default
+            settings): a sample may then ask for its effort (:mod:`.assist`); None: none.
 
     Raises:
         FileExistsError: The record folder already holds a dataset.
-        ValueError: Unknown backend.
+        ValueError: Unknown backend or controller.
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
+    if controller is not None and controller not in CONTROLLERS:
+        raise ValueError(f"controller must be one of {list(CONTROLLERS)}, got {controller!r}")
     online: OnlinePredictor | None = None
     load_error: str | None = None
     try:
@@ -268,8 +295,15 @@ def build_server(
             },
             flush_every=flush_every,
         )
+    assist = None
+    if controller is not None and online is not None:
+        assist = build_assist(controller, online.layout.dof, reference_index=reference_index)
     return ForecastServer(
-        online, load_error=load_error, recorder=recorder, model_name=str(model_path)
+        online,
+        load_error=load_error,
+        recorder=recorder,
+        model_name=str(model_path),
+        assist=assist,
     )
 
 
@@ -286,6 +320,7 @@ def serve(
     threads: int = 1,
     poll_ms: int = 100,
     memory_path: str | Path | None = None,
+    controller: str | None = None,
 ) -> ServeSummary:
     """Serve forecasts on ``endpoint`` until ``stop_event`` is set, Ctrl-C or SIGTERM.
 
@@ -306,6 +341,8 @@ def serve(
         threads: torch intra-op threads (1: the deterministic, low-jitter choice).
         poll_ms: How often the stop event is checked (ms).
         memory_path: Task memory added to the model (see :func:`build_server`).
+        controller: The controller whose effort samples may ask for (see
+            :func:`build_server`), or None.
 
     Returns:
         What the session did.
@@ -328,6 +365,7 @@ def serve(
         flush_every=flush_every,
         backend=backend,
         memory_path=memory_path,
+        controller=controller,
     )
     ctx: zmq.Context[zmq.Socket[bytes]] = zmq.Context.instance()
     sock = ctx.socket(zmq.REP)

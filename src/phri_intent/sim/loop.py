@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from phri_intent.control.base import Controller
+from phri_intent.control.reference import reference_and_velocity, trajectory_velocity
 from phri_intent.operator import OperatorModel
 from phri_intent.predict.base import Predictor
 from phri_intent.tasks.instance import TaskInstance
@@ -135,7 +136,7 @@ def closed_loop(
                         f"predictor {pred_name!r} returned shape {np.shape(pred)}, expected "
                         f"(B, N, dof) = {(B, N, d)}"
                     )
-                x_h, xd_h = _reference_and_velocity(np.asarray(pred), x, j, dt)
+                x_h, xd_h = reference_and_velocity(np.asarray(pred), x, j, dt)
                 forecast = np.asarray(pred)
         if horizon_ctrl:
             xr_traj = ref_ahead[:, i + 1 : i + N + 1]
@@ -161,43 +162,3 @@ def closed_loop(
             progress(i + 1, T)
 
     return LoopTrace(x=rec_x, xd=rec_xd, u_h=rec_uh, u_r=rec_ur)
-
-
-def trajectory_velocity(pred: np.ndarray, x: np.ndarray, dt: float) -> np.ndarray:
-    """Velocity along a forecast, point by point as :func:`_reference_and_velocity` takes it.
-
-    Args:
-        pred: (B, N, d) predicted positions at T+1..T+N (m).
-        x: (B, d) position at T (m), the point before the forecast.
-        dt: Sample period (s).
-
-    Returns:
-        (B, N, d) velocities (m/s): central differences, the current position before the
-        start, one-sided at the end.
-    """
-    padded = np.concatenate([x[:, None, :], pred, pred[:, -1:]], axis=1)  # (B, N + 2, d)
-    v = (padded[:, 2:] - padded[:, :-2]) / (2.0 * dt)
-    v[:, -1] = (pred[:, -1] - padded[:, -3]) / dt
-    return v
-
-
-def _reference_and_velocity(
-    pred: np.ndarray, x: np.ndarray, j: int, dt: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """The j-th predicted point and its velocity from the forecast's own differences.
-
-    Args:
-        pred: (B, N, d) predicted positions at T+1..T+N (m).
-        x: (B, d) position at T (m), the point before the forecast.
-        j: Index into the horizon.
-        dt: Sample period (s).
-
-    Returns:
-        ``(x_h, xd_h)``, two (B, d): the point and the central difference around it (one-sided
-        at the end of the horizon; the current position stands before its start).
-    """
-    n = pred.shape[1]
-    before = pred[:, j - 1] if j >= 1 else x
-    if j + 1 < n:
-        return pred[:, j], (pred[:, j + 1] - before) / (2.0 * dt)
-    return pred[:, j], (pred[:, j] - before) / dt
