@@ -88,3 +88,20 @@ def test_predictor_rows_without_onnx() -> None:
     assert [r["mode"] for r in rows] == ["window-eager", "streaming", "streaming+memory"]
     assert all(r["steps"] == 2 for r in rows)
     assert streaming.layout == small
+
+
+def test_strict_qp_config_keeps_the_bounds_at_the_library_solver_settings() -> None:
+    from phri_intent.control import MPCConfig
+
+    relaxed, strict = qp_config(2), qp_config(2, strict=True)
+    assert strict.force_limit == relaxed.force_limit
+    assert strict.workspace_hi == relaxed.workspace_hi
+    lib = MPCConfig()
+    assert (strict.qp_eps, strict.state_every, strict.qp_polish) == (
+        lib.qp_eps,
+        lib.state_every,
+        lib.qp_polish,
+    )
+    assert relaxed.qp_eps > strict.qp_eps and relaxed.state_every > strict.state_every
+    lat, _, extra = time_controller("mpc", 2, 3, constrained=True, strict=True)
+    assert lat.shape == (3,) and extra["mean_osqp_iter"] >= 1

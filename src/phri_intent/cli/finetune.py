@@ -19,8 +19,7 @@ from phri_intent.cli.train import calibrated
 def cmd_finetune(a: argparse.Namespace) -> None:
     """Transfer learning: freeze the LSTM, fine-tune the FC layers."""
     from phri_intent.predict.checkpoint import save_checkpoint
-    from phri_intent.predict.load import load_predictor
-    from phri_intent.predict.window import LSTMPredictor
+    from phri_intent.predict.load import load_lstm
     from phri_intent.training.config import load_preset
     from phri_intent.training.transfer import (
         finetune,
@@ -31,9 +30,7 @@ def cmd_finetune(a: argparse.Namespace) -> None:
 
     set_threads(a.threads)
     check_out_file("--out", a.out)
-    base = load_predictor(a.model)
-    if not isinstance(base, LSTMPredictor):
-        raise CLIError(f"{a.model}: finetune needs a window LSTM+FC checkpoint, got {base.name!r}")
+    base = load_lstm(a.model, purpose="finetune")
     episodes = data_for(base, a)
     mode, frac = finetune_validation(len(episodes), a.validation, a.val_fraction)
     try:

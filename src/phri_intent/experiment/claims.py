@@ -174,6 +174,22 @@ def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
                 f"intention RMS distance {d_i['mpc_tl']:.2f} -> {da:.2f} mm; largest force "
                 f"step from alpha {step:.3g} N (bound {bound:.3g} N)",
             )
+            if "mpc_tl_alpha_max" in f and "mpc_tl_alpha_max" in d_i:
+                fm, dm = f["mpc_tl_alpha_max"], d_i["mpc_tl_alpha_max"]
+                a = ctrl.get("alpha", {})
+                nan = float("nan")
+                p_bound = ctrl["p_values_paired"].get("mpc_tl_alpha_vs_mpc_tl_alpha_max", nan)
+                add(
+                    "adaptive_alpha_beats_its_bound",
+                    "(Issue 14, the harder test) The online alpha also beats the MPC at the "
+                    "policy's upper bound held fixed (in force RMS or intention distance): "
+                    "the gain is adaptation, not a higher alpha.",
+                    fa < fm or da < dm,
+                    f"mean f_RMS: online alpha {fa:.2f} N, fixed at alpha_max {fm:.2f} N "
+                    f"(paired p = {p_bound:.3g}); intention {da:.2f} vs {dm:.2f} mm; alpha "
+                    f"mean {a.get('mean', nan):.3f}, at its upper bound on "
+                    f"{100 * a.get('share_at_max', nan):.0f} % of steps",
+                )
     last = its[-1]
     cv = last["baselines"]["constant-velocity"]["e_rms_mm"]
     add(

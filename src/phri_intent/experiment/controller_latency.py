@@ -48,9 +48,22 @@ def latency_row(mode: str, model: str, lat: np.ndarray) -> dict[str, Any]:
     }
 
 
-def qp_config(dof: int) -> MPCConfig:
-    """The MPC configuration of :data:`QP_SCENARIO` for ``dof`` axes."""
+def qp_config(dof: int, *, strict: bool = False) -> MPCConfig:
+    """The MPC configuration of :data:`QP_SCENARIO` for ``dof`` axes.
+
+    ``strict``: the same bounds at :class:`MPCConfig`'s own solver settings (its default
+    ``qp_eps``, polishing, state bounds at every plan step) instead of the relaxed ones.
+    """
     sc = QP_SCENARIO
+    if strict:
+        return MPCConfig(
+            force_limit=sc["force_limit"],
+            speed_limit=sc["speed_limit"],
+            workspace_lo=[-sc["workspace"]] * dof,
+            workspace_hi=[sc["workspace"]] * dof,
+            human_force="measured",
+            qp_time_budget_s=0.05,
+        )
     return MPCConfig(
         force_limit=sc["force_limit"],
         speed_limit=sc["speed_limit"],
@@ -65,13 +78,14 @@ def qp_config(dof: int) -> MPCConfig:
 
 
 def time_controller(
-    name: str, dof: int, steps: int, *, constrained: bool = False
+    name: str, dof: int, steps: int, *, constrained: bool = False, strict: bool = False
 ) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
     """Latencies of ``steps`` controller steps at batch 1, N = 50, on a moving reference.
 
     ``cgt`` takes the forecast's 20th point (``effort``), ``mpc`` the whole forecast
     (``effort_trajectory``, closed form), ``constrained`` adds the bounds of
-    :data:`QP_SCENARIO` (OSQP, warm-started from the last plan shifted).
+    :data:`QP_SCENARIO` (OSQP, warm-started from the last plan shifted), ``strict`` at the
+    library's own solver settings (:func:`qp_config`).
 
     Returns:
         Wall times (s), the thread's CPU times (s) of the same steps (they leave out the
@@ -80,7 +94,7 @@ def time_controller(
         the unconstrained ones).
     """
     n = 50
-    cfg = qp_config(dof) if constrained else None
+    cfg = qp_config(dof, strict=strict) if constrained else None
     ctrl = make_controller(name, dof=dof, config=cfg)
     dt = ctrl.robot.dt
     k = np.arange(WARM + steps + n + 1)[:, None] * dt
@@ -119,23 +133,34 @@ def time_controller(
     return np.asarray(lat[WARM:]), np.asarray(cpu[WARM:]), extra
 
 
+#: The timed cases: (dof, mode, controller, constrained, strict solver settings).
+CASES: tuple[tuple[int, str, str, bool, bool], ...] = (
+    (2, "cgt", "cgt", False, False),
+    (2, "mpc", "mpc", False, False),
+    (2, "mpc-qp", "mpc", True, False),
+    (2, "mpc-qp-strict", "mpc", True, True),
+    (6, "cgt", "cgt", False, False),
+    (6, "mpc", "mpc", False, False),
+    (6, "mpc-qp", "mpc", True, False),
+)
+
+
 def controller_rows(steps: int) -> list[dict[str, Any]]:
-    """Rows ``controller-cgt``, ``controller-mpc``, ``controller-mpc-qp`` (+ ``-6dof``)."""
+    """One latency row per :data:`CASES` entry.
+
+    ``controller-cgt``, ``controller-mpc``, ``controller-mpc-qp`` (+ ``-6dof``) and
+    ``controller-mpc-qp-strict`` (2 DoF, the QP at the library's own solver settings).
+    """
     rows = []
-    for dof in (2, 6):
+    for dof, mode, name, qp, strict in CASES:
         suffix = "" if dof == 2 else "-6dof"
-        for mode, name, qp in (
-            ("cgt", "cgt", False),
-            ("mpc", "mpc", False),
-            ("mpc-qp", "mpc", True),
-        ):
-            desc = f"{name.upper()} dof={dof} N=50 batch 1" + (
-                ", OSQP constraints (QP_SCENARIO)" if qp else ""
-            )
-            lat, cpu, extra = time_controller(name, dof, steps, constrained=qp)
-            row = latency_row(f"controller-{mode}{suffix}", desc, lat)
-            row["cpu_p50_ms"] = float(np.percentile(cpu, 50) * 1e3)
-            row["cpu_p99_ms"] = float(np.percentile(cpu, 99) * 1e3)
-            row.update(extra)
-            rows.append(row)
+        desc = f"{name.upper()} dof={dof} N=50 batch 1"
+        if qp:
+            desc += ", OSQP constraints (QP_SCENARIO" + (", library settings)" if strict else ")")
+        lat, cpu, extra = time_controller(name, dof, steps, constrained=qp, strict=strict)
+        row = latency_row(f"controller-{mode}{suffix}", desc, lat)
+        row["cpu_p50_ms"] = float(np.percentile(cpu, 50) * 1e3)
+        row["cpu_p99_ms"] = float(np.percentile(cpu, 99) * 1e3)
+        row.update(extra)
+        rows.append(row)
     return rows

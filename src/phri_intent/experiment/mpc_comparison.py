@@ -13,6 +13,10 @@ defaults (alpha from 0.95 down to 0.6 as the smoothed error of the forecast's 20
 grows from 3 to 30 mm, at most 2/s, at most 1 N of force step per period from a change of
 alpha). Chosen on a constant-velocity forecast (not the fine-tuned model) among terminal
 ``stage``/``dare``, alpha 0.8/0.9 and the force/confidence policies.
+
+The adaptive row is read beside ``mpc_tl_alpha_max``: the same MPC at the policy's upper
+bound, fixed. A policy can only earn its place by beating that row too, not only the
+nominal alpha; ``alpha`` in the record says how far alpha actually moved.
 """
 
 from __future__ import annotations
@@ -84,14 +88,33 @@ def run_mpc(
     log: list[dict[str, Any]] = []
     eps = simulate_many(configs, predictor, controller_log=log)
     totals: dict[str, Any] = {}
+    alphas = [np.asarray(e["alpha"]).ravel() for e in log if e.get("alpha") is not None]
+    if alphas:
+        totals["alpha"] = alpha_summary(np.concatenate(alphas), arbitration)
     for entry in log:
-        for k, v in entry["stats"].items():
+        for k, v in entry["stats"].items():  # summed over loops, maxima kept
             totals[k] = (
                 max(totals.get(k, 0), v)
                 if k.startswith("max") or k.endswith("_s")
                 else (totals.get(k, 0) + v)
             )
     return eps, totals
+
+
+def alpha_summary(alpha: np.ndarray, arbitration: ArbitrationConfig | None) -> dict[str, float]:
+    """How alpha moved over every simulated step: mean, percentiles, share at each bound."""
+    a = np.asarray(alpha, dtype=np.float64)
+    out = {
+        "mean": float(a.mean()),
+        "min": float(a.min()),
+        "p5": float(np.percentile(a, 5)),
+        "p95": float(np.percentile(a, 95)),
+        "max": float(a.max()),
+    }
+    if arbitration is not None:
+        out["share_at_max"] = float(np.mean(np.abs(a - arbitration.alpha_max) < 1e-9))
+        out["share_at_min"] = float(np.mean(np.abs(a - arbitration.alpha_min) < 1e-9))
+    return out
 
 
 def _violations(episodes: Sequence[Episode], mpc: MPCConfig) -> int:
@@ -138,27 +161,38 @@ def compare_mpc(
     """
     all_runs = dict(runs)
     mpc_stats: dict[str, Any] = {}
-    for key, arb in (("mpc_tl", None), ("mpc_tl_alpha", COMPARISON_ARBITRATION)):
+    at_max = COMPARISON_MPC.with_alpha(COMPARISON_ARBITRATION.alpha_max)
+    rows = (
+        ("mpc_tl", None, COMPARISON_MPC),
+        ("mpc_tl_alpha", COMPARISON_ARBITRATION, COMPARISON_MPC),
+        ("mpc_tl_alpha_max", None, at_max),
+    )
+    for key, arb, mpc in rows:
         on_stage(
             "controllers", f"{key}: {config.controller_trials_per_trajectory} trials/trajectory"
         )
-        eps, st = run_mpc(predictor_tl, config, subject=subject, seed=seed, arbitration=arb)
+        eps, st = run_mpc(
+            predictor_tl, config, subject=subject, seed=seed, arbitration=arb, mpc=mpc
+        )
         all_runs[key] = eps
         mpc_stats[key] = st
-    f = {k: [float(f_rms(ep.u_h, ep.t)) for ep in all_runs[k]] for k in ("mpc_tl", "mpc_tl_alpha")}
-    intent = {
-        k: [intent_rms_mm(ep) for ep in all_runs[k]] for k in ("cgt_tl", "mpc_tl", "mpc_tl_alpha")
-    }
+    keys = [k for k, _, _ in rows]
+    f = {k: [float(f_rms(ep.u_h, ep.t)) for ep in all_runs[k]] for k in keys}
+    intent = {k: [intent_rms_mm(ep) for ep in all_runs[k]] for k in ("cgt_tl", *keys)}
     f_cgt = [float(f_rms(ep.u_h, ep.t)) for ep in all_runs["cgt_tl"]]
     p: dict[str, float] = {}
     pp: dict[str, float] = {}
     p_int: dict[str, float] = {}  # Welch t-tests of the intention distance
-    for k in ("mpc_tl", "mpc_tl_alpha"):
+    for k in keys:
         p[f"{k}_vs_cgt_tl"] = float(stats.ttest_ind(f[k], f_cgt, equal_var=False).pvalue)
         pp[f"{k}_vs_cgt_tl"] = float(stats.ttest_rel(f[k], f_cgt).pvalue)
         p_int[f"{k}_vs_cgt_tl"] = float(
             stats.ttest_ind(intent[k], intent["cgt_tl"], equal_var=False).pvalue
         )
+    # Does the online alpha beat its own upper bound, fixed? (paired: the same trials)
+    fa, fm = f["mpc_tl_alpha"], f["mpc_tl_alpha_max"]
+    pp["mpc_tl_alpha_vs_mpc_tl_alpha_max"] = float(stats.ttest_rel(fa, fm).pvalue)
+    p["mpc_tl_alpha_vs_mpc_tl_alpha_max"] = float(stats.ttest_ind(fa, fm, equal_var=False).pvalue)
     on_stage(
         "controllers",
         "f_RMS mean: " + ", ".join(f"{k} {np.mean(v):.2f} N" for k, v in f.items()),
@@ -172,14 +206,14 @@ def compare_mpc(
         "max_force_step_n": {k: max_force_step_n(v) for k, v in all_runs.items()},
         "max_alpha_force_step_n": float(mpc_stats["mpc_tl_alpha"].get("max_alpha_force_step_n", 0)),
         "alpha_force_step_bound_n": COMPARISON_ARBITRATION.max_force_step_n,
-        "constraint_violations": {
-            k: _violations(all_runs[k], COMPARISON_MPC) for k in ("mpc_tl", "mpc_tl_alpha")
-        },
+        "constraint_violations": {k: _violations(all_runs[k], COMPARISON_MPC) for k in keys},
+        "alpha": mpc_stats["mpc_tl_alpha"].get("alpha", {}),
         "mpc_stats": mpc_stats,
         "mpc_config": {
             "horizon": COMPARISON_MPC.horizon,
             "terminal": COMPARISON_MPC.terminal,
             "alpha": COMPARISON_MPC.alpha,
             "arbitration": COMPARISON_ARBITRATION.policy,
+            "alpha_max": COMPARISON_ARBITRATION.alpha_max,
         },
     }

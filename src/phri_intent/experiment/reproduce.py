@@ -25,7 +25,6 @@ from phri_intent.experiment.iterate import StageCallback, _noop, run_iterations
 from phri_intent.experiment.mpc_comparison import compare_mpc
 from phri_intent.experiment.results import assemble_results, score_summary, transfer_dict
 from phri_intent.experiment.stages import (
-    ReproduceError,
     begin_stage,
     finish_stage,
     prepare_out_dir,
@@ -41,15 +40,7 @@ from phri_intent.experiment.transfer_cases import (
     transfer,
 )
 from phri_intent.predict.checkpoint import save_checkpoint
-from phri_intent.predict.load import load_predictor
-from phri_intent.predict.window import LSTMPredictor
-
-
-def _load_lstm(path: Path) -> LSTMPredictor:
-    p = load_predictor(path)
-    if not isinstance(p, LSTMPredictor):
-        raise ReproduceError(f"{path}: expected a window LSTM+FC checkpoint, got {p.name!r}")
-    return p
+from phri_intent.predict.load import load_lstm
 
 
 def run_reproduce(
@@ -90,7 +81,7 @@ def run_reproduce(
         done = {"iterations": iters, "final_model": records[-1].model}
         done = finish_stage(out, "iterations", config, done)
     stage_results["iterations"] = done
-    m_k = _load_lstm(stage_dir(out, "iterations") / f"{done['final_model']}.pt")
+    m_k = load_lstm(stage_dir(out, "iterations") / f"{done['final_model']}.pt")
 
     # 2-4. Transfer cases.
     cases: dict[str, list[tuple[str, str, tuple[str, ...], str | None]]] = {
@@ -144,7 +135,7 @@ def run_reproduce(
     if done is None:
         begin_stage(out, "controllers")
         subject = config.transfer_subjects[0]
-        m_tl = _load_lstm(stage_dir(out, "case_II") / f"TL_{subject}.pt")
+        m_tl = load_lstm(stage_dir(out, "case_II") / f"TL_{subject}.pt")
         cmp = compare_controllers(
             m_tl, config, subject=subject, seed=config.seed * 100 + 90, on_stage=on_stage
         )

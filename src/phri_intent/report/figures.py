@@ -122,6 +122,7 @@ CONTROLLER_LABELS = (
     ("cgt_tl", "CGT+TL"),
     ("mpc_tl", "MPC+TL"),
     ("mpc_tl_alpha", "MPC+TL\n+alpha"),
+    ("mpc_tl_alpha_max", "MPC+TL\nalpha_max"),
 )
 
 

@@ -218,7 +218,11 @@ def table_controllers(results: dict[str, Any]) -> Table:
     c = results["controllers"]
     rows = []
     keys = [("mg", "MG"), ("imp", "IMP"), ("cgt_tl", "CGT + M_TL")]
-    for k, lab in (("mpc_tl", "MPC + M_TL"), ("mpc_tl_alpha", "MPC + M_TL, online alpha")):
+    for k, lab in (
+        ("mpc_tl", "MPC + M_TL"),
+        ("mpc_tl_alpha", "MPC + M_TL, online alpha"),
+        ("mpc_tl_alpha_max", "MPC + M_TL, alpha fixed at the policy's upper bound"),
+    ):
         if k in c["f_rms_n"]:
             keys.append((k, lab))
     for k, label in keys:

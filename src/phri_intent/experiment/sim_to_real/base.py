@@ -19,7 +19,7 @@ from phri_intent.data.episode import Episode
 from phri_intent.data.windows import split_by_episode
 from phri_intent.experiment.sim_to_real.config import SimDataConfig, SimToRealConfig
 from phri_intent.operator.subjects import SubjectProfile, get_subject
-from phri_intent.predict.load import load_predictor
+from phri_intent.predict.load import load_lstm
 from phri_intent.predict.window import LSTMPredictor
 from phri_intent.sim.batch import simulate_many
 from phri_intent.sim.config import SimConfig
@@ -153,9 +153,7 @@ def load_base(path: Path | str) -> LSTMPredictor:
     """A sim-pretrained window model from a checkpoint (see ``save_base``).
 
     Raises:
-        ValueError: The checkpoint holds another kind of predictor.
+        CheckpointError: (a ValueError) The checkpoint does not load or holds another kind
+            of predictor.
     """
-    pred = load_predictor(path)
-    if not isinstance(pred, LSTMPredictor):
-        raise ValueError(f"{path}: holds a {type(pred).__name__}, not a window LSTM model")
-    return pred
+    return load_lstm(path, purpose="the sim-to-real base")

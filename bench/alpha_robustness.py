@@ -1,0 +1,69 @@
+"""Does the online alpha earn its place? Fixed alphas against the policy, on faulty forecasts.
+
+The MPC at fixed alphas and with the policy, on good and on deliberately biased forecasts
+(phri_intent.experiment.alpha_robustness).
+
+    python bench/alpha_robustness.py --json bench/results/alpha_robustness.json
+    python bench/alpha_robustness.py --model runs/reproduce/stages/case_II/TL_cautious.pt
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from phri_intent.data.layout import FeatureLayout
+from phri_intent.experiment.alpha_robustness import run_alpha_robustness
+from phri_intent.predict.baselines import make_baseline
+from phri_intent.predict.load import load_predictor
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the protocol, print a summary, write the JSON record."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--model", default=None, help="checkpoint (default: constant velocity)")
+    p.add_argument("--subject", default="cautious")
+    p.add_argument("--trials", type=int, default=2, help="per trajectory")
+    p.add_argument("--seed", type=int, default=11)
+    p.add_argument("--biases-mm", default="0,20", help="forecast offsets (mm), comma-separated")
+    p.add_argument("--alphas", default="0.6,0.8,0.95", help="fixed alphas, comma-separated")
+    p.add_argument("--json", default=None)
+    a = p.parse_args(argv)
+    torch.set_num_threads(1)
+    pred = (
+        load_predictor(a.model) if a.model else make_baseline("constant-velocity", FeatureLayout())
+    )
+    t0 = time.perf_counter()
+    rec = run_alpha_robustness(
+        pred,
+        subject=a.subject,
+        trials=a.trials,
+        seed=a.seed,
+        biases_m=[float(v) / 1000 for v in a.biases_mm.split(",")],
+        alphas=[float(v) for v in a.alphas.split(",")],
+    )
+    rec["wall_s"] = time.perf_counter() - t0
+    rec["command"] = "python bench/alpha_robustness.py " + " ".join(sys.argv[1:])
+    for bias, s in rec["summary"].items():
+        if isinstance(s, dict):
+            means = ", ".join(f"{k} {v:.3f}" for k, v in s["f_rms_mean_n"].items())
+            print(
+                f"bias {bias} mm: f_RMS (N) {means}; best fixed {s['best_fixed']}, policy "
+                f"{100 * s['policy_vs_best_fixed']:+.1f} %"
+            )
+    ok = rec["summary"]["policy_never_worse"]
+    print(f"policy never worse than the best fixed alpha (2 %): {ok}")
+    if a.json:
+        Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.json).write_text(json.dumps(rec, indent=2))
+        print(f"wrote {a.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
