@@ -9,6 +9,7 @@ shares (:func:`latency_row`).
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -55,16 +56,7 @@ def qp_config(dof: int, *, strict: bool = False) -> MPCConfig:
     ``qp_eps``, polishing, state bounds at every plan step) instead of the relaxed ones.
     """
     sc = QP_SCENARIO
-    if strict:
-        return MPCConfig(
-            force_limit=sc["force_limit"],
-            speed_limit=sc["speed_limit"],
-            workspace_lo=[-sc["workspace"]] * dof,
-            workspace_hi=[sc["workspace"]] * dof,
-            human_force="measured",
-            qp_time_budget_s=0.05,
-        )
-    return MPCConfig(
+    relaxed = MPCConfig(
         force_limit=sc["force_limit"],
         speed_limit=sc["speed_limit"],
         workspace_lo=[-sc["workspace"]] * dof,
@@ -75,6 +67,10 @@ def qp_config(dof: int, *, strict: bool = False) -> MPCConfig:
         state_every=int(sc["state_every"]),
         qp_time_budget_s=0.05,
     )
+    if not strict:
+        return relaxed
+    lib = MPCConfig()
+    return replace(relaxed, qp_eps=lib.qp_eps, qp_polish=lib.qp_polish, state_every=lib.state_every)
 
 
 def time_controller(
