@@ -49,15 +49,20 @@ def main(argv: list[str] | None = None) -> int:
     )
     rec["wall_s"] = time.perf_counter() - t0
     rec["command"] = "python bench/alpha_robustness.py " + " ".join(sys.argv[1:])
-    for bias, s in rec["summary"].items():
-        if isinstance(s, dict):
-            means = ", ".join(f"{k} {v:.3f}" for k, v in s["f_rms_mean_n"].items())
-            print(
-                f"bias {bias} mm: f_RMS (N) {means}; best fixed {s['best_fixed']}, policy "
-                f"{100 * s['policy_vs_best_fixed']:+.1f} %"
-            )
+    for bias in rec["rows"]:
+        s = rec["summary"][bias]
+        means = ", ".join(f"{k} {v:.3f}" for k, v in s["f_rms_mean_n"].items())
+        print(
+            f"bias {bias} mm: f_RMS (N) {means}; best fixed {s['best_fixed']}, policy "
+            f"{100 * s['policy_vs_best_fixed']:+.1f} %"
+        )
     ok = rec["summary"]["policy_never_worse"]
     print(f"policy never worse than the best fixed alpha (2 %): {ok}")
+    regret = ", ".join(f"{k} {100 * v:+.1f} %" for k, v in rec["summary"]["worst_regret"].items())
+    print(
+        f"worst regret over the levels: {regret}; smallest: "
+        f"{rec['summary']['smallest_worst_regret']}"
+    )
     if a.json:
         Path(a.json).parent.mkdir(parents=True, exist_ok=True)
         Path(a.json).write_text(json.dumps(rec, indent=2))

@@ -39,3 +39,6 @@ def test_protocol_pairs_fixed_alphas_and_the_policy() -> None:
         rows["0"]["fixed 0.95"]["f_rms_n"]
     )
     assert isinstance(rec["summary"]["policy_never_worse"], bool)
+    regret = rec["summary"]["worst_regret"]
+    assert set(regret) == {"fixed 0.8", "fixed 0.95", "policy"} and min(regret.values()) >= 0
+    assert rec["summary"]["smallest_worst_regret"] == min(regret, key=regret.__getitem__)

@@ -122,8 +122,10 @@ def run_alpha_robustness(
         ``{"rows": {bias_mm: {"fixed 0.8": row, ..., "policy": row}}, "summary": ...}``,
         a row holding per-trial ``f_rms_n`` and ``intent_rms_mm`` (and the policy's ``alpha``
         summary and largest alpha-induced force step); the summary gives per fault level the
-        best fixed alpha's mean force and the policy's, and ``policy_never_worse``: the
-        policy's mean force within 2 % of the best fixed alpha's on every level.
+        best fixed alpha's mean force and the policy's, ``policy_never_worse`` (the policy's
+        mean force within 2 % of the best fixed alpha's on every level), ``worst_regret``
+        (per row, the largest excess force over the best fixed alpha across the levels) and
+        ``smallest_worst_regret`` (the row to choose when the fault level is unknown).
     """
     if not biases_m or not alphas:
         raise ValueError("biases_m and alphas must not be empty")
@@ -146,9 +148,17 @@ def run_alpha_robustness(
             "best_fixed": best,
             "policy_vs_best_fixed": means["policy"] / means[best] - 1.0,
         }
-    summary["policy_never_worse"] = all(
-        s["policy_vs_best_fixed"] <= 0.02 for k, s in summary.items() if isinstance(s, dict)
-    )
+    levels = [v for v in summary.values() if isinstance(v, dict)]
+    summary["policy_never_worse"] = all(v["policy_vs_best_fixed"] <= 0.02 for v in levels)
+    # Regret: how much more force than the best fixed alpha of each fault level; the row
+    # whose worst regret is smallest is the one to pick not knowing which level comes.
+    names = list(levels[0]["f_rms_mean_n"])
+    worst = {
+        k: max(v["f_rms_mean_n"][k] / v["f_rms_mean_n"][v["best_fixed"]] - 1.0 for v in levels)
+        for k in names
+    }
+    summary["worst_regret"] = worst
+    summary["smallest_worst_regret"] = min(worst, key=worst.__getitem__)
     return {
         "subject": subject,
         "trajectories": list(trajectories),

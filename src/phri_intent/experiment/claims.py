@@ -182,9 +182,9 @@ def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
                 add(
                     "adaptive_alpha_beats_its_bound",
                     "(Issue 14, the harder test) The online alpha also beats the MPC at the "
-                    "policy's upper bound held fixed (in force RMS or intention distance): "
-                    "the gain is adaptation, not a higher alpha.",
-                    fa < fm or da < dm,
+                    "policy's upper bound held fixed, by at least 1 % in force RMS or intention "
+                    "distance with paired p < 0.05: the gain is adaptation, not a higher alpha.",
+                    p_bound < 0.05 and (fa <= 0.99 * fm or da <= 0.99 * dm),
                     f"mean f_RMS: online alpha {fa:.2f} N, fixed at alpha_max {fm:.2f} N "
                     f"(paired p = {p_bound:.3g}); intention {da:.2f} vs {dm:.2f} mm; alpha "
                     f"mean {a.get('mean', nan):.3f}, at its upper bound on "

@@ -124,6 +124,7 @@ def assemble_results(stages: dict[str, dict[str, Any]], config: ExperimentConfig
                     "constraint_violations",
                     "mpc_stats",
                     "mpc_config",
+                    "alpha",
                 )
                 if k in ctrl
             },
