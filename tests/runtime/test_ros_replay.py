@@ -181,6 +181,7 @@ def test_replay_equals_offline_forecasts_and_bag_round_trips(
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         cwd=tmp_path,
+        start_new_session=True,  # its own group: the SIGINT reaches the recorder it spawns
     )
     # A generous sync timeout: under CPU load the four topics' callbacks may lag.
     node = _node(checkpoint, "_sync_timeout_s:=1.0", "_stale_after_s:=2.0")
@@ -204,9 +205,14 @@ def test_replay_equals_offline_forecasts_and_bag_round_trips(
             time.sleep(0.1)
     finally:
         log = _stop(node)
-        rec.send_signal(signal.SIGINT)
+        os.killpg(rec.pid, signal.SIGINT)
         rec.wait(15)
         sub.unregister()
+    # `rosbag record` hands the work to a child that closes the bag (replay.bag.active ->
+    # replay.bag) after the wrapper has returned: wait for the rename.
+    deadline = time.monotonic() + 20
+    while not bag.exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
 
     # One forecast per control period, each equal to the offline one to 1e-6 m.
     assert len(got) == len(poses), log[-2000:]
