@@ -62,3 +62,14 @@ def test_python_m_runs_the_command(args: list[str]) -> None:
         assert all(c in r.stdout for c in COMMANDS)
     else:
         assert "--radius" in r.stdout
+
+
+def test_help_does_not_load_torch() -> None:
+    # `phri-intent --help` and the parser stay light: torch loads only in a handler.
+    code = (
+        "import sys; from phri_intent.cli import build_parser; build_parser(); "
+        "print('torch' in sys.modules)"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "False"

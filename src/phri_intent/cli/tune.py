@@ -13,9 +13,11 @@ def cmd_tune(a: argparse.Namespace) -> None:
     from phri_intent.data.layout import FeatureLayout
     from phri_intent.tuning.best import write_best_config
     from phri_intent.tuning.space import TuneConfig
-    from phri_intent.tuning.storage import TuneError
+    from phri_intent.tuning.storage import DEFAULT_STORAGE, TuneError
     from phri_intent.tuning.study import tune
 
+    if a.storage is None:  # resolved here so that building the parser stays torch-free
+        a.storage = DEFAULT_STORAGE
     try:
         if a.best:
             if not a.out:
@@ -54,15 +56,14 @@ def cmd_tune(a: argparse.Namespace) -> None:
 
 def add_tune_parser(sub: Any) -> None:
     """Register ``tune``."""
-    from phri_intent.tuning.storage import DEFAULT_STORAGE
-
     tu = sub.add_parser("tune", help="hyperparameter search with Optuna (one worker per call)")
     tu.add_argument("--data", nargs="+", default=None, help="training data (not with --best)")
     tu.add_argument("--trials", type=int, default=None, help="finished trials the study needs")
     tu.add_argument(
         "--storage",
-        default=DEFAULT_STORAGE,
-        help="journal file path (default) or a database URL (postgresql://...)",
+        default=None,
+        help="journal file path or a database URL (postgresql://...); default: "
+        "tuning.storage.DEFAULT_STORAGE, a journal file in the current folder",
     )
     tu.add_argument("--study", default="phri-intent")
     tu.add_argument("--timeout", type=float, default=None, help="stop starting trials after S s")
