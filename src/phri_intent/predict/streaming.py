@@ -42,7 +42,7 @@ from phri_intent.predict.baselines import rollout_coefficients
 from phri_intent.predict.checkpoint import learned_payload, rebuild_predictor
 from phri_intent.predict.config import ACC_BASES, ModelConfig, StreamingConfig
 from phri_intent.predict.normalizer import Normalizer
-from phri_intent.predict.window import base_prediction, base_robot, build_head
+from phri_intent.predict.window import base_prediction, base_robot, build_network
 
 #: (h, c, prev): ``prev`` is the previous position (B, dof), followed for the bases that
 #: read an acceleration by the last L velocities, oldest first: (B, dof * (1 + L)).
@@ -136,28 +136,10 @@ class StreamingNet(nn.Module):
 
     def __init__(self, config: StreamingConfig, layout: FeatureLayout, normalizer: Normalizer):
         super().__init__()
-        if normalizer.target_mean.size != layout.dof:
-            raise ValueError(
-                f"normalizer is for {normalizer.target_mean.size} dof, layout has {layout.dof}"
-            )
+        self.lstm, self.head = build_network(config, layout, normalizer)
         self.config = config
         self.layout = layout
         self.out_cfg = config.output_config()
-        self.lstm = nn.LSTM(
-            input_size=layout.n_features,
-            hidden_size=config.hidden,
-            num_layers=config.layers,
-            batch_first=True,
-            dropout=config.dropout if config.layers > 1 else 0.0,
-        )
-        self.head = build_head(
-            hidden=config.hidden,
-            fc=tuple(config.fc),
-            activation=config.activation,
-            dropout=config.dropout,
-            out_features=layout.horizon * layout.dof,
-            zero_init=config.zero_init_head,
-        )
         self.in_mean: torch.Tensor
         self.in_std: torch.Tensor
         self.tgt_mean: torch.Tensor

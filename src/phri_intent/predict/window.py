@@ -34,7 +34,7 @@ from phri_intent.data.layout import FeatureLayout
 from phri_intent.predict.base import check_windows, count_parameters
 from phri_intent.predict.baselines import RolloutRobot, rollout_coefficients
 from phri_intent.predict.checkpoint import learned_payload, rebuild_predictor
-from phri_intent.predict.config import ModelConfig
+from phri_intent.predict.config import ModelConfig, StreamingConfig
 from phri_intent.predict.normalizer import Normalizer
 
 
@@ -139,6 +139,38 @@ def build_head(
     return nn.Sequential(*blocks)
 
 
+def build_network(
+    config: ModelConfig | StreamingConfig, layout: FeatureLayout, normalizer: Normalizer
+) -> tuple[nn.LSTM, nn.Sequential]:
+    """The LSTM and the FC head of paper II-B, as the window and the streaming model build them.
+
+    The LSTM is built first, then the head (the order their weights are drawn in).
+
+    Raises:
+        ValueError: The normaliser is for another number of DoF than the layout.
+    """
+    if normalizer.target_mean.size != layout.dof:
+        raise ValueError(
+            f"normalizer is for {normalizer.target_mean.size} dof, layout has {layout.dof}"
+        )
+    lstm = nn.LSTM(
+        input_size=layout.n_features,
+        hidden_size=config.hidden,
+        num_layers=config.layers,
+        batch_first=True,
+        dropout=config.dropout if config.layers > 1 else 0.0,
+    )
+    head = build_head(
+        hidden=config.hidden,
+        fc=tuple(config.fc),
+        activation=config.activation,
+        dropout=config.dropout,
+        out_features=layout.horizon * layout.dof,
+        zero_init=config.zero_init_head,
+    )
+    return lstm, head
+
+
 class IntentNet(nn.Module):
     """LSTM + FC network mapping raw windows to absolute future positions.
 
@@ -149,28 +181,9 @@ class IntentNet(nn.Module):
 
     def __init__(self, config: ModelConfig, layout: FeatureLayout, normalizer: Normalizer):
         super().__init__()
-        if normalizer.target_mean.size != layout.dof:
-            raise ValueError(
-                f"normalizer is for {normalizer.target_mean.size} dof, layout has {layout.dof}"
-            )
+        self.lstm, self.head = build_network(config, layout, normalizer)
         self.config = config
         self.layout = layout
-        f = layout.n_features
-        self.lstm = nn.LSTM(
-            input_size=f,
-            hidden_size=config.hidden,
-            num_layers=config.layers,
-            batch_first=True,
-            dropout=config.dropout if config.layers > 1 else 0.0,
-        )
-        self.head = build_head(
-            hidden=config.hidden,
-            fc=config.fc,
-            activation=config.activation,
-            dropout=config.dropout,
-            out_features=layout.horizon * layout.dof,
-            zero_init=config.zero_init_head,
-        )
         self.in_mean: torch.Tensor
         self.in_std: torch.Tensor
         self.tgt_mean: torch.Tensor
