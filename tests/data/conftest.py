@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from synth_logs import SIGNALS, T0, MakeTrial, signal, synthetic_episode, write_topic
+from synth_logs import SIGNALS, T0, MakeTrial, signal, write_topic
 
 
 @pytest.fixture
@@ -48,9 +48,3 @@ def make_trial() -> MakeTrial:
         return folder
 
     return _make
-
-
-@pytest.fixture
-def make_episode():
-    """Factory of seeded synthetic episodes (:func:`synth_logs.synthetic_episode`)."""
-    return synthetic_episode

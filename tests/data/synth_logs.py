@@ -8,8 +8,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from phri_intent.data.episode import Episode, EpisodeMeta
-
 #: Type of the ``make_trial`` fixture (tests/data/conftest.py): writes a trial folder.
 #: Kept here, not in conftest.py, so that test modules can import it by a unique module
 #: name (``from conftest import ...`` picks whichever conftest was imported last).
@@ -79,23 +77,3 @@ def expected_field(
     ts = source_times(folder, file)
     tc = np.clip(t_rel, ts[0], ts[-1])
     return np.stack([signal(file, c, tc) for c in columns], axis=1)
-
-
-def synthetic_episode(
-    length: int = 220, *, seed: int = 0, dof: int = 2, dt: float = 0.008, name: str = "ep"
-) -> Episode:
-    """A smooth random 2-D motion with force and a nominal reference, seeded.
-
-    The same episode as ``synthetic_episode`` of tests/runtime/conftest.py (the wrench
-    tests moved here from tests/runtime).
-    """
-    rng = np.random.default_rng(seed)
-    t = np.arange(length) * dt
-    freq = rng.uniform(0.2, 0.8, size=dof)
-    phase = rng.uniform(0, 2 * np.pi, size=dof)
-    x = 0.2 * np.sin(2 * np.pi * freq * t[:, None] + phase)
-    xd = np.gradient(x, dt, axis=0)
-    u_h = 5.0 * np.cos(2 * np.pi * freq * t[:, None]) + rng.normal(0, 0.3, (length, dof))
-    x_ref_r = x + 0.01 * np.sin(t[:, None])
-    nan = np.full((length, dof), np.nan)
-    return Episode(t, x, xd, u_h, nan, x_ref_r, nan, EpisodeMeta(name, source="sim"))
