@@ -26,12 +26,11 @@ from phri_intent.data.layout import FeatureLayout
 from phri_intent.experiment.mpc_comparison import (
     COMPARISON_ARBITRATION,
     COMPARISON_MPC,
-    alpha_summary,
     intent_rms_mm,
+    simulate_mpc,
 )
 from phri_intent.metrics import f_rms
 from phri_intent.predict.base import Predictor
-from phri_intent.sim import SimConfig, simulate_many
 
 
 class BiasedForecast:
@@ -65,30 +64,22 @@ def _row(
     mpc: MPCConfig,
     arbitration: ArbitrationConfig | None,
 ) -> dict[str, Any]:
-    configs = [
-        SimConfig(
-            trajectory=traj,
-            subject=subject,
-            controller="mpc",
-            episodes=trials,
-            seed=seed * 1000 + j * 10,
-            controller_config=mpc,
-            arbitration=arbitration,
-        )
-        for j, traj in enumerate(trajectories)
-    ]
-    log: list[dict[str, Any]] = []
-    eps = simulate_many(configs, predictor, controller_log=log)
+    eps, totals = simulate_mpc(
+        predictor,
+        subject=subject,
+        trajectories=trajectories,
+        trials=trials,
+        seed=seed,
+        arbitration=arbitration,
+        mpc=mpc,
+    )
     row: dict[str, Any] = {
         "f_rms_n": [float(f_rms(e.u_h, e.t)) for e in eps],
         "intent_rms_mm": [intent_rms_mm(e) for e in eps],
     }
-    alphas = [np.asarray(e["alpha"]).ravel() for e in log if e.get("alpha") is not None]
-    if alphas:
-        row["alpha"] = alpha_summary(np.concatenate(alphas), arbitration)
-        row["max_alpha_force_step_n"] = max(
-            float(e["stats"].get("max_alpha_force_step_n", 0.0)) for e in log
-        )
+    if "alpha" in totals:
+        row["alpha"] = totals["alpha"]
+        row["max_alpha_force_step_n"] = float(totals.get("max_alpha_force_step_n", 0.0))
     return row
 
 

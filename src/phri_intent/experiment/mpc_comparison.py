@@ -69,21 +69,47 @@ def run_mpc(
     """Simulate the comparison's trials with the MPC (seeds as ``collect`` gives the CGT's).
 
     Returns:
-        The episodes (trajectory by trajectory, as ``collect`` orders them) and the
-        controller's counters summed over the vectorised loops.
+        As :func:`simulate_mpc` over the experiment's trajectories and trial count.
     """
-    n = config.controller_trials_per_trajectory
+    return simulate_mpc(
+        predictor,
+        subject=subject,
+        trajectories=config.trajectories,
+        trials=config.controller_trials_per_trajectory,
+        seed=seed,
+        arbitration=arbitration,
+        mpc=mpc,
+    )
+
+
+def simulate_mpc(
+    predictor: Predictor,
+    *,
+    subject: str,
+    trajectories: Sequence[str],
+    trials: int,
+    seed: int,
+    arbitration: ArbitrationConfig | None,
+    mpc: MPCConfig = COMPARISON_MPC,
+) -> tuple[list[Episode], dict[str, Any]]:
+    """``trials`` MPC episodes per trajectory, seeded as ``collect`` seeds the CGT's.
+
+    Returns:
+        The episodes (trajectory by trajectory) and the controller's counters summed over
+        the vectorised loops (maxima kept), with ``alpha`` (:func:`alpha_summary`) when an
+        online alpha ran.
+    """
     configs = [
         SimConfig(
             trajectory=traj,
             subject=subject,
             controller="mpc",
-            episodes=n,
+            episodes=trials,
             seed=seed * 1000 + j * 10,  # collect's train seeds: the same trials as the CGT's
             controller_config=mpc,
             arbitration=arbitration,
         )
-        for j, traj in enumerate(config.trajectories)
+        for j, traj in enumerate(trajectories)
     ]
     log: list[dict[str, Any]] = []
     eps = simulate_many(configs, predictor, controller_log=log)
