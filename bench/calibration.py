@@ -15,7 +15,6 @@ The real data folder is ``$PHRI_SHARED_DATA`` or ``/work/shared/data`` (``--data
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from collections.abc import Sequence
@@ -24,6 +23,7 @@ from pathlib import Path
 import torch
 
 from phri_intent.experiment.calibration import calibrate, rollout_comparison
+from phri_intent.records import write_record
 from phri_intent.report.calibration import (
     ROLLOUT_BEGIN,
     ROLLOUT_END,
@@ -81,7 +81,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"calibration: {err}", file=sys.stderr)
             return 2
         if args.rollout_json:
-            args.rollout_json.write_text(json.dumps(rollout, indent=2) + "\n", encoding="utf-8")
+            write_record(args.rollout_json, rollout)
         text = rollout_markdown(rollout, command)
         if args.md:
             write_section(args.md, text, ROLLOUT_BEGIN, ROLLOUT_END)
@@ -94,7 +94,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"calibration: {err}", file=sys.stderr)
         return 2
     if args.json:
-        args.json.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+        write_record(args.json, results)
     text = markdown(results, command)
     if args.md:
         write_section(args.md, text)

@@ -12,10 +12,8 @@ what more or better fine-tuning data could buy; they are not results.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import torch
@@ -23,6 +21,7 @@ import torch
 from phri_intent.data.io import load_episodes
 from phri_intent.experiment.headroom import FINETUNE_ROWS, finetune_headroom
 from phri_intent.experiment.sim_to_real import SimToRealConfig, load_base
+from phri_intent.records import write_record
 from shared_data import person_means, real_data_dir
 
 
@@ -56,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
             "trials": trials,
             "summary": summary,
         }
-        Path(args.json).write_text(json.dumps(record, indent=1))
+        write_record(args.json, record)
     return 0
 
 

@@ -35,6 +35,7 @@ from phri_intent.experiment.real_data import (
     trial_cv_record,
 )
 from phri_intent.metrics import HORIZONS
+from phri_intent.records import write_record
 from phri_intent.report.notes import preserved_notes
 from phri_intent.report.real_data import render_real_data
 from shared_data import real_data_dir
@@ -126,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         record = run(args)
     if args.json and not args.render:
-        Path(args.json).write_text(json.dumps(record, indent=1))
+        write_record(args.json, record)
     if args.md:
         md = Path(args.md)
         md.write_text(render_real_data(record, preserved_notes(md)))

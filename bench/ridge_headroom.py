@@ -11,13 +11,12 @@ person, for each ``--history`` length.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from pathlib import Path
 from typing import Any
 
 from phri_intent.data.io import load_episodes
 from phri_intent.experiment.headroom import ridge_headroom, ridge_summary
+from phri_intent.records import write_record
 from shared_data import real_data_dir
 
 
@@ -52,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
             )
         record["runs"].append({"history": h, "trials": trials, "summary": summary})
     if args.json:
-        Path(args.json).write_text(json.dumps(record, indent=1))
+        write_record(args.json, record)
     return 0
 
 

@@ -41,6 +41,7 @@ from phri_intent.experiment.sim_to_real import (
     load_base,
     run_sim_to_real,
 )
+from phri_intent.records import write_record
 from phri_intent.report.sim_to_real import fold_line, summary_line, write_page
 from phri_intent.sim.robots import random_robots
 from shared_data import real_data_dir
@@ -211,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
         }
     )
     if args.json:
-        Path(args.json).write_text(json.dumps(record, indent=1))
+        write_record(args.json, record)
     if args.md:
         write_page(Path(args.md), record)
     for g, s in record["summary"].items():

@@ -16,7 +16,6 @@ and ``<!-- streaming-vs-window:end -->`` of that file is regenerated from the re
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -29,6 +28,7 @@ from phri_intent.experiment.streaming_vs_window import (
     run_dataset,
     sim_split,
 )
+from phri_intent.records import write_record
 from phri_intent.report.bench_pages import (
     STREAMING_BEGIN,
     STREAMING_END,
@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     choice, why = recommend(results)
     report = {"results": results, "recommended_default": choice, "why": why}
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    write_record(args.json, report)
     command = "python bench/streaming_vs_window.py " + " ".join(argv or sys.argv[1:])
     if args.docs:
         section = streaming_vs_window_section(

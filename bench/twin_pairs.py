@@ -13,10 +13,8 @@ plus its twins), with the last epoch kept, and scored on trial i.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import torch
@@ -28,6 +26,7 @@ from phri_intent.experiment.sim_to_real import (
     load_base,
     run_twin_pairs,
 )
+from phri_intent.records import write_record
 from shared_data import real_data_dir
 
 
@@ -84,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
             "pairs": out["pairs"],
             "summary": out["summary"],
         }
-        Path(args.json).write_text(json.dumps(record, indent=1))
+        write_record(args.json, record)
     return 0
 
 

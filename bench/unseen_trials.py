@@ -33,6 +33,7 @@ from phri_intent.experiment.real_cv import (
     run_protocol,
 )
 from phri_intent.experiment.sim_to_real import load_base
+from phri_intent.records import write_record
 from phri_intent.report.cv import render_unseen
 from phri_intent.report.notes import NOTES_MARK, preserved_notes
 from shared_data import real_data_dir
@@ -102,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
         }
         record = protocol_record(results, recipes, config, head=head, bases=dict(args.base))
         if args.json:
-            Path(args.json).write_text(json.dumps(record, indent=1))
+            write_record(args.json, record)
     page = render_unseen(record)
     if args.md:
         md = Path(args.md)
