@@ -11,6 +11,7 @@ from phri_intent.control import (
     make_controller,
 )
 from phri_intent.control.arbitration import GainSchedule
+from phri_intent.control.guard import EffortGuardConfig
 from phri_intent.robot import ImpedanceRobot
 from phri_intent.sim import SimConfig, simulate
 
@@ -47,7 +48,9 @@ def test_schedule_at_a_grid_alpha_is_that_controller():
     x_r, v_r, x_h, v_h = (rng.normal(size=(3, 2)) for _ in range(4))
     gu = sch.grid_efforts(z, x_r, v_r, x_h, v_h, None)
     for a in grid:
-        ref = CGTController(robot, CGTConfig.paper(2, alpha=float(a))).effort(z, x_r, v_r, x_h, v_h)
+        cgt = CGTController(robot, CGTConfig.paper(2, alpha=float(a)))
+        cgt.set_guard(EffortGuardConfig(max_force_n=1e9, max_force_step_n=1e9))  # the law alone
+        ref = cgt.effort(z, x_r, v_r, x_h, v_h)
         np.testing.assert_allclose(sch.at(gu, np.full(3, a)), ref, rtol=1e-12, atol=1e-12)
     # Between two grid points: the linear interpolation of the two efforts.
     mid = sch.at(gu, np.full(3, 0.75))

@@ -3,6 +3,7 @@ import pytest
 import scipy.linalg
 
 from phri_intent.control import CGTConfig, CGTController, make_controller, solve_lqr
+from phri_intent.control.guard import EffortGuardConfig
 from phri_intent.robot import ImpedanceParams, ImpedanceRobot
 
 
@@ -132,6 +133,7 @@ def test_game_with_one_player_reduces_to_plain_lqr():
 def test_effort_is_robot_slice_of_eq_11():
     c = make_controller("cgt")
     assert isinstance(c, CGTController)
+    c.set_guard(EffortGuardConfig(max_force_n=1e9, max_force_step_n=1e9))  # the law, unbounded
     rng = np.random.default_rng(1)
     z = rng.normal(size=(7, 4))
     x_r, xd_r, x_h, xd_h = (rng.normal(size=(7, 2)) for _ in range(4))

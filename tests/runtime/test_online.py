@@ -5,7 +5,14 @@ import pytest
 
 from phri_intent.data.windows import make_windows
 from phri_intent.predict.baselines import ConstantVelocity
-from phri_intent.runtime.online import OnlineInputError, OnlinePredictor, TimeOrderError
+from phri_intent.runtime.online import (
+    OnlineInputError,
+    OnlinePredictor,
+    TimeJumpError,
+    TimeOrderError,
+    TimePolicy,
+    TimeRangeError,
+)
 
 
 def _feed(online: OnlinePredictor, ep, i: int):
@@ -219,16 +226,96 @@ def test_absurd_force_and_first_sample_are_refused(small_lstm, make_episode):
     assert fc.source == "fallback" and "u_h[0]=1e+06" in (fc.reason or "")
 
 
-def test_huge_time_jump_is_an_input_error_not_overflow(small_lstm, make_episode):
+# ---------------------------------------------------------------- times (issue 22)
+def _at(online, ep, i, t):
+    return online.step(t, ep.x[i], ep.xd[i], ep.u_h[i], ep.x_ref_r[i])
+
+
+@pytest.mark.parametrize("bad_t", [1e308, -1e308, 1e300, 1e11, np.nan, np.inf, -np.inf])
+def test_an_implausible_time_is_rejected_and_poisons_nothing(small_lstm, make_episode, bad_t):
+    ep = make_episode(40)
+    online = OnlinePredictor(small_lstm)
+    with pytest.raises(TimeRangeError, match="plausible range"):
+        _at(online, ep, 0, bad_t)  # also as the first sample after a reset
+    for i in range(30):
+        _at(online, ep, i, ep.t[i])
+    with pytest.raises(TimeRangeError):
+        _at(online, ep, 30, bad_t)
+    assert online.n_samples == 30 and online.clock.rejections == 2
+    fcs = [_at(online, ep, i, ep.t[i]) for i in range(31, 40)]  # the next samples are fine
+    # 30 + the skipped one filled in + 9
+    assert online.n_samples == 40 and all(f.source == "model" for f in fcs)
+
+
+def test_t0_then_1e308_and_minus_1e308_after_reset(small_lstm, make_episode):
     ep = make_episode(5)
     online = OnlinePredictor(small_lstm)
-    online.step(-1e308, ep.x[0], ep.xd[0], ep.u_h[0], ep.x_ref_r[0])
-    with pytest.raises(OnlineInputError, match="too large to represent"):
-        online.step(1e308, ep.x[1], ep.xd[1], ep.u_h[1], ep.x_ref_r[1])
-    assert online.n_samples == 1  # the rejected sample changed nothing
+    _at(online, ep, 0, 0.0)
+    with pytest.raises(TimeRangeError):  # was an OverflowError
+        _at(online, ep, 1, 1e308)
     online.reset()
-    fc = online.step(0.0, ep.x[1], ep.xd[1], ep.u_h[1], ep.x_ref_r[1])
-    assert np.all(np.isfinite(fc.horizon))
+    with pytest.raises(TimeRangeError):  # was accepted, then every later sample raised
+        _at(online, ep, 1, -1e308)
+    assert np.all(np.isfinite(_at(online, ep, 2, 0.016).horizon))
+
+
+@pytest.mark.parametrize("jump", [86400.0, -86400.0, 61.0])
+def test_a_jump_past_the_limit_is_rejected_and_restarts_the_history(small_lstm, make_episode, jump):
+    ep = make_episode(80)
+    online = OnlinePredictor(small_lstm)
+    for i in range(30):
+        _at(online, ep, i, 100.0 + ep.t[i])
+    with pytest.raises(TimeJumpError, match="max_jump_s=60"):
+        _at(online, ep, 30, 100.0 + ep.t[30] + jump)
+    assert online.clock.resets == 1 and online.n_samples == 0
+    # Whichever clock the next samples follow, they are accepted: a new history.
+    _at(online, ep, 31, 100.0 + ep.t[31] + jump)
+    _at(online, ep, 32, 100.0 + ep.t[32] + jump)
+    assert online.n_samples == 2
+    fcs = [_at(online, ep, i, 100.0 + ep.t[i] + jump) for i in range(33, 33 + 20)]
+    assert fcs[-1].source == "model"  # recovered within one window (k = 20)
+
+
+def test_a_restarted_clock_is_followed_after_max_backwards(small_lstm, make_episode):
+    ep = make_episode(60)
+    online = OnlinePredictor(small_lstm, time_policy=TimePolicy(max_backwards=5))
+    for i in range(30):
+        _at(online, ep, i, 10.0 + ep.t[i])
+    for i in range(4):  # the client restarted its clock at 0 without a RESET
+        with pytest.raises(TimeOrderError, match="time went backwards"):
+            _at(online, ep, 30 + i, ep.t[i])
+    assert online.n_samples == 30
+    with pytest.raises(TimeOrderError, match="the clock restarted"):
+        _at(online, ep, 34, ep.t[4])
+    _at(online, ep, 35, ep.t[5])
+    assert online.n_samples == 1 and online.clock.resets == 1
+    assert online.clock.rejections == 5
+
+
+def test_time_policy_is_validated():
+    with pytest.raises(ValueError, match="max_jump_s"):
+        TimePolicy(max_jump_s=0.0)
+    with pytest.raises(ValueError, match="max_abs_time_s"):
+        TimePolicy(max_abs_time_s=float("inf"))
+    with pytest.raises(ValueError, match="max_backwards"):
+        TimePolicy(max_backwards=0)
+
+
+def test_a_bad_ref_future_drops_the_sample(small_lstm, make_episode, small_layout):
+    ep = make_episode(30)
+    online = OnlinePredictor(small_lstm)
+    ref = np.zeros((small_layout.horizon, 2))
+    for i in range(25):
+        online.step(ep.t[i], ep.x[i], ep.xd[i], ep.u_h[i], ep.x_ref_r[i], ref)
+    for i, bad in zip((25, 26, 27), (np.nan, 1e39, 1e308), strict=True):
+        r = ref.copy()
+        r[3, 1] = bad
+        n = online.n_samples
+        fc = online.step(ep.t[i], ep.x[i], ep.xd[i], ep.u_h[i], ep.x_ref_r[i], r)
+        assert not fc.accepted and fc.source == "fallback" and "ref_future" in (fc.reason or "")
+        assert online.n_samples == n and np.all(np.isfinite(fc.horizon))
+    fc = online.step(ep.t[28], ep.x[28], ep.xd[28], ep.u_h[28], ep.x_ref_r[28], ref)
+    assert fc.accepted and fc.source == "model"
 
 
 class _Absurd:

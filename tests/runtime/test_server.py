@@ -13,7 +13,7 @@ from phri_intent.runtime import protocol as wire
 from phri_intent.runtime.client import Client, ServerError
 from phri_intent.runtime.online import OnlinePredictor
 from phri_intent.runtime.protocol import ServeError
-from phri_intent.runtime.server import build_server, serve
+from phri_intent.runtime.server import ForecastServer, build_server, serve
 
 
 def test_protocol_round_trip():
@@ -42,10 +42,14 @@ def test_protocol_round_trip():
     assert err.value.code == wire.ErrorCode.VERSION
 
 
-def test_model_that_does_not_load_gives_error_replies(tmp_path):
+def test_model_that_does_not_load_is_refused_before_serving(tmp_path):
     bad = tmp_path / "broken.pt"
     bad.write_bytes(b"not a checkpoint")
-    server = build_server(bad)
+    with pytest.raises(ServeError, match="broken.pt") as err:
+        build_server(bad)
+    assert err.value.option == "model"
+    # A handler built without a model (library use) answers every sample with the reason.
+    server = ForecastServer(None, load_error="broken.pt: not a checkpoint")
     reply = server.handle(wire.encode_sample(3, 0.0, [0, 0], [0, 0], [0, 0], [0, 0]))
     code, message = wire.decode_error(reply)
     assert code == wire.ErrorCode.MODEL and "broken.pt" in message
@@ -53,6 +57,28 @@ def test_model_that_does_not_load_gives_error_replies(tmp_path):
     info = server.handle(wire.encode_info(4))
     assert wire.decode_header(info).type == wire.MsgType.INFO_REPLY
     assert b"broken.pt" in info
+
+
+@pytest.mark.parametrize(
+    "kw,option",
+    [
+        ({"reference_index": 25}, "reference_index"),  # N = 25 for the small model
+        ({"reference_index": -1}, "reference_index"),
+        ({"reference_index": 100000}, "reference_index"),
+        ({"memory_path": "garbage.npz"}, "memory"),
+        ({"fallback": "magic"}, "fallback"),
+        ({"controller": "pid"}, "controller"),
+        ({"backend": "tensorrt"}, "backend"),
+    ],
+)
+def test_bad_options_are_refused_naming_the_option(tmp_path, small_lstm, kw, option):
+    ckpt = save_checkpoint(tmp_path / "model.pt", small_lstm)
+    if "memory_path" in kw:
+        (tmp_path / "garbage.npz").write_bytes(np.random.default_rng(0).bytes(300))
+        kw = {"memory_path": tmp_path / "garbage.npz"}
+    with pytest.raises(ServeError) as err:
+        build_server(ckpt, **kw)
+    assert err.value.option == option
 
 
 @pytest.fixture
@@ -186,11 +212,11 @@ def test_server_adds_a_task_memory_and_refuses_another_models(tmp_path, small_ls
     for i in range(k + 3):
         last = plain.step(float(ep.t[i]), ep.x[i], ep.xd[i], ep.u_h[i], ep.x_ref_r[i])
     assert np.abs(last.horizon - fc.horizon).max() > 1e-6  # the memory changed the forecast
-    # A memory of another predictor is a load error that every reply names.
+    # A memory of another predictor is refused before serving, naming both.
     TaskMemory.fit(ConstantVelocity(small_lstm.layout), [ep]).save(tmp_path / "cv.npz")
-    bad = build_server(ckpt, memory_path=tmp_path / "cv.npz")
-    code, message = wire.decode_error(bad.handle(wire.encode_sample(0, 0.0, *([0, 0],) * 4)))
-    assert code == wire.ErrorCode.MODEL and "cv.npz" in message and "constant-velocity" in message
+    with pytest.raises(ServeError, match="cv.npz.*constant-velocity") as err:
+        build_server(ckpt, memory_path=tmp_path / "cv.npz")
+    assert err.value.option == "memory"
 
 
 # ------------------------------------------------------------ kill -9 while recording (issue 16)

@@ -307,6 +307,7 @@ class ArbitratedController(Controller):
 
     def reset(self) -> None:
         """Forget the episodes' alphas, signals and counters."""
+        super().reset()  # the effort guard's previous effort and counters
         self.alpha: np.ndarray | None = None
         self._signal: np.ndarray | None = None
         self._past: list[np.ndarray] = []  # forecasts' error_lag-th points, oldest first

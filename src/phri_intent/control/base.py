@@ -5,16 +5,47 @@ mass-damper use the paper's M, C and K = 0, the classic impedance controller its
 It also says which equilibrium ``(x0, xd0, xdd0)`` its impedance law pulls towards, so that
 the simulator can drive :meth:`phri_intent.robot.ImpedanceRobot.step` without knowing which
 controller runs.
+
+Every effort that leaves :meth:`Controller.effort` or :meth:`Controller.effort_trajectory`
+passes the controller's :class:`~phri_intent.control.guard.EffortGuard` (finite, within a
+force bound and a rate bound, :mod:`phri_intent.control.guard`), applied here once for every
+controller and every caller. A controller built from controllers (the MPC's CGT fallback,
+an arbitrated controller's base, one entry point calling the other) is guarded once, by the
+outermost call: efforts computed inside it are not guarded again (their own guard's rate
+state would be that of another episode-step).
 """
 
 from __future__ import annotations
 
+import threading
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from phri_intent.control.guard import DEFAULT_GUARD, EffortGuard, EffortGuardConfig
 from phri_intent.robot import ImpedanceRobot
+
+
+class _EntryDepth(threading.local):
+    """Depth of Controller entry points on this thread's stack: only the outermost guards."""
+
+    depth = 0
+
+
+_ENTRY = _EntryDepth()
+
+
+def _guarded(guard: EffortGuard, compute: Callable[[], np.ndarray]) -> np.ndarray:
+    """``compute()``, through ``guard`` unless an outer entry point will guard it."""
+    depth = _ENTRY.depth
+    _ENTRY.depth = depth + 1
+    try:
+        u = compute()
+    finally:
+        _ENTRY.depth = depth
+    return u if depth else guard.apply(u)
 
 
 @dataclass(frozen=True, eq=False)
@@ -113,7 +144,8 @@ class Controller(ABC):
 
     The two entry points, :meth:`effort` and :meth:`effort_trajectory`, are defined here
     once; a controller implements :meth:`_effort` (and, with a horizon,
-    :meth:`_effort_trajectory`) on the bundled inputs.
+    :meth:`_effort_trajectory`) on the bundled inputs. Both entry points return the effort
+    through :attr:`guard` (:mod:`phri_intent.control.guard`).
 
     Attributes:
         name: Registry name (``cgt``, ``imp``, ``mg``, ``mpc``).
@@ -123,12 +155,27 @@ class Controller(ABC):
         reference_horizon: Steps of reference trajectory :meth:`effort_trajectory` reads
             (the MPC's N); 0 (the CGT, IMP and MG): the controller takes point references
             through :meth:`effort` only.
+        guard: The effort guard (:data:`~phri_intent.control.guard.DEFAULT_GUARD` bounds
+            unless :meth:`set_guard` gave others); its counters say how many episode-steps
+            were limited or replaced.
     """
 
     name: str
     robot: ImpedanceRobot
     uses_human_reference: bool = False
     reference_horizon: int = 0
+    _guard: EffortGuard | None = None
+
+    @property
+    def guard(self) -> EffortGuard:
+        """The effort guard every effort of this controller passes."""
+        if self._guard is None:  # subclasses need not call an __init__ of this base
+            self._guard = EffortGuard(DEFAULT_GUARD)
+        return self._guard
+
+    def set_guard(self, config: EffortGuardConfig) -> None:
+        """Guard the efforts with other bounds (forgets the previous effort and the counters)."""
+        self._guard = EffortGuard(config)
 
     @property
     def dof(self) -> int:
@@ -154,9 +201,10 @@ class Controller(ABC):
             xd_ref_h: (B, d) velocity of the human reference (m/s); None means zero.
 
         Returns:
-            (B, d) u_r (N).
+            (B, d) u_r (N), finite and within the guard's bounds.
         """
-        return self._effort(z, PointInput(x_ref_r, xd_ref_r, x_ref_h, xd_ref_h))
+        ref = PointInput(x_ref_r, xd_ref_r, x_ref_h, xd_ref_h)
+        return _guarded(self.guard, lambda: self._effort(z, ref))
 
     @abstractmethod
     def _effort(self, z: np.ndarray, ref: PointInput) -> np.ndarray:
@@ -194,24 +242,22 @@ class Controller(ABC):
                 forecast instead of falling back to the nominal reference.
 
         Returns:
-            (B, d) u_r (N).
+            (B, d) u_r (N), finite and within the guard's bounds.
 
         Raises:
             NotImplementedError: The controller takes point references only.
         """
-        return self._effort_trajectory(
-            z,
-            HorizonInput(
-                x_ref_r_traj,
-                xd_ref_r_traj,
-                x_ref_h_traj,
-                xd_ref_h_traj,
-                u_h=u_h,
-                x_ref_r_now=x_ref_r_now,
-                xd_ref_r_now=xd_ref_r_now,
-                strict=strict,
-            ),
+        ref = HorizonInput(
+            x_ref_r_traj,
+            xd_ref_r_traj,
+            x_ref_h_traj,
+            xd_ref_h_traj,
+            u_h=u_h,
+            x_ref_r_now=x_ref_r_now,
+            xd_ref_r_now=xd_ref_r_now,
+            strict=strict,
         )
+        return _guarded(self.guard, lambda: self._effort_trajectory(z, ref))
 
     def _effort_trajectory(self, z: np.ndarray, ref: HorizonInput) -> np.ndarray:
         """:meth:`effort_trajectory` on the bundled references (point-only controllers: none)."""
@@ -221,8 +267,11 @@ class Controller(ABC):
         )
 
     def reset(self) -> None:
-        """Start new episodes: forget any state kept between steps (stateless: nothing)."""
-        return None  # a stateless controller keeps nothing; stateful ones override this
+        """Start new episodes: forget any state kept between steps (here: the guard's).
+
+        A controller that keeps state of its own overrides this and calls it.
+        """
+        self.guard.reset()
 
     def equilibrium(
         self, x_ref_r: np.ndarray, xd_ref_r: np.ndarray, xdd_ref_r: np.ndarray

@@ -14,14 +14,44 @@ simulated closed loop builds it (:mod:`phri_intent.sim.loop`):
   robot's reference ahead (held at ``x_ref_r`` without it);
 * a forecast with a non-finite value is never handed over: the nominal reference stands in
   for the human's, and :attr:`OnlineAssist.nominal_steps` counts it.
+
+Every effort leaves through the controller's guard (:mod:`phri_intent.control.guard`):
+finite, within the force bound, within the rate bound from the previous step's (from rest
+after a :meth:`OnlineAssist.reset`). A sample the online predictor did not accept (its
+:attr:`~phri_intent.runtime.online.Forecast.accepted` is False: non-finite or implausible
+values, a bad ``ref_future``), a time it rejected, a sample with a non-finite value, or a
+controller that fails gets :meth:`OnlineAssist.safe`: the safe effort (zero, reached at the
+rate bound), never an effort computed from it. :attr:`OnlineAssist.last` says which
+happened to the last effort.
 """
 
 from __future__ import annotations
 
+import logging
+from dataclasses import dataclass
+
 import numpy as np
 
 from phri_intent.control import CONTROLLERS, Controller, make_controller
+from phri_intent.control.guard import EffortGuardConfig
 from phri_intent.control.reference import reference_and_velocity, trajectory_velocity
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class EffortOutcome:
+    """What the guard did to one served effort.
+
+    Attributes:
+        limited: The controller's effort was scaled down to the force or rate bound.
+        safe: The safe effort was sent instead of one computed from the sample.
+        reason: Why the safe effort was sent (None when it was not).
+    """
+
+    limited: bool = False
+    safe: bool = False
+    reason: str | None = None
 
 
 class OnlineAssist:
@@ -32,22 +62,59 @@ class OnlineAssist:
             the sample period).
         reference_index: Forecast point (0-based) a point controller takes as the human
             reference (the paper's 20th point: 19).
+        guard: Bounds of the effort guard (None: the controller's, by default
+            :data:`phri_intent.control.guard.DEFAULT_GUARD`).
+
+    Attributes:
+        steps: Efforts served since the last reset (safe ones included).
+        nominal_steps: Of those, computed with the nominal reference for a non-finite forecast.
+        safe_steps: Of those, the safe effort (rejected input or a failing controller).
+        last: What happened to the last effort.
     """
 
-    def __init__(self, controller: Controller, *, reference_index: int = 19) -> None:
+    def __init__(
+        self,
+        controller: Controller,
+        *,
+        reference_index: int = 19,
+        guard: EffortGuardConfig | None = None,
+    ) -> None:
         if reference_index < 0:
             raise ValueError(f"reference_index must be >= 0, got {reference_index}")
         self.controller = controller
+        if guard is not None:
+            controller.set_guard(guard)
         self.reference_index = reference_index
         self.dof = controller.robot.dof
         self.reset()
 
     def reset(self) -> None:
-        """Start a new episode: forget the last reference and the controller's state."""
+        """Start a new episode: forget the last reference and the controller's state.
+
+        The guard starts from rest: the first effort is rate-bounded from zero.
+        """
         self._prev_ref: np.ndarray | None = None
         self.controller.reset()
+        self.controller.guard.start_at_rest(1, self.dof)
         self.steps = 0
         self.nominal_steps = 0
+        self.safe_steps = 0
+        self.last = EffortOutcome()
+
+    def safe(self, reason: str) -> np.ndarray:
+        """The safe effort for a sample that must not reach the controller.
+
+        Args:
+            reason: Why (kept in :attr:`last`).
+
+        Returns:
+            (dof,) zero, reached at the guard's rate bound from the last effort (N).
+        """
+        self._prev_ref = None  # the next reference velocity does not span the bad sample
+        self.steps += 1
+        self.safe_steps += 1
+        self.last = EffortOutcome(safe=True, reason=reason)
+        return self.controller.guard.safe(1, self.dof)[0]
 
     def _reference_velocity(self, x_ref_r: np.ndarray, ref_future: np.ndarray | None) -> np.ndarray:
         dt = self.controller.robot.dt
@@ -71,8 +138,11 @@ class OnlineAssist:
     ) -> np.ndarray:
         """The effort for one sample (arrays (dof,), ``ref_future`` / ``forecast`` (N, dof)).
 
+        The sample must be one the online predictor accepted; one with a non-finite value
+        gets :meth:`safe` all the same, and so does a controller that raises.
+
         Returns:
-            (dof,) u_r (N).
+            (dof,) u_r (N), through the controller's guard.
 
         Raises:
             ValueError: A forecast shorter than the controller's reference horizon or the
@@ -88,6 +158,35 @@ class OnlineAssist:
         need = max(ctrl.reference_horizon, self.reference_index + 1)
         if fc.ndim != 2 or fc.shape[1] != d or fc.shape[0] < need:
             raise ValueError(f"forecast must have shape (N >= {need}, {d}), got {fc.shape}")
+        sample = np.concatenate([x, xd, u_h, x_r] + ([] if rf is None else [rf.ravel()]))
+        if not np.isfinite(sample).all():
+            return self.safe("non-finite sample")
+        try:
+            u = self._controller_effort(x, xd, u_h, x_r, rf, fc)
+        except (ValueError, ArithmeticError) as exc:
+            log.warning("controller %s failed: %s", ctrl.name, exc)
+            return self.safe(f"controller failed: {type(exc).__name__}: {exc}")
+        guard = ctrl.guard
+        replaced = bool(guard.last_replaced.any())
+        self.last = EffortOutcome(
+            limited=bool(guard.last_limited.any()),
+            safe=replaced,
+            reason="non-finite controller effort" if replaced else None,
+        )
+        self.steps += 1
+        self.safe_steps += int(replaced)
+        return u
+
+    def _controller_effort(
+        self,
+        x: np.ndarray,
+        xd: np.ndarray,
+        u_h: np.ndarray,
+        x_r: np.ndarray,
+        rf: np.ndarray | None,
+        fc: np.ndarray,
+    ) -> np.ndarray:
+        d, ctrl = self.dof, self.controller
         v_r = self._reference_velocity(x_r, rf)
         self._prev_ref = x_r.copy()
         finite = bool(np.isfinite(fc).all())
@@ -124,11 +223,16 @@ class OnlineAssist:
                     fc[None], x[None], self.reference_index, ctrl.robot.dt
                 )
             u = ctrl.effort(z, x_r[None], v_r[None], x_h, v_h)
-        self.steps += 1
         return np.asarray(u, dtype=np.float64).reshape(d)
 
 
-def build_assist(name: str, dof: int, *, reference_index: int = 19) -> OnlineAssist:
+def build_assist(
+    name: str,
+    dof: int,
+    *,
+    reference_index: int = 19,
+    guard: EffortGuardConfig | None = None,
+) -> OnlineAssist:
     """An :class:`OnlineAssist` of a registered controller on the paper's robot.
 
     Args:
@@ -136,6 +240,7 @@ def build_assist(name: str, dof: int, *, reference_index: int = 19) -> OnlineAss
             ``mpc``) with its default settings.
         dof: Degrees of freedom of the served model.
         reference_index: As :class:`OnlineAssist`.
+        guard: Bounds of the effort guard (None: the defaults).
 
     Raises:
         ValueError: An unknown controller name.
@@ -145,4 +250,5 @@ def build_assist(name: str, dof: int, *, reference_index: int = 19) -> OnlineAss
     return OnlineAssist(
         make_controller(name, dof, reference_index=reference_index),
         reference_index=reference_index,
+        guard=guard,
     )

@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from phri_intent.runtime import protocol as wire
+from phri_intent.runtime.exposure import secure_client
 
 
 class ServerError(RuntimeError):
@@ -21,13 +22,18 @@ class ServerError(RuntimeError):
     Attributes:
         code: The :class:`~phri_intent.runtime.protocol.ErrorCode` (or the raw number).
         message: What the server said was wrong.
+        effort: (dof,) the safe effort (N) the reply carries when the rejected sample asked
+            for the controller's effort, else None.
     """
 
-    def __init__(self, code: wire.ErrorCode | int, message: str) -> None:
+    def __init__(
+        self, code: wire.ErrorCode | int, message: str, effort: np.ndarray | None = None
+    ) -> None:
         name = code.name if isinstance(code, wire.ErrorCode) else str(code)
         super().__init__(f"server error {name}: {message}")
         self.code = code
         self.message = message
+        self.effort = effort
 
 
 class Client:
@@ -37,13 +43,30 @@ class Client:
         endpoint: The server's endpoint.
         timeout_s: How long to wait for a reply; on a timeout the socket is rebuilt (a
             REQ socket cannot send again before it got its reply) and TimeoutError raised.
+        secret: The shared secret of a server started with ``--secret-file``, or None.
+        curve_secret_file: This client's CURVE ``*.key_secret`` for a server started with
+            ``--curve-dir`` (whose folder holds this client's public key), or None.
+        curve_server_public_file: That server's public ``server.key``.
     """
 
-    def __init__(self, endpoint: str = wire.DEFAULT_ENDPOINT, *, timeout_s: float = 2.0) -> None:
+    def __init__(
+        self,
+        endpoint: str = wire.DEFAULT_ENDPOINT,
+        *,
+        timeout_s: float = 2.0,
+        secret: str | None = None,
+        curve_secret_file: str | None = None,
+        curve_server_public_file: str | None = None,
+    ) -> None:
         import zmq
 
         if not timeout_s > 0:
             raise ValueError(f"timeout_s must be positive, got {timeout_s}")
+        self._security: dict[str, Any] = {
+            "secret": secret,
+            "curve_secret_file": curve_secret_file,
+            "curve_server_public_file": curve_server_public_file,
+        }
         self._zmq = zmq
         self.endpoint = endpoint
         self.timeout_ms = int(timeout_s * 1000)
@@ -56,6 +79,7 @@ class Client:
         self._sock = self._ctx.socket(zmq.REQ)
         self._sock.setsockopt(zmq.LINGER, 0)
         self._sock.setsockopt(zmq.RCVTIMEO, self.timeout_ms)
+        secure_client(self._sock, **self._security)
         self._sock.connect(self.endpoint)
 
     def close(self) -> None:
@@ -92,7 +116,7 @@ class Client:
         reply = self.request(frame)
         h = wire.decode_header(reply)
         if h.type == wire.MsgType.ERROR:
-            raise ServerError(*wire.decode_error(reply))
+            raise ServerError(*wire.decode_error(reply), wire.decode_error_effort(reply))
         if h.type != want:
             raise wire.ProtocolError(f"expected reply type {want.name}, got {h.type}")
         return reply
@@ -113,10 +137,12 @@ class Client:
         The arguments are those of :meth:`phri_intent.runtime.online.OnlinePredictor.step`
         (the server hands them to it); anything numpy reads as float64 will do. With
         ``want_effort`` the reply's ``effort`` holds the server's controller's u_r (N) for
-        this sample (a server started with ``--controller``; else a ServerError).
+        this sample (a server started with ``--controller``; else a ServerError), and its
+        ``effort_limited`` / ``effort_safe`` what the server's effort guard did.
 
         Raises:
-            ServerError: The server rejected the sample (the message says why).
+            ServerError: The server rejected the sample (the message says why; with
+                ``want_effort`` its ``effort`` is the safe effort to apply).
             TimeoutError: No reply in time.
         """
         x, xd, u_h, x_ref_r = (np.asarray(a, dtype=np.float64) for a in (x, xd, u_h, x_ref_r))

@@ -17,9 +17,11 @@ logs' timing jitter left in, see :mod:`phri_intent.data.windows`):
   about k * dt seconds. The forecast says so in ``reason`` and in ``filled``.
 * A gap longer than ``max_fill`` samples makes the history too stale to trust: the
   buffer is cleared and the predictor warms up again (baseline forecasts meanwhile).
-* A time not after the previous sample's raises :class:`OnlineInputError` (the caller
-  must :meth:`OnlinePredictor.reset` between episodes), and so does a jump too large to
-  represent (e.g. -1e308 s then 1e308 s).
+* Times are checked per sample by :attr:`OnlinePredictor.clock`
+  (:mod:`phri_intent.runtime.timing`: a time out of range, a jump past ``max_jump_s``
+  or a time going backwards raises a named :class:`TimeError`; a jump or a restarted
+  clock restarts the history with the next sample), so no time value poisons the
+  samples after it. Call :meth:`OnlinePredictor.reset` between episodes.
 
 Plausibility (:mod:`phri_intent.data.plausibility`, the same limits the readers apply):
 a sample outside the limits (a position of 1e39 m, finite in float64 but infinite in the
@@ -27,12 +29,14 @@ float32 buffer; a force of 1e6 N) is dropped like a non-finite one, so it never 
 the window or a streaming model's state, and the forecast says so in ``reason``. A model
 forecast outside the position limits is replaced by the fallback's. Should a streaming
 model's output turn non-finite anyway, its state is rebuilt from the buffered window (one
-window of cell updates), so one bad step cannot poison the following ones.
+window of cell updates), so one bad step cannot poison the following ones. A ``ref_future``
+that is not finite or holds a position beyond the limits drops the sample the same way.
+:attr:`Forecast.accepted` says whether the sample entered the history: only such a sample
+may reach a controller (:mod:`phri_intent.runtime.assist`).
 """
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from typing import Literal
@@ -44,19 +48,32 @@ from phri_intent.data.layout import FeatureLayout
 from phri_intent.data.plausibility import DEFAULT_LIMITS, PlausibilityLimits
 from phri_intent.predict.base import Predictor
 from phri_intent.predict.baselines import make_baseline
+from phri_intent.runtime.timing import (
+    OnlineInputError,
+    SampleClock,
+    TimeError,
+    TimeJumpError,
+    TimeOrderError,
+    TimePolicy,
+    TimeRangeError,
+)
+
+__all__ = [
+    "INPUT_FIELDS",
+    "Forecast",
+    "OnlineInputError",
+    "OnlinePredictor",
+    "TimeError",
+    "TimeJumpError",
+    "TimeOrderError",
+    "TimePolicy",
+    "TimeRangeError",
+]
 
 Source = Literal["model", "fallback"]
 
 #: Names of the per-sample input groups, in feature order.
 INPUT_FIELDS: tuple[str, ...] = ("x", "xd", "u_h", "x_ref_r")
-
-
-class OnlineInputError(ValueError):
-    """A sample handed to :meth:`OnlinePredictor.step` cannot be used (shape, time order)."""
-
-
-class TimeOrderError(OnlineInputError):
-    """A sample's time does not come after the previous sample's."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,6 +91,8 @@ class Forecast:
         latency_s: Wall time spent in :meth:`OnlinePredictor.step` (s).
         t: Time of the sample the forecast was made at (s).
         filled: Number of missing samples filled in by interpolation before this one.
+        accepted: Whether the sample passed the checks and entered the history (False:
+            dropped as non-finite or implausible; it must not reach a controller).
     """
 
     horizon: np.ndarray
@@ -83,6 +102,7 @@ class Forecast:
     latency_s: float
     t: float
     filled: int = 0
+    accepted: bool = True
 
 
 def _is_streaming(predictor: object) -> bool:
@@ -117,6 +137,14 @@ class OnlinePredictor:
             :data:`phri_intent.data.plausibility.DEFAULT_LIMITS`): per axis, positions
             (x, x_ref_r) up to ``max_position_m``, velocities up to ``max_speed_m_s``,
             forces up to ``max_force_n``.
+        time_policy: Which sample times are accepted (default :class:`TimePolicy`).
+
+    Attributes:
+        clock: Checks the sample times; its counters ``rejections`` (samples whose time was
+            rejected, each with a :class:`TimeError`) and ``resets`` (history restarts after
+            a time jump or a restarted clock) are cumulative.
+        stream_rebuilds: Times the streaming model's state was rebuilt.
+        dropped: Samples dropped as non-finite or implausible (a fallback forecast each).
 
     Raises:
         ValueError: Unknown fallback or an index outside the horizon.
@@ -131,6 +159,7 @@ class OnlinePredictor:
         gap_factor: float = 1.5,
         max_fill: int = 25,
         limits: PlausibilityLimits | None = None,
+        time_policy: TimePolicy | None = None,
     ) -> None:
         layout = predictor.layout
         if not 0 <= reference_index < layout.horizon:
@@ -150,12 +179,13 @@ class OnlinePredictor:
         self.max_fill = max_fill
         self.streaming = _is_streaming(predictor)
         self.limits = limits or DEFAULT_LIMITS
+        self.clock = SampleClock(time_policy)
         lim = self.limits.sample_limits(layout.dof)
         # (4*dof,) per-feature magnitude limits in feature order [x, xd, u_h, x_ref_r].
         self._sample_max = np.concatenate([lim["x"], lim["xd"], lim["u_h"], lim["x_ref_r"]])
         self._position_max = float(self.limits.max_position_m)
-        #: Times the streaming model's state was rebuilt after a non-finite output.
         self.stream_rebuilds = 0
+        self.dropped = 0
         k, f = layout.window, layout.n_features
         # Every sample is written twice (at i and i + k), so the last k samples are always
         # the contiguous slice buf[i + 1 : i + 1 + k]: O(1) per sample, no copy.
@@ -168,7 +198,7 @@ class OnlinePredictor:
     def reset(self) -> None:
         """Forget all history (call between episodes)."""
         self._count = 0  # samples in the buffer since the last (re)start
-        self._t_last: float | None = None
+        self.clock.reset()
         if self.streaming:
             self.predictor.reset(1)  # type: ignore[attr-defined]
             self._stream_out = None
@@ -235,7 +265,7 @@ class OnlinePredictor:
         """Take the sample at time ``t`` and forecast the next N positions.
 
         Args:
-            t: Sample time (s); must come after the previous sample's.
+            t: Sample time (s); must come after the previous sample's (:class:`TimePolicy`).
             x: (dof,) tip position (m).
             xd: (dof,) tip velocity (m/s).
             u_h: (dof,) human force (N).
@@ -247,20 +277,14 @@ class OnlinePredictor:
             The forecast; never non-finite.
 
         Raises:
-            OnlineInputError: Wrong shapes, a non-finite time, a time jump too large to
-                represent, or a first sample that is not finite or not plausible.
-            TimeOrderError: A time not after the previous sample's.
+            OnlineInputError: Wrong shapes, or a first sample that is not finite or not
+                plausible.
+            TimeError: The time was rejected (:class:`TimeRangeError`,
+                :class:`TimeJumpError`, :class:`TimeOrderError`; see :class:`TimePolicy`).
         """
         t0 = time.perf_counter()
         d, n = self.layout.dof, self.layout.horizon
-        t = float(t)
-        if not np.isfinite(t):
-            raise OnlineInputError(f"sample time t must be finite, got {t!r}")
-        if self._t_last is not None and t <= self._t_last:
-            raise TimeOrderError(
-                f"time went backwards: sample at t={t!r} s does not come after the previous "
-                f"one at t={self._t_last!r} s; call reset() to start a new episode"
-            )
+        t = self._check_time(t)
         parts = [
             self._check(name, v, (d,))
             for name, v in zip(INPUT_FIELDS, (x, xd, u_h, x_ref_r), strict=True)
@@ -270,6 +294,15 @@ class OnlinePredictor:
         finite = np.isfinite(s)
         notes: list[str] = []
         filled = 0
+        if ref is not None:
+            bad_ref = self._bad_ref_future(ref, t)
+            if bad_ref is not None:
+                if self._count == 0:
+                    raise OnlineInputError(
+                        f"{bad_ref}, and there is no earlier plausible sample to forecast from"
+                    )
+                self.dropped += 1
+                return self._finish(t0, t, None, "fallback", bad_ref, 0, accepted=False)
         if not finite.all():
             bad = [
                 f"{name}[{j}]={float(parts[g][j])}"
@@ -284,7 +317,8 @@ class OnlinePredictor:
                 raise OnlineInputError(
                     f"{reason}, and there is no earlier finite sample to forecast from"
                 )
-            return self._finish(t0, t, ref, "fallback", reason, 0)
+            self.dropped += 1
+            return self._finish(t0, t, ref, "fallback", reason, 0, accepted=False)
         over = np.abs(s) > self._sample_max
         if over.any():
             bad = [
@@ -305,15 +339,12 @@ class OnlinePredictor:
                 raise OnlineInputError(
                     f"{reason}, and there is no earlier plausible sample to forecast from"
                 )
-            return self._finish(t0, t, ref, "fallback", reason, 0)
-        if self._t_last is not None and self._count > 0:
-            gap = t - self._t_last
+            self.dropped += 1
+            return self._finish(t0, t, ref, "fallback", reason, 0, accepted=False)
+        last = self.clock.last
+        if last is not None and self._count > 0:
+            gap = t - last  # in (0, max_jump_s]: checked by the clock
             dt = self.layout.dt
-            if not math.isfinite(gap):
-                raise OnlineInputError(
-                    f"time jump from t={self._t_last!r} s to t={t!r} s is too large to "
-                    "represent; call reset() to start a new episode"
-                )
             if gap > self.gap_factor * dt:
                 missing = int(round(gap / dt)) - 1
                 if missing > self.max_fill:
@@ -332,11 +363,31 @@ class OnlinePredictor:
                         "linear interpolation"
                     )
         self._push(s)
-        self._t_last = t
+        self.clock.accept(t)
         if not self.ready:
             notes.insert(0, f"warming up: {self._count} of k={self.layout.window} samples buffered")
             return self._finish(t0, t, ref, "fallback", "; ".join(notes), filled)
         return self._finish(t0, t, ref, "model", "; ".join(notes) or None, filled)
+
+    def _check_time(self, t: object) -> float:
+        """``t`` as a float if the time policy accepts it; else the clock's TimeError."""
+        try:
+            return self.clock.check(t)
+        except TimeError as exc:
+            if exc.restarts_history:
+                self._restart()
+            raise
+
+    def _bad_ref_future(self, ref: np.ndarray, t: float) -> str | None:
+        """Why ``ref_future`` (N, d) cannot be used (not finite, beyond the limits), or None."""
+        pos = self._sample_max[3 * self.layout.dof :]  # the x_ref_r limits, per axis
+        if not np.isfinite(ref).all():
+            what = "non-finite"
+        elif (np.abs(ref) > pos).any():
+            what = f"implausible (|value| up to {float(np.abs(ref).max()):.6g})"
+        else:
+            return None
+        return f"{what} ref_future at t={t:.4f} s: sample dropped"
 
     def _rebuild_stream(self) -> None:
         """Reset the streaming model and replay the buffered window into it."""
@@ -363,6 +414,8 @@ class OnlinePredictor:
         source: Source,
         reason: str | None,
         filled: int,
+        *,
+        accepted: bool = True,
     ) -> Forecast:
         ref_b = None if ref is None else ref[None]
         horizon: np.ndarray | None = None
@@ -413,6 +466,7 @@ class OnlinePredictor:
             latency_s=time.perf_counter() - t0,
             t=t,
             filled=filled,
+            accepted=accepted,
         )
 
     def _fallback(self, ref_b: np.ndarray | None) -> np.ndarray:

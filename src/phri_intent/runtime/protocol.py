@@ -13,8 +13,11 @@ offset type   field
 4      uint8  version (:data:`VERSION`)
 5      uint8  message type (:class:`MsgType`)
 6      uint8  dof
-7      uint8  flags: FORECAST bit 0 = fallback forecast, bit 1 = carries the effort;
-              SAMPLE bit 1 = asks for the controller's effort (:data:`FLAG_EFFORT`)
+7      uint8  flags: SAMPLE bit 1 = asks for the controller's effort (:data:`FLAG_EFFORT`);
+              FORECAST bit 0 = fallback forecast, bit 1 = carries the effort, bit 2 =
+              the effort was limited by the guard (:data:`FLAG_EFFORT_LIMITED`), bit 3 =
+              the effort is the safe effort (:data:`FLAG_EFFORT_SAFE`); ERROR bits 1 and
+              3 = carries the safe effort
 8      uint32 seq: chosen by the client, echoed in the reply
 12     uint16 n: SAMPLE: rows of ref_future (0 or N); FORECAST: horizon N; else 0
 14     uint16 code: ERROR: :class:`ErrorCode`; else 0
@@ -35,10 +38,17 @@ Payloads:
   point (m), then, only when flag bit 1 is set (the sample asked for it), ``dof`` values
   of the controller's effort u_r (N, eq. 1: the force the robot should add this period,
   from the forecast just sent), then a UTF-8 ``reason`` (the rest of the frame; empty when
-  none). A sample that does not ask gets the reply of before, byte for byte.
+  none). A sample that does not ask gets the reply of before, byte for byte. Every effort
+  sent has passed the effort guard (:mod:`phri_intent.control.guard`): finite, within the
+  force bound and the rate bound. Bit 2 says the guard scaled the controller's effort
+  down to a bound; bit 3 says the effort is the safe effort (zero, reached at the rate
+  bound) because the sample was not accepted, the controller's effort was not finite or
+  the controller failed.
 * ``OK`` (server -> client): empty, acknowledges RESET.
 * ``ERROR`` (server -> client): UTF-8 message saying what was wrong; ``code`` in the
-  header.
+  header. The reply to a sample that asked for the effort and was rejected (time, input;
+  the header's dof right) carries the safe effort: flag bits 1 and 3 set, ``dof`` in the
+  header, and ``dof`` float64 values of the effort (N) before the message.
 
 The endpoint (:data:`DEFAULT_ENDPOINT`, :data:`TRANSPORTS`, :func:`check_endpoint`) is part
 of the protocol too, so that a client needs nothing but this module (no torch).
@@ -59,8 +69,12 @@ VERSION = 1
 HEADER = struct.Struct("<4sBBBBIHH")
 HEADER_SIZE = HEADER.size  # 16
 FLAG_FALLBACK = 0x01
-#: SAMPLE: the client asks for the effort; FORECAST: the reply carries it.
+#: SAMPLE: the client asks for the effort; FORECAST / ERROR: the reply carries it.
 FLAG_EFFORT = 0x02
+#: FORECAST: the guard scaled the controller's effort down to its force or rate bound.
+FLAG_EFFORT_LIMITED = 0x04
+#: FORECAST / ERROR: the effort is the safe effort, not one computed from the sample.
+FLAG_EFFORT_SAFE = 0x08
 
 #: Default endpoint: TCP on the loopback interface (works on every OS; ``ipc://`` is a
 #: little faster on Linux).
@@ -71,7 +85,16 @@ TRANSPORTS = ("tcp://", "ipc://", "inproc://")
 
 
 class ServeError(ValueError):
-    """The server cannot start: a bad endpoint, an endpoint in use, a bad record folder."""
+    """The server cannot start: a bad endpoint or option, an endpoint in use, a bad record folder.
+
+    Attributes:
+        option: The :func:`phri_intent.runtime.server.serve` argument at fault (the CLI
+            names its flag: ``reference_index`` is ``--reference-index``), or None.
+    """
+
+    def __init__(self, message: str, option: str | None = None) -> None:
+        super().__init__(message)
+        self.option = option
 
 
 def check_endpoint(endpoint: str) -> str:
@@ -89,16 +112,18 @@ def check_endpoint(endpoint: str) -> str:
     if not isinstance(endpoint, str) or not endpoint.startswith(TRANSPORTS):
         raise ServeError(
             f"endpoint {endpoint!r}: expected tcp://HOST:PORT (e.g. {DEFAULT_ENDPOINT}), "
-            "ipc://PATH or inproc://NAME"
+            "ipc://PATH or inproc://NAME",
+            "endpoint",
         )
     rest = endpoint.split("://", 1)[1]
     if not rest:
-        raise ServeError(f"endpoint {endpoint!r}: nothing after the transport")
+        raise ServeError(f"endpoint {endpoint!r}: nothing after the transport", "endpoint")
     if endpoint.startswith("tcp://"):
         host, _, port = rest.rpartition(":")
         if not host or not (port.isdigit() and 1 <= int(port) <= 65535) and port != "*":
             raise ServeError(
-                f"endpoint {endpoint!r}: expected tcp://HOST:PORT with a port in 1-65535"
+                f"endpoint {endpoint!r}: expected tcp://HOST:PORT with a port in 1-65535",
+                "endpoint",
             )
     return endpoint
 
@@ -167,7 +192,7 @@ class ForecastMsg:
     """A decoded FORECAST reply.
 
     ``horizon`` (n, dof) m, ``reference`` (dof,) m, ``effort`` (dof,) N when the sample
-    asked for it, else None.
+    asked for it, else None; ``effort_limited`` / ``effort_safe``: flag bits 2 / 3.
     """
 
     seq: int
@@ -178,6 +203,8 @@ class ForecastMsg:
     fallback: bool
     reason: str
     effort: np.ndarray | None = None
+    effort_limited: bool = False
+    effort_safe: bool = False
 
 
 def _header(
@@ -298,15 +325,22 @@ def encode_forecast(
     fallback: bool,
     reason: str | None,
     effort: np.ndarray | None = None,
+    effort_limited: bool = False,
+    effort_safe: bool = False,
 ) -> bytes:
     """Encode a FORECAST reply (``horizon`` (n, dof), ``reference`` (dof,)).
 
     ``effort`` (dof,) N, or None: without it the frame is that of a server without a
-    controller, byte for byte.
+    controller, byte for byte. ``effort_limited`` / ``effort_safe`` set flag bits 2 / 3
+    (with an effort only).
     """
     hz = np.asarray(horizon, dtype="<f8")
     n, dof = hz.shape
     flags = (FLAG_FALLBACK if fallback else 0) | (FLAG_EFFORT if effort is not None else 0)
+    if effort is not None:
+        flags |= (FLAG_EFFORT_LIMITED if effort_limited else 0) | (
+            FLAG_EFFORT_SAFE if effort_safe else 0
+        )
     head = _header(MsgType.FORECAST, dof, seq, flags=flags, n=n)
     parts = [
         np.array([t, latency_s], dtype="<f8"),
@@ -347,6 +381,8 @@ def decode_forecast(frame: bytes) -> ForecastMsg:
         fallback=bool(h.flags & FLAG_FALLBACK),
         reason=frame[HEADER_SIZE + 8 * count :].decode("utf-8", errors="replace"),
         effort=v[end:] if has_effort else None,
+        effort_limited=has_effort and bool(h.flags & FLAG_EFFORT_LIMITED),
+        effort_safe=has_effort and bool(h.flags & FLAG_EFFORT_SAFE),
     )
 
 
@@ -355,9 +391,17 @@ def encode_ok(seq: int) -> bytes:
     return _header(MsgType.OK, 0, seq)
 
 
-def encode_error(seq: int, code: ErrorCode, message: str) -> bytes:
-    """Encode an ERROR reply."""
-    return _header(MsgType.ERROR, 0, seq, code=int(code)) + message.encode("utf-8")
+def encode_error(
+    seq: int, code: ErrorCode, message: str, effort: np.ndarray | None = None
+) -> bytes:
+    """Encode an ERROR reply; ``effort`` (dof,) N: the safe effort it carries, or None."""
+    if effort is None:
+        return _header(MsgType.ERROR, 0, seq, code=int(code)) + message.encode("utf-8")
+    eff = np.asarray(effort, "<f8").ravel()
+    head = _header(
+        MsgType.ERROR, eff.size, seq, flags=FLAG_EFFORT | FLAG_EFFORT_SAFE, code=int(code)
+    )
+    return head + eff.tobytes() + message.encode("utf-8")
 
 
 def encode_info_reply(seq: int, info: dict[str, Any]) -> bytes:
@@ -365,11 +409,27 @@ def encode_info_reply(seq: int, info: dict[str, Any]) -> bytes:
     return _header(MsgType.INFO_REPLY, 0, seq) + json.dumps(info).encode("utf-8")
 
 
+def _error_effort_size(h: Header, frame: bytes) -> int:
+    if not h.flags & FLAG_EFFORT:
+        return 0
+    if len(frame) < HEADER_SIZE + 8 * h.dof:
+        raise ProtocolError(f"ERROR of {len(frame)} bytes is truncated (an effort of dof={h.dof})")
+    return h.dof
+
+
 def decode_error(frame: bytes) -> tuple[ErrorCode | int, str]:
-    """Decode an ERROR reply into (code, message)."""
+    """Decode an ERROR reply into (code, message) (see :func:`decode_error_effort`)."""
     h = decode_header(frame)
     try:
         code: ErrorCode | int = ErrorCode(h.code)
     except ValueError:
         code = h.code
-    return code, frame[HEADER_SIZE:].decode("utf-8", errors="replace")
+    start = HEADER_SIZE + 8 * _error_effort_size(h, frame)
+    return code, frame[start:].decode("utf-8", errors="replace")
+
+
+def decode_error_effort(frame: bytes) -> np.ndarray | None:
+    """The safe effort (dof,) N an ERROR reply carries, or None."""
+    h = decode_header(frame)
+    d = _error_effort_size(h, frame)
+    return _floats(frame, HEADER_SIZE, d) if d else None

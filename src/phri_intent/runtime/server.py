@@ -1,10 +1,18 @@
 """Local forecast server: a robot controller sends samples, gets forecasts back at 125 Hz.
 
-ZeroMQ REQ/REP on a local endpoint (``tcp://127.0.0.1:PORT`` or ``ipc:///path``), one
-frame per message in the versioned binary format of :mod:`phri_intent.runtime.protocol`
-(the choice is argued in ``docs/runtime.md``). Each request gets exactly one reply; bad
-input (a malformed or truncated frame, a wrong dof, time going backwards, a model that
-did not load) gets an ERROR reply that says what was wrong, and the server keeps serving.
+ZeroMQ REQ/REP on a local endpoint (``tcp://127.0.0.1:PORT`` or ``ipc:///path``; another
+interface only with ``allow_remote`` and authentication, :mod:`.exposure`), one frame per
+message in the versioned binary format of :mod:`phri_intent.runtime.protocol` (the choice
+is argued in ``docs/runtime.md``). Each request gets exactly one reply; bad input (a
+malformed or truncated frame, a wrong dof, a rejected time) gets an ERROR reply that says
+what was wrong, and the server keeps serving. Bad options (a model, memory or backend
+that does not load, a reference index outside the horizon) are refused by
+:func:`build_server` before anything is served (:class:`ServeError` naming the option).
+
+With a controller (``controller=``) every effort sent has passed the effort guard
+(:mod:`phri_intent.control.guard`) and was computed only from a sample the online
+predictor accepted; any other sample that asks for the effort gets the safe effort,
+flagged (:mod:`phri_intent.runtime.assist`, :mod:`phri_intent.runtime.protocol`).
 
 With a record folder every accepted sample and the forecast sent back are kept, and each
 episode (ended by a RESET request or by the server stopping) is written as a project
@@ -30,18 +38,19 @@ import logging
 import signal
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from phri_intent.control import CONTROLLERS
+from phri_intent.control.guard import EffortGuardConfig
+from phri_intent.predict.baselines import BASELINES
 from phri_intent.predict.load import load_predictor
 from phri_intent.predict.memory import TaskMemory, check_fitted_on, with_memory
 from phri_intent.runtime import protocol as wire
-from phri_intent.runtime.assist import OnlineAssist, build_assist
-from phri_intent.runtime.online import OnlineInputError, OnlinePredictor, TimeOrderError
+from phri_intent.runtime.assist import build_assist
+from phri_intent.runtime.exposure import Exposure, secure_server
+from phri_intent.runtime.handler import ForecastServer, ServeSummary
+from phri_intent.runtime.online import OnlinePredictor
 from phri_intent.runtime.onnx_backend import to_onnx
 from phri_intent.runtime.protocol import DEFAULT_ENDPOINT, ServeError, check_endpoint
 from phri_intent.runtime.recorder import Recorder
@@ -79,157 +88,6 @@ def _stop_on_sigterm() -> Callable[[], None]:
     return undo
 
 
-@dataclass
-class ServeSummary:
-    """What a :func:`serve` session did.
-
-    Attributes:
-        requests: Requests answered.
-        errors: ERROR replies among them.
-        episodes_recorded: Episodes written to the record folder.
-        load_error: Why the model did not load (None when it did).
-    """
-
-    requests: int = 0
-    errors: int = 0
-    episodes_recorded: int = 0
-    load_error: str | None = None
-
-
-class ForecastServer:
-    """The request handler, independent of the socket (so it can be tested directly).
-
-    Args:
-        online: The online predictor, or None when the model did not load.
-        load_error: Why it did not load (sent back in every ERROR reply).
-        recorder: Keeps samples and forecasts, if recording.
-        model_name: Name reported by INFO.
-        assist: The controller whose effort a sample may ask for (``serve --controller``),
-            or None.
-    """
-
-    def __init__(
-        self,
-        online: OnlinePredictor | None,
-        *,
-        load_error: str | None = None,
-        recorder: Recorder | None = None,
-        model_name: str = "",
-        assist: OnlineAssist | None = None,
-    ) -> None:
-        self.online = online
-        self.assist = assist
-        self.load_error = load_error
-        self.recorder = recorder
-        self.model_name = model_name
-        self.summary = ServeSummary(load_error=load_error)
-
-    def info(self) -> dict[str, Any]:
-        """What INFO replies with."""
-        d: dict[str, Any] = {"protocol_version": wire.VERSION, "model": self.model_name}
-        if self.online is not None:
-            d["layout"] = self.online.layout.to_dict()
-            d["predictor"] = self.online.predictor.name
-            d["mode"] = "streaming" if self.online.streaming else "window"
-            d["reference_index"] = self.online.reference_index
-            d["fallback"] = self.online.fallback_name
-        d["controller"] = None if self.assist is None else self.assist.controller.name
-        if self.load_error:
-            d["error"] = self.load_error
-        return d
-
-    def handle(self, frame: bytes) -> bytes:
-        """Answer one request frame with one reply frame (never raises)."""
-        self.summary.requests += 1
-        seq = 0
-        try:
-            h = wire.decode_header(frame)
-            seq = h.seq
-            if h.type == wire.MsgType.INFO:
-                return wire.encode_info_reply(seq, self.info())
-            if h.type not in (wire.MsgType.SAMPLE, wire.MsgType.RESET):
-                raise wire.ProtocolError(
-                    f"unknown request type {h.type}; expected SAMPLE (1), RESET (2) or INFO (3)"
-                )
-            if self.online is None:
-                return self._error(
-                    seq, wire.ErrorCode.MODEL, f"model not loaded: {self.load_error}"
-                )
-            if h.type == wire.MsgType.RESET:
-                self._end_episode()
-                self.online.reset()
-                if self.assist is not None:
-                    self.assist.reset()
-                return wire.encode_ok(seq)
-            return self._sample(frame, h)
-        except wire.ProtocolError as exc:
-            return self._error(seq, exc.code, str(exc))
-        except Exception as exc:  # the server must stay up whatever happens
-            log.exception("internal error on request %d", seq)
-            return self._error(seq, wire.ErrorCode.INTERNAL, f"{type(exc).__name__}: {exc}")
-
-    def _sample(self, frame: bytes, h: wire.Header) -> bytes:
-        assert self.online is not None
-        layout = self.online.layout
-        if h.dof != layout.dof:
-            raise wire.ProtocolError(
-                f"sample has dof={h.dof}, the model {self.model_name!r} expects dof={layout.dof}",
-                wire.ErrorCode.DOF,
-            )
-        if h.n not in (0, layout.horizon):
-            raise wire.ProtocolError(
-                f"ref_future has {h.n} rows; expected 0 (none) or N = {layout.horizon}"
-            )
-        msg = wire.decode_sample(frame, h)
-        if msg.want_effort and self.assist is None:
-            return self._error(
-                h.seq,
-                wire.ErrorCode.INPUT,
-                "the sample asks for the controller's effort, but this server runs no "
-                "controller: start it with --controller cgt|imp|mg|mpc",
-            )
-        try:
-            fc = self.online.step(msg.t, msg.x, msg.xd, msg.u_h, msg.x_ref_r, msg.ref_future)
-        except TimeOrderError as exc:
-            return self._error(h.seq, wire.ErrorCode.TIME, str(exc))
-        except OnlineInputError as exc:
-            return self._error(h.seq, wire.ErrorCode.INPUT, str(exc))
-        if self.recorder is not None:
-            sample = np.concatenate([msg.x, msg.xd, msg.u_h, msg.x_ref_r])
-            if np.all(np.isfinite(sample)):
-                self.recorder.add(msg.t, sample, fc)
-            else:
-                self.recorder.dropped()
-        effort = None
-        if msg.want_effort and self.assist is not None:
-            effort = self.assist.step(
-                msg.x, msg.xd, msg.u_h, msg.x_ref_r, msg.ref_future, fc.horizon
-            )
-        return wire.encode_forecast(
-            h.seq,
-            fc.t,
-            fc.latency_s,
-            fc.horizon,
-            fc.reference,
-            fallback=fc.source == "fallback",
-            reason=fc.reason,
-            effort=effort,
-        )
-
-    def _error(self, seq: int, code: wire.ErrorCode, message: str) -> bytes:
-        self.summary.errors += 1
-        log.warning("error reply (%s): %s", code.name, message)
-        return wire.encode_error(seq, code, message)
-
-    def _end_episode(self) -> None:
-        if self.recorder is not None and self.recorder.end_episode() is not None:
-            self.summary.episodes_recorded += 1
-
-    def close(self) -> None:
-        """End the episode in progress (recorded if recording)."""
-        self._end_episode()
-
-
 def build_server(
     model_path: str | Path,
     *,
@@ -240,71 +98,92 @@ def build_server(
     backend: str = "torch",
     memory_path: str | Path | None = None,
     controller: str | None = None,
+    guard: EffortGuardConfig | None = None,
 ) -> ForecastServer:
-    """Load the model and build the handler; a model that does not load is kept as an error.
+    """Load the model and build the handler; every option is checked before it serves.
 
     Args:
         model_path: Checkpoint (window or streaming).
         record_dir: Session folder to record into, or None.
         fallback: Baseline used when the model cannot be.
-        reference_index: Horizon index of the reference point sent back.
+        reference_index: Horizon index of the reference point sent back, in [0, N).
         flush_every: Write the episode in progress every this many samples (0: off).
         backend: ``torch`` (the checkpoint's PyTorch model) or ``onnx`` (exported to
             ONNX Runtime at start-up, one thread; several times faster per step).
         memory_path: A task memory (``.npz``, :mod:`phri_intent.predict.memory`) fitted on
-            this model, added to its forecasts; None: none. One that does not load or was
-            fitted on another model is a load error like a bad checkpoint.
+            this model, added to its forecasts; None: none.
         controller: ``cgt``, ``imp``, ``mg`` or ``mpc`` (the paper's robot, default
             settings): a sample may then ask for its effort (:mod:`.assist`); None: none.
+        guard: Bounds of the controller's effort guard (None: the defaults,
+            :data:`phri_intent.control.guard.DEFAULT_GUARD`).
 
     Raises:
+        ServeError: A bad option, named in :attr:`ServeError.option`: a model that does not
+            load (missing, not a checkpoint, non-finite weights), a memory that does not
+            load or was fitted on another model, a backend the model cannot run on, a
+            reference index outside the horizon, an unknown fallback or controller.
         FileExistsError: The record folder already holds a dataset.
-        ValueError: Unknown backend or controller.
     """
     if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
+        raise ServeError(f"backend must be one of {list(BACKENDS)}, got {backend!r}", "backend")
     if controller is not None and controller not in CONTROLLERS:
-        raise ValueError(f"controller must be one of {list(CONTROLLERS)}, got {controller!r}")
-    online: OnlinePredictor | None = None
-    load_error: str | None = None
+        raise ServeError(
+            f"controller must be one of {list(CONTROLLERS)}, got {controller!r}", "controller"
+        )
+    if fallback not in BASELINES:
+        raise ServeError(f"fallback must be one of {list(BASELINES)}, got {fallback!r}", "fallback")
+    if isinstance(flush_every, bool) or not isinstance(flush_every, int) or flush_every < 0:
+        raise ServeError(f"flush_every must be an integer >= 0, got {flush_every!r}", "flush_every")
+    if isinstance(reference_index, bool) or not isinstance(reference_index, int):
+        raise ServeError(f"reference_index must be an integer, got {reference_index!r}")
     try:
         predictor = load_predictor(model_path)
-        memory = None
-        if memory_path is not None:
+    except Exception as exc:  # any failure to load is a refusal at start
+        raise ServeError(f"{model_path}: {exc}", "model") from exc
+    horizon = predictor.layout.horizon
+    if not 0 <= reference_index < horizon:
+        raise ServeError(
+            f"{reference_index} is outside the forecast horizon of {model_path}: expected "
+            f"0 <= index < N = {horizon} (19 is the paper's 20th point)",
+            "reference_index",
+        )
+    memory = None
+    if memory_path is not None:
+        try:
             memory = TaskMemory.load(memory_path)
             check_fitted_on(memory, predictor, str(memory_path))
-        if backend == "onnx":
+        except Exception as exc:  # random bytes, a truncated file, another model's memory
+            raise ServeError(f"{memory_path}: {exc}", "memory") from exc
+    if backend == "onnx":
+        try:
             predictor = to_onnx(predictor, threads=1)
-        if memory is not None:
-            predictor = with_memory(predictor, memory)
-        online = OnlinePredictor(predictor, fallback=fallback, reference_index=reference_index)
-    except Exception as exc:  # reported to every client instead of crashing the robot side
-        load_error = f"{model_path}: {exc}"
-        log.error("model did not load: %s", load_error)
+        except Exception as exc:  # e.g. a ridge model has no ONNX export
+            raise ServeError(
+                f"onnx cannot run {model_path} ({predictor.name}): {type(exc).__name__}: {exc}",
+                "backend",
+            ) from exc
+    if memory is not None:
+        predictor = with_memory(predictor, memory)
+    online = OnlinePredictor(predictor, fallback=fallback, reference_index=reference_index)
     recorder = None
     if record_dir is not None:
-        dof = online.layout.dof if online is not None else 0
         recorder = Recorder(
             record_dir,
-            dof=dof,
+            dof=online.layout.dof,
             reference_index=reference_index,
             extra_meta={
                 "model": str(model_path),
-                "predictor": online.predictor.name if online is not None else "none",
+                "predictor": online.predictor.name,
                 "protocol_version": wire.VERSION,
             },
             flush_every=flush_every,
         )
     assist = None
-    if controller is not None and online is not None:
-        assist = build_assist(controller, online.layout.dof, reference_index=reference_index)
-    return ForecastServer(
-        online,
-        load_error=load_error,
-        recorder=recorder,
-        model_name=str(model_path),
-        assist=assist,
-    )
+    if controller is not None:
+        assist = build_assist(
+            controller, online.layout.dof, reference_index=reference_index, guard=guard
+        )
+    return ForecastServer(online, recorder=recorder, model_name=str(model_path), assist=assist)
 
 
 def serve(
@@ -321,6 +200,9 @@ def serve(
     poll_ms: int = 100,
     memory_path: str | Path | None = None,
     controller: str | None = None,
+    guard: EffortGuardConfig | None = None,
+    exposure: Exposure | None = None,
+    server: ForecastServer | None = None,
 ) -> ServeSummary:
     """Serve forecasts on ``endpoint`` until ``stop_event`` is set, Ctrl-C or SIGTERM.
 
@@ -328,10 +210,11 @@ def serve(
     function returns; SIGTERM is handled so only when ``serve`` runs in the main thread.
 
     Args:
-        model_path: Checkpoint (window or streaming). If it does not load, the server
-            still runs and answers every SAMPLE / RESET with an ERROR saying why.
+        model_path: Checkpoint (window or streaming); it must load (see
+            :func:`build_server`).
         endpoint: ZeroMQ endpoint to bind, e.g. ``tcp://127.0.0.1:5557`` or
-            ``ipc:///tmp/phri-intent.ipc``.
+            ``ipc:///tmp/phri-intent.ipc``; another interface than loopback needs
+            ``exposure`` (:mod:`.exposure`).
         record_dir: Session folder to record into (see the module docstring), or None.
         stop_event: Set it (from another thread) to stop; checked every ``poll_ms``.
         fallback: Baseline used when the model cannot be (see :class:`OnlinePredictor`).
@@ -343,38 +226,52 @@ def serve(
         memory_path: Task memory added to the model (see :func:`build_server`).
         controller: The controller whose effort samples may ask for (see
             :func:`build_server`), or None.
+        guard: Bounds of its effort guard (None: the defaults).
+        exposure: Who may connect (None: loopback, ipc or inproc only, unauthenticated).
+        server: A handler :func:`build_server` already built (then ``model_path`` and the
+            options above it are not read again), or None.
 
     Returns:
         What the session did.
 
     Raises:
-        ServeError: A bad or busy endpoint, threads < 1, or a bad record folder.
+        ServeError: A bad or busy endpoint, a bad option (see :func:`build_server`),
+            threads < 1, or a bad record folder.
     """
     import torch
     import zmq
 
     check_endpoint(endpoint)
+    exposure = exposure or Exposure()
+    exposure.check(endpoint)
     if threads < 1:
-        raise ServeError(f"threads must be >= 1, got {threads}")
+        raise ServeError(f"threads must be >= 1, got {threads}", "threads")
     torch.set_num_threads(threads)
-    server = build_server(
-        model_path,
-        record_dir=record_dir,
-        fallback=fallback,
-        reference_index=reference_index,
-        flush_every=flush_every,
-        backend=backend,
-        memory_path=memory_path,
-        controller=controller,
+    if server is None:
+        server = build_server(
+            model_path,
+            record_dir=record_dir,
+            fallback=fallback,
+            reference_index=reference_index,
+            flush_every=flush_every,
+            backend=backend,
+            memory_path=memory_path,
+            controller=controller,
+            guard=guard,
+        )
+    # An authenticated server gets a context of its own (one ZAP handler per context).
+    ctx: zmq.Context[zmq.Socket[bytes]] = (
+        zmq.Context() if exposure.secured else zmq.Context.instance()
     )
-    ctx: zmq.Context[zmq.Socket[bytes]] = zmq.Context.instance()
     sock = ctx.socket(zmq.REP)
     sock.setsockopt(zmq.LINGER, 0)
+    auth = secure_server(ctx, sock, exposure)
     try:
         sock.bind(endpoint)
     except zmq.ZMQError as exc:
         sock.close(0)
-        raise ServeError(f"endpoint {endpoint!r}: cannot bind ({exc})") from exc
+        _stop_auth(auth, ctx, exposure)
+        raise ServeError(f"endpoint {endpoint!r}: cannot bind ({exc})", "endpoint") from exc
     log.info("serving %s on %s", model_path, endpoint)
     poller = zmq.Poller()
     poller.register(sock, zmq.POLLIN)
@@ -398,8 +295,16 @@ def serve(
         log.info("interrupted")
     finally:
         sock.close(0)
+        _stop_auth(auth, ctx, exposure)
         try:
             server.close()
         finally:
             undo_sigterm()
     return server.summary
+
+
+def _stop_auth(auth: Any, ctx: Any, exposure: Exposure) -> None:
+    if auth is not None:
+        auth.stop()
+    if exposure.secured:
+        ctx.term()

@@ -3,6 +3,7 @@ import pytest
 
 from phri_intent.control import CGTConfig, CGTController, MPCConfig, MPCController, make_controller
 from phri_intent.control.base import HorizonInput
+from phri_intent.control.guard import EffortGuardConfig
 from phri_intent.control.mpc.config import MPCConfigError, MPCInputError
 from phri_intent.control.mpc.gains import discrete_game, mpc_gains
 from phri_intent.robot import ImpedanceRobot
@@ -186,6 +187,7 @@ def test_bad_input_in_the_loop_falls_back_and_is_counted():
 def test_failed_qp_serves_the_last_plan_shifted_then_the_cgt():
     robot = _robot(2)
     c = MPCController(robot, MPCConfig(horizon=3, force_limit=50.0, qp_time_budget_s=1.0))
+    c.set_guard(EffortGuardConfig(max_force_step_n=1e9))  # the plans' steps, not the rate bound
     rng = np.random.default_rng(4)
     z, x_r, v_r, x_h, v_h = _refs(rng, 1, 3, 2)
     c.effort_trajectory(z, x_r, v_r, x_h, v_h)

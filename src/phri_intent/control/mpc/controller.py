@@ -125,6 +125,7 @@ class MPCController(Controller):
 
     def reset(self) -> None:
         """Zero the counters and forget the last plans (a new batch of episodes)."""
+        super().reset()  # the effort guard's previous effort and counters
         self.stats: dict[str, float] = {
             k: 0
             for k in (
