@@ -1,8 +1,9 @@
 """Fuzzing ``serve --controller``: is every effort finite and bounded, every message answered?
 
 The protocol of ``bench/server_fuzz.py`` and of ``tests/runtime/test_server_fuzz.py``
-(:func:`run_server_fuzz`). For each controller a real server (:func:`phri_intent.runtime.server.serve`
-on loopback TCP, its own thread) serves a tiny streaming LSTM (random weights, the
+(:func:`run_server_fuzz`). For each controller a real server
+(:func:`phri_intent.runtime.server.serve` on loopback TCP, its own thread) serves a tiny
+streaming LSTM (random weights, the
 checkpoint of :func:`phri_intent.experiment.soak.tiny_streaming`), and one client sends,
 in one random order, ``valid`` valid samples (a smooth planar motion sampled every 8 ms,
 :func:`phri_intent.experiment.soak.motion`, with the robot's reference ahead on half of
@@ -328,8 +329,18 @@ def run_server_fuzz(
         fuzz_one(c, valid=valid, fuzzed=fuzzed, seed=seed + i, port=port + i)
         for i, c in enumerate(controllers)
     ]
-    keys = ("messages", "valid", "fuzzed", "unanswered", "efforts", "non_finite")
-    keys += ("out_of_bound", "missing_effort", "effort_safe", "effort_limited")
+    keys = (
+        "messages",
+        "valid",
+        "fuzzed",
+        "unanswered",
+        "efforts",
+        "non_finite",
+        "out_of_bound",
+        "missing_effort",
+        "effort_safe",
+        "effort_limited",
+    )
     return {
         "controllers": {t.controller: t.as_dict() for t in tallies},
         "totals": {k: sum(getattr(t, k) for t in tallies) for k in keys},
