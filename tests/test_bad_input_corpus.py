@@ -438,3 +438,136 @@ def test_no_checkpoint_with_non_finite_weights_is_written(tmp_path):
     with pytest.raises(CheckpointError, match="non-finite weights"):
         write_checkpoint(tmp_path / "m.pt", payload)
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------------------------------
+# serve: every flag checked before it serves (issue 22, items 1, 5 and 6). A separate block
+# (the safety helper's), so that it merges apart from the CLI cases above.
+# ---------------------------------------------------------------------------------------
+def _serve_flag_cases(env: Env) -> dict[str, tuple[list[str], tuple[str, ...]]]:
+    from phri_intent.predict.checkpoint import save_checkpoint
+    from phri_intent.predict.normalizer import Normalizer
+    from phri_intent.predict.ridge import RidgeConfig, RidgeResidual
+
+    d = env.root / "serve22"
+    d.mkdir(exist_ok=True)
+    garbage = d / "garbage.npz"
+    garbage.write_bytes(np.random.default_rng(22).bytes(4096))
+    ridge = d / "ridge.pt"
+    if not ridge.exists():
+        model = RidgeResidual(RidgeConfig(), FeatureLayout(), Normalizer.identity(2))
+        save_checkpoint(ridge, model)  # type: ignore[arg-type]
+    short = d / "short.secret"
+    short.write_text("tooshort\n")
+    empty_keys = d / "no_keys"
+    empty_keys.mkdir(exist_ok=True)
+    m = str(env.model)
+    serve = ["serve", "--model", m]
+    return {
+        "serve_reference_index_60": ([*serve, "--reference-index", "60"], ("--reference-index",)),
+        "serve_reference_index_neg": ([*serve, "--reference-index", "-1"], ("--reference-index",)),
+        "serve_reference_index_huge": (
+            [*serve, "--reference-index", "100000"],
+            ("--reference-index", "100000"),
+        ),
+        "serve_memory_random_bytes": ([*serve, "--memory", str(garbage)], ("--memory", "garbage")),
+        "serve_memory_missing": (
+            [*serve, "--memory", str(d / "nope.npz")],
+            ("--memory", "nope.npz"),
+        ),
+        "serve_model_missing": (["serve", "--model", str(d / "nope.pt")], ("--model", "nope.pt")),
+        "serve_model_nan": (["serve", "--model", str(env.nan_model)], ("--model", "nan.pt")),
+        "serve_model_not_a_checkpoint": (
+            ["serve", "--model", str(garbage)],
+            ("--model", "garbage.npz"),
+        ),
+        "serve_onnx_on_ridge": (
+            ["serve", "--model", str(ridge), "--backend", "onnx"],
+            ("--backend", "ridge"),
+        ),
+        "serve_every_interface_without_allow_remote": (
+            [*serve, "--endpoint", "tcp://*:5557"],
+            ("--endpoint", "--allow-remote"),
+        ),
+        "serve_remote_without_authentication": (
+            [*serve, "--endpoint", "tcp://0.0.0.0:5557", "--allow-remote"],
+            ("--allow-remote", "--curve-dir", "--secret-file"),
+        ),
+        "serve_short_secret": (
+            [*serve, "--endpoint", "tcp://0.0.0.0:5557", "--allow-remote"]
+            + ["--secret-file", str(short)],
+            ("--secret-file", "short.secret"),
+        ),
+        "serve_missing_secret": (
+            [*serve, "--secret-file", str(d / "none.secret")],
+            ("--secret-file", "none.secret"),
+        ),
+        "serve_curve_dir_without_keys": (
+            [*serve, "--endpoint", "tcp://0.0.0.0:5557", "--allow-remote"]
+            + ["--curve-dir", str(empty_keys)],
+            ("--curve-dir", "no_keys"),
+        ),
+        "serve_max_force_zero": ([*serve, "--max-force", "0"], ("--max-force",)),
+        "serve_max_force_nan": ([*serve, "--max-force", "nan"], ("--max-force",)),
+        "serve_max_force_step_negative": (
+            [*serve, "--max-force-step", "-1"],
+            ("--max-force-step",),
+        ),
+        "export_ridge_to_onnx": (
+            ["export", "--model", str(ridge), "--out", str(d / "r.onnx")],
+            ("--model", "ridge"),
+        ),
+    }
+
+
+SERVE_FLAG_CASE_NAMES = (
+    "serve_reference_index_60",
+    "serve_reference_index_neg",
+    "serve_reference_index_huge",
+    "serve_memory_random_bytes",
+    "serve_memory_missing",
+    "serve_model_missing",
+    "serve_model_nan",
+    "serve_model_not_a_checkpoint",
+    "serve_onnx_on_ridge",
+    "serve_every_interface_without_allow_remote",
+    "serve_remote_without_authentication",
+    "serve_short_secret",
+    "serve_missing_secret",
+    "serve_curve_dir_without_keys",
+    "serve_max_force_zero",
+    "serve_max_force_nan",
+    "serve_max_force_step_negative",
+    "export_ridge_to_onnx",
+)
+
+
+@pytest.mark.parametrize("case", SERVE_FLAG_CASE_NAMES)
+def test_serve_flags_are_checked_before_it_serves(env, capsys, monkeypatch, case):
+    import phri_intent.runtime.server as server
+
+    def never(*args: object, **kwargs: object) -> None:
+        raise AssertionError("serve started despite a bad flag")
+
+    monkeypatch.setattr(server, "serve", never)
+    argv, names = _serve_flag_cases(env)[case]
+    o = run_cli(env, argv, capsys)
+    assert_named_error(o, *names)
+    assert "weights_only=False" not in o.err
+
+
+def test_serve_with_good_flags_reaches_serve(env, capsys, monkeypatch):
+    """The refusals above are not vacuous: the same command with good flags gets to serve."""
+    import phri_intent.runtime.server as server
+
+    called: dict[str, object] = {}
+
+    def fake(*args: object, **kwargs: object) -> server.ServeSummary:
+        called.update(kwargs)
+        return server.ServeSummary()
+
+    monkeypatch.setattr(server, "serve", fake)
+    argv = ["serve", "--model", str(env.model), "--reference-index", "49", "--controller", "mpc"]
+    o = run_cli(env, argv, capsys)
+    assert o.crashed is None and o.code == 0, o.err
+    assert isinstance(called.get("server"), server.ForecastServer)

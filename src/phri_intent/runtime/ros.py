@@ -24,13 +24,23 @@ Parameters (private, ``~name``): every field of
 :class:`~phri_intent.runtime.ros_core.NodeConfig`, plus ``~config``: a TOML file
 whose ``[ros]`` table gives defaults (ROS parameters override it). A bad parameter
 stops the node at start with an error naming it.
+
+Exposure: the node binds its XML-RPC and TCPROS servers to loopback unless told otherwise.
+With neither ``ROS_IP`` nor ``ROS_HOSTNAME`` set, :func:`run` sets ``ROS_IP=127.0.0.1``
+before ``rospy.init_node`` (:func:`loopback_by_default`), so rospy binds 127.0.0.1 instead
+of every interface. To reach the node from other machines, set ``ROS_IP`` (or
+``ROS_HOSTNAME``) to this machine's address on the robot's network, e.g.
+``ROS_IP=192.168.1.10 phri-intent ros ...``; ROS 1 has no authentication, so do it on a
+trusted network only.
 """
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
+from collections.abc import MutableMapping
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -237,6 +247,30 @@ class RosNode:
 GIL_SWITCH_S = 2e-4
 
 
+#: The address the node binds to when neither ROS_IP nor ROS_HOSTNAME is set.
+LOOPBACK_ROS_IP = "127.0.0.1"
+
+
+def loopback_by_default(environ: MutableMapping[str, str] | None = None) -> str | None:
+    """Set ``ROS_IP`` to loopback when neither ``ROS_IP`` nor ``ROS_HOSTNAME`` is set.
+
+    rospy binds its servers to every interface unless ``ROS_IP`` / ``ROS_HOSTNAME`` names
+    a loopback address; this makes loopback the default and leaves any explicit choice
+    alone.
+
+    Args:
+        environ: The environment to edit (default ``os.environ``).
+
+    Returns:
+        The value set, or None when the environment already chose.
+    """
+    env = os.environ if environ is None else environ
+    if env.get("ROS_IP") or env.get("ROS_HOSTNAME"):
+        return None
+    env["ROS_IP"] = LOOPBACK_ROS_IP
+    return LOOPBACK_ROS_IP
+
+
 def run(overrides: dict[str, Any] | None = None, *, node_name: str = "phri_intent") -> NodeCore:
     """Start the node and spin until shutdown (Ctrl-C); the ``phri-intent ros`` command.
 
@@ -256,7 +290,12 @@ def run(overrides: dict[str, Any] | None = None, *, node_name: str = "phri_inten
     # GIL switch interval a callback can wait most of a control period for the GIL. A
     # 0.2 ms interval bounds that wait well inside the 8 ms period (bench/ros_latency.py).
     sys.setswitchinterval(GIL_SWITCH_S)
+    bound = loopback_by_default()
     ros.rospy.init_node(node_name, disable_signals=False)
+    if bound is not None:
+        ros.rospy.loginfo(
+            "phri-intent: ROS_IP unset, bound to %s (set ROS_IP to open the node)", bound
+        )
     config = config_from_params(ros, overrides)
     core = build_core(config)
     node = RosNode(core, ros)
