@@ -1,4 +1,4 @@
-"""Fuzz ``serve --controller`` for every controller: finite, bounded efforts; every message answered.
+"""Fuzz ``serve --controller`` for every controller: bounded efforts, every message answered.
 
 Usage::
 

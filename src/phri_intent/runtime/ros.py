@@ -40,8 +40,7 @@ import os
 import sys
 import threading
 import time
-from collections.abc import MutableMapping
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, MutableMapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
