@@ -27,10 +27,10 @@ def test_sim_base_refuses_to_overwrite_and_bad_epochs(
     assert code == 2 and "--force" in err
     assert existing.read_bytes() == b"keep me"
     code, _, err = run(capsys, "sim-base", "--out", str(tmp_path / "new.pt"), "--epochs", "0")
-    assert code == 2 and "PretrainConfig.epochs" in err
+    assert code == 2 and "--epochs" in err and "PretrainConfig" not in err
     assert not (tmp_path / "new.pt").exists()
     code, _, err = run(
         capsys, "sim-base", "--out", str(tmp_path / "new.pt"), "--wide-fraction", "2"
     )
-    assert code == 2 and "wide_fraction must be in [0, 1]" in err
+    assert code == 2 and "--wide-fraction" in err and "[0, 1]" in err
     assert not (tmp_path / "new.pt").exists()

@@ -20,7 +20,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 
-from phri_intent.cli.common import CLIError
+from phri_intent.cli.common import CLIError, flag_message
 from phri_intent.cli.parser import build_parser
 
 __all__ = ["CLIError", "build_parser", "main"]
@@ -29,7 +29,10 @@ __all__ = ["CLIError", "build_parser", "main"]
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``phri-intent`` console script."""
     parser = build_parser()
-    a = parser.parse_args(argv)
+    try:
+        a = parser.parse_args(argv)
+    except SystemExit as e:  # argparse printed the usage error (2) or the help (0)
+        return e.code if isinstance(e.code, int) else 2
     try:
         a.func(a)
     except CLIError as e:
@@ -37,7 +40,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except (ValueError, FileNotFoundError, KeyError) as e:
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
-        print(f"phri-intent {a.command}: error: {msg}", file=sys.stderr)
+        print(f"phri-intent {a.command}: error: {flag_message(str(msg))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"phri-intent {a.command}: interrupted", file=sys.stderr)

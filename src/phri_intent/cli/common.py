@@ -7,6 +7,7 @@ of ``--data`` / ``--model`` / ``--baseline``.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -17,9 +18,137 @@ class CLIError(Exception):
     """A user error: printed without a traceback, exit status 2."""
 
 
+#: Upper bounds of what a flag may ask for, checked when the command line is parsed (the
+#: message states the limit): far above any real use, low enough that a typo cannot start
+#: hours of work or fill the memory.
+MAX_EPISODES = 10_000
+MAX_EPOCHS = 10_000
+MAX_STRIDE = 1_000  # samples: 8 s at 125 Hz, far beyond a window and its horizon
+MAX_TRIALS = 10_000
+MAX_ITERATIONS = 100
+MAX_NEIGHBOURS = 10_000
+MAX_BLOCKS = 100
+MAX_THREADS = 256
+MAX_SEED = 2**32 - 1
+MAX_SECONDS = 7 * 24 * 3600.0
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """``--help`` with every flag's default: ``(default: X)`` after its text.
+
+    A flag whose default is None or a switch (``store_true``) states its default in its
+    own text instead (e.g. "default: the preset's").
+    """
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        default = action.default
+        if (
+            "%(default)" in text
+            or not action.option_strings
+            or default is None
+            or default is argparse.SUPPRESS
+            or isinstance(default, bool)
+        ):
+            return text
+        return f"{text} (default: %(default)s)" if text else "(default: %(default)s)"
+
+
+def _bounds(lo: float, hi: float, unit: str) -> str:
+    u = f" {unit}" if unit else ""
+    return f"from {lo:,} to {hi:,}{u}"
+
+
+def int_in(lo: int, hi: int, unit: str = "") -> Callable[[str], int]:
+    """An argparse ``type``: an integer in ``[lo, hi]`` (the message states the range)."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected an integer {_bounds(lo, hi, unit)}, got {text!r}"
+            ) from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"must be {_bounds(lo, hi, unit)}, got {v:,}")
+        return v
+
+    parse.__name__ = "integer"
+    return parse
+
+
+def float_in(
+    lo: float, hi: float, unit: str = "", *, lo_open: bool = False, hi_open: bool = False
+) -> Callable[[str], float]:
+    """An argparse ``type``: a finite number in the range (``lo_open``: ``lo`` excluded)."""
+    left, right = "(" if lo_open else "[", ")" if hi_open else "]"
+    u = f" {unit}" if unit else ""
+    what = f"a finite number in {left}{lo:g}, {hi:g}{right}{u}"
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        ok = (
+            math.isfinite(v)
+            and (v > lo if lo_open else v >= lo)
+            and (v < hi if hi_open else v <= hi)
+        )
+        if not ok:
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
+        return v
+
+    parse.__name__ = "number"
+    return parse
+
+
+SEED = int_in(0, MAX_SEED)
+
+
+#: Internal config names -> the flag that sets them, for refusals that slip through to a
+#: config's own check (a value from a file is prefixed by the file and keeps its key).
+FIELD_FLAGS: dict[str, str] = {
+    "train.epochs": "--epochs",
+    "train.stride": "--stride",
+    "train.seed": "--seed",
+    "train.lr": "--lr",
+    "PretrainConfig.epochs": "--epochs",
+    "SimConfig.episodes": "--episodes",
+    "SimConfig.seed": "--seed",
+    "SimConfig.obstacle_size": "--obstacle-size",
+    "SimConfig.round_trip": "--round-trip",
+    "SimToRealConfig.seed": "--seed",
+    "SimDataConfig.wide_fraction": "--wide-fraction",
+    "tune.val_fraction": "--val-fraction",
+    "tune.split_seed": "--split-seed",
+    "n_trials": "--trials",
+    "min_iterations": "--min-iterations",
+    "max_iterations": "--max-iterations",
+    "val_fraction": "--val-fraction",
+    "memory k": "--k",
+    "memory tau": "--tau",
+    "stride": "--stride",
+}
+
+
+def flag_message(message: str) -> str:
+    """``message`` with a leading internal config name replaced by its flag."""
+    for field in sorted(FIELD_FLAGS, key=len, reverse=True):
+        if message.startswith(field + " ") or message.startswith(field + ":"):
+            return FIELD_FLAGS[field] + message[len(field) :]
+    return message
+
+
 def add_threads(sp: argparse.ArgumentParser, default: int | None = None) -> None:
     """Add ``--threads`` (torch threads) to a subcommand."""
-    sp.add_argument("--threads", type=int, default=default, help="torch threads")
+    sp.add_argument(
+        "--threads",
+        type=int_in(1, MAX_THREADS),
+        default=default,
+        help="torch threads"
+        + (" (default: torch's own choice, usually the core count)" if default is None else ""),
+    )
 
 
 def add_data_args(sp: argparse.ArgumentParser) -> None:
@@ -50,18 +179,33 @@ def set_threads(n: int | None) -> None:
 
 
 def check_out_file(flag: str, path: str | Path, suffix: str | None = None) -> Path:
-    """An output file path that can be written: not a folder, right suffix (else CLIError).
+    """An output file path that may be written (else CLIError naming ``flag`` and the path).
 
-    Checked before any long work, so a bad ``--out`` fails at once.
+    Only a missing path or a regular file passes: a folder, a link, a device, a FIFO or a
+    path under a file is refused (:func:`~phri_intent.data.storage.check_output_file`).
+    Checked before any long work, so a bad ``--out`` fails at once; stale temporaries of
+    killed writers in its folder are removed.
     """
-    out = Path(path)
-    if out.is_dir():
-        raise CLIError(f"{flag} {out} is an existing folder; expected a file path")
-    if suffix is not None and out.suffix != suffix:
-        raise CLIError(f"{flag} must end in {suffix}, got {out}")
-    if out.parent.exists() and not out.parent.is_dir():
-        raise CLIError(f"{flag} {out}: its parent {out.parent} is not a folder")
-    return out
+    from phri_intent.data.storage.paths import OutputPathError, check_output_file
+
+    try:
+        return check_output_file(path, what=flag, suffix=suffix)
+    except OutputPathError as exc:
+        raise CLIError(str(exc)) from None
+
+
+def check_out_folder(flag: str, path: str | Path) -> Path:
+    """An output folder path that may be created or written into (else CLIError).
+
+    A file, a link, a device or a path under a file is refused
+    (:func:`~phri_intent.data.storage.check_output_folder`).
+    """
+    from phri_intent.data.storage.paths import OutputPathError, check_output_folder
+
+    try:
+        return check_output_folder(path, what=flag)
+    except OutputPathError as exc:
+        raise CLIError(str(exc)) from None
 
 
 def load(
@@ -110,12 +254,30 @@ def predictor_of(a: argparse.Namespace) -> Any:
 
         predictor = make_baseline(a.baseline, FeatureLayout())
     if getattr(a, "memory", None):
-        from phri_intent.predict.memory import TaskMemory, check_fitted_on, with_memory
+        from phri_intent.predict.memory import check_fitted_on, with_memory
 
-        memory = TaskMemory.load(a.memory)
+        memory = load_memory(a.memory)
         check_fitted_on(memory, predictor, str(a.memory))
         predictor = with_memory(predictor, memory)
     return predictor
+
+
+def load_memory(path: str) -> Any:
+    """The task memory of ``--memory`` (CLIError naming it when it cannot be read)."""
+    import zipfile
+    import zlib
+
+    from phri_intent.predict.memory import TaskMemory
+
+    if not Path(path).is_file():
+        raise CLIError(f"--memory {path}: no such file")
+    try:
+        return TaskMemory.load(path)
+    except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+        raise CLIError(
+            f"--memory {path}: not a task memory written by `phri-intent memory` "
+            f"({type(exc).__name__}: {exc}); the file is truncated, corrupt or of another kind"
+        ) from None
 
 
 def data_for(predictor: Any, a: argparse.Namespace) -> list[Any]:

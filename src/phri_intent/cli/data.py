@@ -4,12 +4,22 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from phri_intent.cli.common import CLIError, add_data_args, add_threads, progress_bar, set_threads
+from phri_intent.cli.common import (
+    MAX_EPISODES,
+    SEED,
+    CLIError,
+    add_data_args,
+    add_threads,
+    check_out_file,
+    check_out_folder,
+    int_in,
+    progress_bar,
+    set_threads,
+)
 
 
 def _obstacle_size(text: str) -> tuple[float, float]:
@@ -49,6 +59,9 @@ def cmd_simulate(a: argparse.Namespace) -> None:
     from phri_intent.sim import SimConfig, simulate
 
     set_threads(a.threads)
+    out = check_out_folder("--out", a.out)
+    if out.exists() and any(out.iterdir()) and not a.force:
+        raise CLIError(f"--out {out} exists and is not empty; pass --force to replace it")
     subject: str | SubjectProfile = a.subject
     if a.subject.endswith(".toml"):
         subject = SubjectProfile.from_toml(a.subject)
@@ -68,11 +81,6 @@ def cmd_simulate(a: argparse.Namespace) -> None:
         from phri_intent.predict.load import load_predictor
 
         predictor = load_predictor(a.model)
-    out = Path(a.out)
-    if out.exists() and not out.is_dir():
-        raise CLIError(f"--out {out} is an existing file; expected a dataset folder")
-    if out.exists() and any(out.iterdir()) and not a.force:
-        raise CLIError(f"{out} exists and is not empty; pass --force to replace it")
     extra: dict[str, Any] = {"simulate": {k: v for k, v in vars(a).items() if k != "func"}}
     robots = None
     if a.random_robots:
@@ -135,9 +143,13 @@ def cmd_subjects(a: argparse.Namespace) -> None:
     if a.show:
         print(get_subject(a.show).to_toml(), end="")
     elif a.export:
+        from phri_intent.data.storage.paths import atomic_write_text
+
         name, path = a.export
-        get_subject(name).save(path)
-        print(f"wrote {path}")
+        profile = get_subject(name)
+        out = check_out_file("--export", path)
+        atomic_write_text(out, profile.to_toml(), what="--export")
+        print(f"wrote {out}")
     else:
         for name, prof in SUBJECTS.items():
             print(f"{name:<10} {prof.description}")
@@ -146,7 +158,7 @@ def cmd_subjects(a: argparse.Namespace) -> None:
 def add_simulate_parser(sub: Any) -> None:
     """Register ``simulate``."""
     s = sub.add_parser("simulate", help="simulate a person co-manipulating the robot")
-    s.add_argument("--trajectory", required=True, help="linear, curved, sine or eval")
+    s.add_argument("--trajectory", required=True, help="task shape: linear, curved, sine or eval")
     s.add_argument(
         "--subject", default="base", help="subject name (phri-intent subjects) or a TOML profile"
     )
@@ -157,11 +169,22 @@ def add_simulate_parser(sub: Any) -> None:
         help="online assistance level for cgt or mpc: fixed, force or confidence (default: "
         "the fixed alpha 0.8, no arbitration)",
     )
-    s.add_argument("--object", default=None, help="co-carried object (panel)")
-    s.add_argument("--episodes", type=int, default=10)
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--model", default=None, help="predictor checkpoint in the loop (CGT)")
-    s.add_argument("--out", required=True, help="dataset folder to write")
+    s.add_argument(
+        "--object", default=None, help="co-carried object: panel (default: none, bare hands)"
+    )
+    s.add_argument(
+        "--episodes",
+        type=int_in(1, MAX_EPISODES),
+        default=10,
+        help=f"episodes to simulate (1 to {MAX_EPISODES:,})",
+    )
+    s.add_argument("--seed", type=SEED, default=0, help="random seed of the tasks and the person")
+    s.add_argument(
+        "--model",
+        default=None,
+        help="predictor checkpoint (.pt) in the loop of cgt (default: none, the true intention)",
+    )
+    s.add_argument("--out", required=True, help="dataset folder to write (required)")
     s.add_argument("--force", action="store_true", help="replace an existing dataset")
     s.add_argument(
         "--obstacle-size",
@@ -196,5 +219,10 @@ def add_subjects_parser(sub: Any) -> None:
     """Register ``subjects``."""
     sj = sub.add_parser("subjects", help="list, show or export the simulated subjects")
     sj.add_argument("--show", default=None, metavar="NAME", help="print a profile as TOML")
-    sj.add_argument("--export", nargs=2, metavar=("NAME", "PATH"), help="write a profile")
+    sj.add_argument(
+        "--export",
+        nargs=2,
+        metavar=("NAME", "PATH"),
+        help="write profile NAME as TOML to the file PATH (a regular file or a new one)",
+    )
     sj.set_defaults(func=cmd_subjects)

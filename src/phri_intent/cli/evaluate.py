@@ -5,16 +5,20 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
 from phri_intent.cli.common import (
+    MAX_NEIGHBOURS,
+    MAX_STRIDE,
     CLIError,
     add_data_args,
     add_threads,
     check_out_file,
     data_for,
+    float_in,
+    int_in,
     predictor_of,
     set_threads,
 )
@@ -43,8 +47,12 @@ def cmd_memory(a: argparse.Namespace) -> None:
     else:
         try:
             radius = float(a.radius)
-        except ValueError as exc:
-            raise CLIError(f"--radius must be 'auto' or a distance in m, got {a.radius!r}") from exc
+        except ValueError:
+            radius = float("nan")
+        if not (np.isfinite(radius) and radius > 0):
+            raise CLIError(
+                f"--radius must be 'auto' or a finite distance > 0 in m, got {a.radius!r}"
+            )
     memory, score = fit_memory(
         predictor, episodes, blocks=blocks, radius=radius, k=a.k, tau=a.tau, stride=a.stride
     )
@@ -85,6 +93,7 @@ def cmd_evaluate(a: argparse.Namespace) -> None:
 
 def cmd_predict(a: argparse.Namespace) -> None:
     """Write the forecasts of a model or baseline for plots."""
+    from phri_intent.data.storage.paths import atomic_write
     from phri_intent.data.windows import make_windows
 
     set_threads(a.threads)
@@ -106,9 +115,11 @@ def cmd_predict(a: argparse.Namespace) -> None:
         arrays[f"ep{i}_pred"] = pred
         arrays[f"ep{i}_x"] = ep.x
     arrays["episode_ids"] = np.array([ep.meta.episode_id for ep in episodes])
-    tmp = out.with_name(out.stem + ".tmp.npz")
-    np.savez_compressed(tmp, **arrays)  # type: ignore[arg-type]
-    tmp.replace(out)
+
+    def write(fh: BinaryIO) -> None:
+        np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]
+
+    atomic_write(out, write, what="--out")
     print(
         f"wrote forecasts of {len(episodes)} episodes to {out} (per episode i: epi_t (W,), "
         f"epi_step (W,), epi_pred (W, {lay.horizon}, {lay.dof}) m, epi_x (T, {lay.dof}) m)"
@@ -117,8 +128,12 @@ def cmd_predict(a: argparse.Namespace) -> None:
 
 def _model_or_baseline(sp: argparse.ArgumentParser) -> None:
     g = sp.add_mutually_exclusive_group(required=True)
-    g.add_argument("--model", default=None)
-    g.add_argument("--baseline", choices=BASELINES)
+    g.add_argument("--model", default=None, help="checkpoint (.pt) to score (this or --baseline)")
+    g.add_argument(
+        "--baseline",
+        choices=BASELINES,
+        help="a baseline instead of a model: " + ", ".join(BASELINES),
+    )
 
 
 def add_evaluate_parsers(sub: Any) -> None:
@@ -128,16 +143,23 @@ def add_evaluate_parsers(sub: Any) -> None:
         e = sub.add_parser(name, help=helptext)
         _model_or_baseline(e)
         add_data_args(e)
-        e.add_argument("--stride", type=int, default=1, help="window stride (samples)")
         e.add_argument(
-            "--memory", default=None, help="task memory (.npz from `phri-intent memory`) to add"
+            "--stride",
+            type=int_in(1, MAX_STRIDE, "samples"),
+            default=1,
+            help=f"step between scored windows, 1 to {MAX_STRIDE:,} samples (8 ms each)",
+        )
+        e.add_argument(
+            "--memory",
+            default=None,
+            help="task memory (.npz from `phri-intent memory`) to add (default: none)",
         )
         add_threads(e)
         if name == "evaluate":
             e.add_argument("--json", action="store_true", help="print one JSON object")
             e.set_defaults(func=cmd_evaluate)
         else:
-            e.add_argument("--out", required=True, help="forecasts file (.npz)")
+            e.add_argument("--out", required=True, help="forecasts file to write (.npz; required)")
             e.set_defaults(func=cmd_predict)
 
 
@@ -148,14 +170,30 @@ def add_memory_parser(sub: Any) -> None:
     )
     _model_or_baseline(m)
     add_data_args(m)
-    m.add_argument("--out", required=True, help="memory file to write (.npz)")
-    m.add_argument("--stride", type=int, default=2, help="step between stored windows")
-    m.add_argument("--k", type=int, default=40, help="neighbours averaged per query")
-    m.add_argument("--tau", type=float, default=1.0, help="velocity scale of the key (s)")
+    m.add_argument("--out", required=True, help="memory file to write (.npz; required)")
+    m.add_argument(
+        "--stride",
+        type=int_in(1, MAX_STRIDE, "samples"),
+        default=2,
+        help=f"step between stored windows, 1 to {MAX_STRIDE:,} samples",
+    )
+    m.add_argument(
+        "--k",
+        type=int_in(1, MAX_NEIGHBOURS),
+        default=40,
+        help=f"neighbours averaged per query, 1 to {MAX_NEIGHBOURS:,}",
+    )
+    m.add_argument(
+        "--tau",
+        type=float_in(0.0, 3600.0, "s", lo_open=True),
+        default=1.0,
+        help="velocity scale of the key (s): a finite time in (0, 3600]",
+    )
     m.add_argument(
         "--radius",
         default="auto",
-        help="fade distance (m), or auto: cross-fitted on validation blocks of the episodes",
+        help="fade distance (m, a finite number > 0), or auto: cross-fitted on validation "
+        "blocks of the episodes",
     )
     add_threads(m)
     m.set_defaults(func=cmd_memory)

@@ -10,10 +10,20 @@ import argparse
 import json
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
-from phri_intent.cli.common import CLIError, add_threads, check_out_file, set_threads
+from phri_intent.cli.common import (
+    MAX_EPOCHS,
+    MAX_ITERATIONS,
+    SEED,
+    CLIError,
+    add_threads,
+    check_out_file,
+    check_out_folder,
+    float_in,
+    int_in,
+    set_threads,
+)
 
 
 def _stage_printer(stage: str, message: str) -> None:
@@ -41,9 +51,10 @@ def cmd_sim_base(a: argparse.Namespace) -> None:
 
     set_threads(a.threads)
     out = check_out_file("--out", a.out)
-    for path in (out, Path(a.save_data) if a.save_data else None):
+    save_data = check_out_folder("--save-data", a.save_data) if a.save_data else None
+    for flag, path in (("--out", out), ("--save-data", save_data)):
         if path is not None and path.exists() and not a.force:
-            raise CLIError(f"{path} exists: pass --force to replace it")
+            raise CLIError(f"{flag} {path} exists: pass --force to replace it")
     changes: dict[str, Any] = {"seed": a.seed, "preset": a.preset}
     if a.epochs is not None:
         changes["pretrain_epochs"] = a.epochs
@@ -74,17 +85,14 @@ def cmd_sim_base(a: argparse.Namespace) -> None:
 
 def cmd_iterate(a: argparse.Namespace) -> None:
     """Algorithm 1: iterative training with the model in the loop."""
+    from phri_intent.data.storage.paths import atomic_write_text
     from phri_intent.experiment.iterate import run_iterations
     from phri_intent.predict.checkpoint import save_checkpoint
 
-    if a.max_iterations is not None and a.max_iterations < 1:
-        raise CLIError(f"--max-iterations must be >= 1, got {a.max_iterations}")
-    if a.tol is not None and not a.tol > 0:
-        raise CLIError(f"--tol must be positive, got {a.tol}")
-    cfg = _experiment_config(a)
-    out = Path(a.out)
+    out = check_out_folder("--out", a.out)
     if out.exists() and any(out.iterdir()) and not a.force:
-        raise CLIError(f"{out} exists and is not empty; pass --force to write into it")
+        raise CLIError(f"--out {out} exists and is not empty; pass --force to write into it")
+    cfg = _experiment_config(a)
     out.mkdir(parents=True, exist_ok=True)
     set_threads(cfg.threads)
     records = run_iterations(cfg, on_stage=_stage_printer)
@@ -92,7 +100,7 @@ def cmd_iterate(a: argparse.Namespace) -> None:
     for r in records:
         save_checkpoint(out / f"{r.model}.pt", r.predictor)
         summary.append({"model": r.model, "scores": r.scores, "train_wall_s": r.train_wall_s})
-    (out / "iterations.json").write_text(json.dumps(summary, indent=2))
+    atomic_write_text(out / "iterations.json", json.dumps(summary, indent=2), what="--out")
     for r in records:
         e = r.scores["horizons"]
         print(f"{r.model}: e_RMS " + ", ".join(f"H{h} {e[h]['e_rms_mm']:.2f}" for h in e) + " mm")
@@ -104,8 +112,8 @@ def cmd_reproduce(a: argparse.Namespace) -> None:
     from phri_intent.experiment.reproduce import run_reproduce
     from phri_intent.report.render import write_report
 
+    out = check_out_folder("--out", a.out)
     cfg = _experiment_config(a)
-    out = Path(a.out)
     results = run_reproduce(out, cfg, force=a.force, on_stage=_stage_printer)
     md, html = write_report(results, out)
     n_hold = sum(c["holds"] for c in results["claims"])
@@ -123,18 +131,28 @@ def add_sim_base_parser(sub: Any) -> None:
         "75 %% of the tasks with a wide obstacle) and pre-train on it: the starting point for "
         "fine-tuning to a real person",
     )
-    sb.add_argument("--out", required=True, help="checkpoint file to write (.pt)")
-    sb.add_argument("--epochs", type=int, default=None, help="pre-training epochs (default 40)")
-    sb.add_argument("--preset", default="quick", help="model / training preset")
+    sb.add_argument("--out", required=True, help="checkpoint file to write (.pt; required)")
+    sb.add_argument(
+        "--epochs",
+        type=int_in(1, MAX_EPOCHS),
+        default=None,
+        help=f"pre-training epochs, 1 to {MAX_EPOCHS:,} (default 40)",
+    )
+    sb.add_argument("--preset", default="quick", help="model / training preset: quick or paper")
     sb.add_argument(
         "--wide-fraction",
-        type=float,
+        type=float_in(0.0, 1.0),
         default=None,
         help="fraction of the simulated batches with a wide obstacle (0.05-0.4 m half-width; "
         "default: the measured recipe's)",
     )
-    sb.add_argument("--seed", type=int, default=0)
-    sb.add_argument("--save-data", default=None, metavar="DIR", help="also save the episodes")
+    sb.add_argument("--seed", type=SEED, default=0, help="seed of the simulation and training")
+    sb.add_argument(
+        "--save-data",
+        default=None,
+        metavar="DIR",
+        help="also save the episodes as a dataset folder (default: not saved)",
+    )
     sb.add_argument("--force", action="store_true", help="replace an existing output")
     add_threads(sb, default=2)
     sb.set_defaults(func=cmd_sim_base)
@@ -143,13 +161,30 @@ def add_sim_base_parser(sub: Any) -> None:
 def add_iterate_parser(sub: Any) -> None:
     """Register ``iterate``."""
     it = sub.add_parser("iterate", help="Algorithm 1: iterative training, model in the loop")
-    it.add_argument("--out", required=True)
-    it.add_argument("--preset", default="quick", help="quick or paper")
-    it.add_argument("--max-iterations", type=int, default=None)
-    it.add_argument("--min-iterations", type=int, default=None)
-    it.add_argument("--tol", type=float, default=None, help="stop tolerance on e_RMS (mm)")
-    it.add_argument("--seed", type=int, default=None)
-    it.add_argument("--force", action="store_true")
+    it.add_argument(
+        "--out", required=True, help="folder for the models and iterations.json (required)"
+    )
+    it.add_argument("--preset", default="quick", help="experiment preset: quick or paper")
+    it.add_argument(
+        "--max-iterations",
+        type=int_in(1, MAX_ITERATIONS),
+        default=None,
+        help=f"most iterations, 1 to {MAX_ITERATIONS} (default: the preset's)",
+    )
+    it.add_argument(
+        "--min-iterations",
+        type=int_in(1, MAX_ITERATIONS),
+        default=None,
+        help=f"fewest iterations, 1 to {MAX_ITERATIONS} (default: the preset's)",
+    )
+    it.add_argument(
+        "--tol",
+        type=float_in(0.0, 1000.0, "mm", lo_open=True),
+        default=None,
+        help="stop once e_RMS improves by less than this (mm, > 0; default: the preset's)",
+    )
+    it.add_argument("--seed", type=SEED, default=None, help="seed (default: the preset's)")
+    it.add_argument("--force", action="store_true", help="write into a non-empty --out")
     add_threads(it)
     it.set_defaults(func=cmd_iterate)
 
@@ -158,8 +193,8 @@ def add_reproduce_parser(sub: Any) -> None:
     """Register ``reproduce``."""
     r = sub.add_parser("reproduce", help="the paper's experiments end to end, with a report")
     r.add_argument("--preset", default="quick", help="quick (~15 min here) or paper")
-    r.add_argument("--out", default="runs/reproduce")
-    r.add_argument("--seed", type=int, default=None)
+    r.add_argument("--out", default="runs/reproduce", help="folder of the run and its report")
+    r.add_argument("--seed", type=SEED, default=None, help="seed (default: the preset's)")
     r.add_argument("--force", action="store_true", help="replace an earlier run in --out")
     add_threads(r)
     r.set_defaults(func=cmd_reproduce)

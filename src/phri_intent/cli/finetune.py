@@ -6,11 +6,17 @@ import argparse
 from typing import Any
 
 from phri_intent.cli.common import (
+    MAX_BLOCKS,
+    MAX_EPOCHS,
+    MAX_STRIDE,
+    SEED,
     CLIError,
     add_data_args,
     add_threads,
     check_out_file,
     data_for,
+    float_in,
+    int_in,
     set_threads,
 )
 from phri_intent.cli.train import calibrated
@@ -66,15 +72,28 @@ def cmd_finetune(a: argparse.Namespace) -> None:
 def add_finetune_parser(sub: Any) -> None:
     """Register ``finetune``."""
     f = sub.add_parser("finetune", help="transfer learning: freeze the LSTM, fine-tune the FC")
-    f.add_argument("--model", required=True)
+    f.add_argument("--model", required=True, help="window LSTM checkpoint (.pt) to fine-tune")
     add_data_args(f)
-    f.add_argument("--out", required=True)
-    f.add_argument("--epochs", type=int, default=None, help="default 20")
+    f.add_argument("--out", required=True, help="checkpoint file to write (.pt; required)")
     f.add_argument(
-        "--lr", type=float, default=None, help="default 2e-3 (--freeze lstm), 3e-4 (none)"
+        "--epochs",
+        type=int_in(1, MAX_EPOCHS),
+        default=None,
+        help=f"fine-tuning epochs, 1 to {MAX_EPOCHS:,} (default 20)",
+    )
+    f.add_argument(
+        "--lr",
+        type=float_in(0.0, 10.0, lo_open=True),
+        default=None,
+        help="learning rate, > 0 (default 2e-3 with --freeze lstm, 3e-4 with none)",
     )
     f.add_argument("--preset", default="quick", help="training preset for the optimiser settings")
-    f.add_argument("--stride", type=int, default=None, help="window stride, default 8")
+    f.add_argument(
+        "--stride",
+        type=int_in(1, MAX_STRIDE, "samples"),
+        default=None,
+        help=f"step between training windows, 1 to {MAX_STRIDE:,} samples (default 8)",
+    )
     f.add_argument(
         "--freeze",
         choices=("lstm", "none"),
@@ -97,15 +116,20 @@ def add_finetune_parser(sub: Any) -> None:
         "hold whole episodes out; auto: blocks with fewer than 5 episodes",
     )
     f.add_argument(
-        "--val-blocks", type=int, default=2, help="blocks per trial (--validation blocks)"
+        "--val-blocks",
+        type=int_in(1, MAX_BLOCKS),
+        default=2,
+        help=f"validation blocks per trial, 1 to {MAX_BLOCKS} (--validation blocks)",
     )
     f.add_argument(
         "--val-fraction",
-        type=float,
+        type=float_in(0.0, 1.0, lo_open=True, hi_open=True),
         default=None,
         help="share of each trial in its blocks (default 0.25), or of the episodes held out "
         "(default 0.2)",
     )
-    f.add_argument("--split-seed", type=int, default=0)
+    f.add_argument(
+        "--split-seed", type=SEED, default=0, help="seed of the held-out episodes or blocks"
+    )
     add_threads(f)
     f.set_defaults(func=cmd_finetune)

@@ -1,13 +1,16 @@
 """The argument parser: the top-level ``phri-intent`` and each command group's subcommands.
 
 Each group module registers its own subcommands (flags, defaults, help and handler); this
-module only fixes their order, which is the order ``phri-intent --help`` lists them in.
+module only fixes their order, which is the order ``phri-intent --help`` lists them in,
+and gives every command the one help formatter (:class:`~phri_intent.cli.common.HelpFormatter`:
+each flag's default after its text).
 """
 
 from __future__ import annotations
 
 import argparse
 
+from phri_intent.cli.common import HelpFormatter
 from phri_intent.cli.data import add_inspect_parser, add_simulate_parser, add_subjects_parser
 from phri_intent.cli.evaluate import add_evaluate_parsers, add_memory_parser
 from phri_intent.cli.experiment import (
@@ -27,6 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="phri-intent",
         description="Human motion-intention prediction and assistive game-theoretic control "
         "for physical human-robot interaction.",
+        formatter_class=HelpFormatter,
     )
     sub = p.add_subparsers(dest="command", required=True)
     add_simulate_parser(sub)
@@ -42,4 +46,6 @@ def build_parser() -> argparse.ArgumentParser:
     add_tune_parser(sub)
     add_runtime_parsers(sub)
     add_ros_parser(sub)
+    for command in sub.choices.values():  # one formatter for every group's --help
+        command.formatter_class = HelpFormatter
     return p

@@ -21,7 +21,7 @@ def cmd_export(a: argparse.Namespace) -> None:
     from phri_intent.runtime.onnx_backend import export_onnx
 
     out = check_out_file("--out", a.out, ".onnx")
-    path = export_onnx(load_predictor(a.model), out)
+    path = export_onnx(load_predictor(a.model), out, source=f"--model {a.model}")
     print(f"wrote {path}")
 
 
@@ -65,6 +65,7 @@ def cmd_serve(a: argparse.Namespace) -> None:
 def cmd_ros(a: argparse.Namespace) -> None:
     """Run the node until Ctrl-C, then print its counters."""
     from phri_intent.runtime.ros import RosUnavailableError, run
+    from phri_intent.runtime.ros_config import forget_after_run, preflight
 
     bad = [x for x in a.remap if ":=" not in x]
     if bad:
@@ -72,10 +73,13 @@ def cmd_ros(a: argparse.Namespace) -> None:
     # rospy reads remappings from sys.argv.
     sys.argv = [sys.argv[0], *a.remap]
     overrides = {"model": a.model, "config": a.config, "backend": a.backend, "alpha": a.alpha}
+    preflight(overrides, a.remap)  # before the master: a bad _name:=value is never set on it
     try:
         core = run(overrides, node_name=a.name)
     except RosUnavailableError as e:
         raise ValueError(str(e)) from e
+    finally:
+        forget_after_run(a.remap)  # the _name:=value parameters rospy put on the master
     print(f"phri-intent ros: stopped; {core.stats.as_dict()}")
 
 

@@ -9,10 +9,15 @@ from dataclasses import replace
 from typing import Any
 
 from phri_intent.cli.common import (
+    MAX_EPOCHS,
+    MAX_STRIDE,
+    SEED,
     CLIError,
     add_data_args,
     add_threads,
     check_out_file,
+    float_in,
+    int_in,
     load,
     set_threads,
 )
@@ -174,15 +179,38 @@ def add_train_parser(sub: Any) -> None:
     """Register ``train``."""
     t = sub.add_parser("train", help="train the LSTM+FC predictor")
     add_data_args(t)
-    t.add_argument("--out", required=True, help="checkpoint file to write (.pt)")
-    t.add_argument("--preset", default="quick", help="paper or quick")
+    t.add_argument("--out", required=True, help="checkpoint file to write (.pt; required)")
+    t.add_argument("--preset", default="quick", help="training preset: paper or quick")
     t.add_argument(
-        "--config", default=None, help="TOML with [model] and [train] (e.g. from tune --best)"
+        "--config",
+        default=None,
+        help="TOML with [model] and [train] (e.g. from tune --best; default: --preset)",
     )
-    t.add_argument("--epochs", type=int, default=None)
-    t.add_argument("--stride", type=int, default=None, help="window stride (samples)")
-    t.add_argument("--seed", type=int, default=None)
-    t.add_argument("--from", dest="from_model", default=None, help="continue from this checkpoint")
+    t.add_argument(
+        "--epochs",
+        type=int_in(1, MAX_EPOCHS),
+        default=None,
+        help=f"training epochs, 1 to {MAX_EPOCHS:,} (default: the preset's; quick 12, paper 25)",
+    )
+    t.add_argument(
+        "--stride",
+        type=int_in(1, MAX_STRIDE, "samples"),
+        default=None,
+        help=f"step between training windows, 1 to {MAX_STRIDE:,} samples (8 ms each; "
+        "default: the preset's, 2 for --mode ridge)",
+    )
+    t.add_argument(
+        "--seed",
+        type=SEED,
+        default=None,
+        help="seed of the weights, shuffling and augmentation (default: the preset's, 0)",
+    )
+    t.add_argument(
+        "--from",
+        dest="from_model",
+        default=None,
+        help="continue training this checkpoint (.pt; default: start from scratch)",
+    )
     t.add_argument(
         "--mode",
         choices=("window", "streaming", "ridge"),
@@ -190,8 +218,15 @@ def add_train_parser(sub: Any) -> None:
         help="window: the LSTM+FC; streaming: the streaming LSTM; ridge: the linear residual "
         "over the impedance rollout (closed form, seconds; the floor a deeper model must clear)",
     )
-    t.add_argument("--val-fraction", type=float, default=0.2, help="episodes kept for validation")
-    t.add_argument("--split-seed", type=int, default=0)
+    t.add_argument(
+        "--val-fraction",
+        type=float_in(0.0, 1.0, hi_open=True),
+        default=0.2,
+        help="share of the episodes kept for validation, in [0, 1)",
+    )
+    t.add_argument(
+        "--split-seed", type=SEED, default=0, help="seed of the train / validation split"
+    )
     t.add_argument(
         "--no-calibrate",
         dest="calibrate",

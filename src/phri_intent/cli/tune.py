@@ -5,7 +5,17 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from phri_intent.cli.common import CLIError, add_threads, load, set_threads
+from phri_intent.cli.common import (
+    MAX_SECONDS,
+    MAX_TRIALS,
+    SEED,
+    CLIError,
+    add_threads,
+    float_in,
+    int_in,
+    load,
+    set_threads,
+)
 
 
 def cmd_tune(a: argparse.Namespace) -> None:
@@ -57,22 +67,45 @@ def cmd_tune(a: argparse.Namespace) -> None:
 def add_tune_parser(sub: Any) -> None:
     """Register ``tune``."""
     tu = sub.add_parser("tune", help="hyperparameter search with Optuna (one worker per call)")
-    tu.add_argument("--data", nargs="+", default=None, help="training data (not with --best)")
-    tu.add_argument("--trials", type=int, default=None, help="finished trials the study needs")
+    tu.add_argument(
+        "--data", nargs="+", default=None, help="training data (a search; not with --best)"
+    )
+    tu.add_argument(
+        "--trials",
+        type=int_in(1, MAX_TRIALS),
+        default=None,
+        help=f"finished trials the study needs, 1 to {MAX_TRIALS:,} (a search)",
+    )
     tu.add_argument(
         "--storage",
         default=None,
         help="journal file path or a database URL (postgresql://...); default: "
         "tuning.storage.DEFAULT_STORAGE, a journal file in the current folder",
     )
-    tu.add_argument("--study", default="phri-intent")
-    tu.add_argument("--timeout", type=float, default=None, help="stop starting trials after S s")
+    tu.add_argument("--study", default="phri-intent", help="study name in the storage")
+    tu.add_argument(
+        "--timeout",
+        type=float_in(0.0, MAX_SECONDS, "s", lo_open=True),
+        default=None,
+        help="stop starting trials after this many seconds (default: no limit)",
+    )
     tu.add_argument("--preset", default="quick", help="base preset of the search")
-    tu.add_argument("--seed", type=int, default=0)
-    tu.add_argument("--val-fraction", type=float, default=0.25)
-    tu.add_argument("--split-seed", type=int, default=0)
-    tu.add_argument("--best", action="store_true", help="write the best trial as a config")
-    tu.add_argument("--out", default=None, help="config file for --best")
-    tu.add_argument("--force", action="store_true", help="overwrite --out")
+    tu.add_argument("--seed", type=SEED, default=0, help="seed of the sampler")
+    tu.add_argument(
+        "--val-fraction",
+        type=float_in(0.0, 1.0, lo_open=True, hi_open=True),
+        default=0.25,
+        help="share of the episodes each trial validates on, in (0, 1)",
+    )
+    tu.add_argument(
+        "--split-seed", type=SEED, default=0, help="seed of the train / validation split"
+    )
+    tu.add_argument(
+        "--best",
+        action="store_true",
+        help="write the best trial of --study as a config to --out (reads the storage only)",
+    )
+    tu.add_argument("--out", default=None, help="config file (.toml) for --best")
+    tu.add_argument("--force", action="store_true", help="overwrite an existing --out")
     add_threads(tu)
     tu.set_defaults(func=cmd_tune)

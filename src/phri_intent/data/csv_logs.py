@@ -15,6 +15,7 @@ in :mod:`phri_intent.data.logs`. Time source: by default the message header stam
 
 from __future__ import annotations
 
+import csv
 import re
 from pathlib import Path
 
@@ -100,10 +101,48 @@ def _numeric_column(df: pd.DataFrame, col: str, path: Path, allow_nonfinite: boo
     return values
 
 
+def _check_rows(path: Path) -> None:
+    """Every data line has the header's number of fields (a cut line is refused).
+
+    pandas fills the missing fields of a short line with NaN and reads on; a log cut in the
+    middle of a line (a recorder killed, a copy interrupted) would then lose its tail
+    silently, or keep a half-written row whose mapped fields happen to be complete.
+
+    Raises:
+        LogFormatError: The file is not text, or a line has fewer or more fields than the
+            header (names the file, the line and the first missing field).
+    """
+    try:
+        with open(path, encoding="utf-8", newline="") as fh:
+            rows = csv.reader(fh)
+            header = next(rows, None)
+            if header is None:
+                return  # empty: pandas says so
+            for row in rows:
+                if not row:
+                    continue  # a blank line (pandas skips it too)
+                if len(row) < len(header):
+                    missing = header[len(row)]
+                    raise LogFormatError(
+                        f"{path}: line {rows.line_num} has {len(row)} of the header's "
+                        f"{len(header)} fields: field {missing!r} and the ones after it are "
+                        f"missing (its last field is {row[-1]!r}); the file was cut in the "
+                        "middle of a line? Remove that line or re-export the log"
+                    )
+                if len(row) > len(header):
+                    raise LogFormatError(
+                        f"{path}: line {rows.line_num} has {len(row)} fields, the header "
+                        f"{len(header)} ({header[-1]!r} is the last named field)"
+                    )
+    except (UnicodeDecodeError, csv.Error) as e:
+        raise LogFormatError(f"{path}: cannot be read as CSV: {e}") from e
+
+
 def _read_topic_csv(
     path: Path, spec: ChannelSpec, time_source: str, allow_nonfinite: bool
 ) -> tuple[np.ndarray, np.ndarray]:
     """Times (S,) and channel values (S, n_axes) of one topic's CSV."""
+    _check_rows(path)
     try:
         df = pd.read_csv(path, dtype=str, keep_default_na=False, na_values=[""])
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:

@@ -226,5 +226,7 @@ def logged_episode(
         raise LogFormatError(str(e)) from e
     findings = plausibility.check_episode(ep, limits, sources=sources)
     findings += plausibility.check_alignment(ep, reports, limits, sources=sources)
+    times = {name: raw[name][0] for name in MAPPED_FIELDS}
+    findings += plausibility.check_pose_coverage(ep, times, limits, sources=sources)
     plausibility.enforce(findings, allow_implausible=allow_implausible)
     return ep, AlignmentReport(episode_id, str(path), float(t_pose[0]), tuple(reports))

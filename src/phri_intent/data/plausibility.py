@@ -352,6 +352,58 @@ def check_alignment(
     return out
 
 
+def check_pose_coverage(
+    ep: Episode,
+    times: Mapping[str, np.ndarray],
+    limits: PlausibilityLimits | None = None,
+    *,
+    sources: Mapping[str, str] | None = None,
+) -> list[Finding]:
+    """The finding of a pose topic that stops (or starts) well inside the other topics.
+
+    The poses are the episode's timeline, so :func:`check_alignment` cannot see a pose
+    log cut short: every other topic still covers the poses it has. Here each other
+    topic's own samples are counted against the pose time range instead.
+
+    Args:
+        ep: The episode built from the topics.
+        times: Per field, the topic's own absolute times (s), shape (n,); ``x`` is the pose.
+        limits: The limits (default :data:`DEFAULT_LIMITS`); ``min_overlap`` applies.
+        sources: Per field, the file or topic it came from.
+
+    Returns:
+        One suspicious finding naming the pose source when another topic has more than
+        ``1 - min_overlap`` of its samples outside the pose time range.
+    """
+    lim = limits or DEFAULT_LIMITS
+    t_pose = times["x"]
+    slack = 2.5 * float(np.median(np.diff(t_pose))) if t_pose.size > 1 else 0.0
+    lo, hi = t_pose[0] - slack, t_pose[-1] + slack
+    worst: tuple[float, str, np.ndarray] | None = None
+    for field, t in times.items():
+        if field == "x" or t.size == 0:
+            continue
+        inside = float(np.mean((t >= lo) & (t <= hi)))
+        if inside < lim.min_overlap and (worst is None or inside < worst[0]):
+            worst = (inside, field, t)
+    if worst is None:
+        return []
+    inside, field, t = worst
+    other = _where(ep, field, sources)
+    return [
+        Finding(
+            ep.meta.episode_id,
+            _where(ep, "x", sources),
+            "x",
+            f"the poses span {t_pose[0] - t_pose[0]:.3f}-{t_pose[-1] - t_pose[0]:.3f} s but "
+            f"{other} runs {t[0] - t_pose[0]:.3f}-{t[-1] - t_pose[0]:.3f} s: only "
+            f"{inside:.1%} of its samples fall in the pose time range; expected at least "
+            f"{lim.min_overlap:.0%} (a truncated pose log?); {ALLOW_HINT}",
+            False,
+        )
+    ]
+
+
 def enforce(findings: Sequence[Finding], *, allow_implausible: bool = False) -> None:
     """Raise on the findings, or log the suspicious ones as warnings.
 

@@ -19,16 +19,15 @@ the one loader, live in :mod:`phri_intent.predict.load`.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Protocol, TypeVar
+from typing import Any, BinaryIO, Protocol, TypeVar
 
 import torch
 
 from phri_intent import __version__
 from phri_intent.data.layout import FeatureLayout
+from phri_intent.data.storage.paths import atomic_write
 from phri_intent.predict.normalizer import Normalizer
 
 #: Version of the checkpoint layout; bump when keys or their meaning change.
@@ -178,25 +177,22 @@ def write_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
     """Write a payload atomically: to a temporary file beside ``path``, then rename.
 
     A reader never sees a half-written file, and an interrupted write leaves any previous
-    checkpoint at ``path`` intact.
+    checkpoint at ``path`` intact. Only a regular file is ever replaced
+    (:func:`~phri_intent.data.storage.paths.atomic_write`).
+
+    Raises:
+        OutputPathError: ``path`` is a folder, a link, a device, a FIFO or under a file.
 
     Returns:
         The path written.
     """
     path = Path(path)
     _validate(payload, path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            torch.save(payload, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+
+    def write(fh: BinaryIO) -> None:
+        torch.save(payload, fh)
+
+    return atomic_write(path, write, what="checkpoint")
 
 
 def save_checkpoint(path: str | Path, predictor: Checkpointable) -> Path:
@@ -227,12 +223,38 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many types for truncated / foreign files
+        # ``from None``: torch's own message advises ``weights_only=False``, which would
+        # run the file's pickled code; that advice is never passed on.
         raise CheckpointError(
-            f"checkpoint {path}: cannot be read ({type(exc).__name__}: {exc}); the file is "
-            "truncated, corrupt, or not a phri-intent checkpoint"
-        ) from exc
+            f"{path} is not a phri-intent checkpoint ({_unreadable(exc)})"
+        ) from None
     _validate(payload, path)
     return payload
+
+
+def _unreadable(exc: Exception) -> str:
+    """Why ``torch.load(weights_only=True)`` refused a file, in the user's words."""
+    text = str(exc)
+    if "GLOBAL" in text or "Unsupported global" in text:
+        return (
+            "it holds pickled code or objects other than tensors and plain data, which a "
+            "checkpoint never contains; it was refused unread and nothing in it was run"
+        )
+    if "Weights only load failed" in text:
+        return (
+            "not a torch checkpoint of tensors and plain data (the file is corrupt, or of "
+            "another program); nothing in it was run"
+        )
+    if isinstance(exc, EOFError) or any(
+        k in text for k in ("zip archive", "PytorchStreamReader", "truncated", "EOF")
+    ):
+        return "the file is truncated, corrupt or incomplete"
+    first = next((ln for ln in text.splitlines() if ln.strip()), "")
+    if "weights_only" in first:
+        first = ""
+    return f"the file is truncated, corrupt or of another program: {type(exc).__name__}" + (
+        f": {first}" if first else ""
+    )
 
 
 def _validate(payload: object, path: Path) -> None:

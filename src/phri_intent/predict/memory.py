@@ -21,12 +21,14 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout
+from phri_intent.data.storage.paths import atomic_write
 from phri_intent.data.windows import make_windows
 from phri_intent.predict.base import Predictor, is_streaming
 from phri_intent.predict.evaluate import evaluate
@@ -168,9 +170,7 @@ class TaskMemory:
 
     def save(self, path: Path | str) -> None:
         """Write the memory to ``path`` (``.npz``), atomically."""
-        path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as fh:
+        def write(fh: BinaryIO) -> None:
             np.savez(
                 fh,
                 format=np.array(FORMAT),
@@ -182,7 +182,8 @@ class TaskMemory:
                 settings=np.array([self.k, self.tau, self.radius]),
                 predictor=np.array(self.predictor),
             )
-        tmp.replace(path)
+
+        atomic_write(path, write, what="task memory")
 
     @classmethod
     def load(cls, path: Path | str) -> TaskMemory:

@@ -37,6 +37,14 @@ class OnnxUnavailableError(ImportError):
     """onnx / onnxruntime are not installed (``pip install 'phri-intent[onnx]'``)."""
 
 
+class OnnxExportError(TypeError, ValueError):
+    """A predictor with no ONNX export: not a window or streaming LSTM.
+
+    A baseline or a ridge residual. A ``TypeError`` as before, and a ``ValueError`` so that
+    the CLI reports it as a bad argument.
+    """
+
+
 def _ort() -> Any:
     try:
         import onnxruntime
@@ -62,7 +70,9 @@ class _StreamingCell(nn.Module):
         return out[:, 0], h2, c2, x
 
 
-def export_onnx(predictor: Any, path: str | Path, *, opset: int = OPSET) -> Path:
+def export_onnx(
+    predictor: Any, path: str | Path, *, opset: int = OPSET, source: str | None = None
+) -> Path:
     """Export a window or streaming predictor to an ONNX file.
 
     Args:
@@ -70,12 +80,15 @@ def export_onnx(predictor: Any, path: str | Path, *, opset: int = OPSET) -> Path
             :class:`~phri_intent.predict.streaming.StreamingLSTMPredictor`.
         path: Output ``.onnx`` file (parent folders are created).
         opset: ONNX opset version.
+        source: Where the predictor came from, for the error message (e.g.
+            ``--model ridge.pt``).
 
     Returns:
         The path written.
 
     Raises:
-        TypeError: A predictor without a torch module (e.g. a baseline).
+        OnnxExportError: Not a window or streaming LSTM (a baseline, a ridge residual);
+            the message names ``source``, the kind and the predictor.
         OnnxUnavailableError: The ``onnx`` package is missing.
     """
     try:
@@ -85,9 +98,11 @@ def export_onnx(predictor: Any, path: str | Path, *, opset: int = OPSET) -> Path
             "onnx is not installed; install the optional extra: pip install 'phri-intent[onnx]'"
         ) from exc
     if not isinstance(predictor, LSTMPredictor | StreamingLSTMPredictor):
-        raise TypeError(
-            f"export_onnx: {type(predictor).__name__} {getattr(predictor, 'name', '')!r} "
-            "is not a learned window or streaming predictor"
+        kind = getattr(predictor, "kind", None) or "baseline"
+        raise OnnxExportError(
+            f"{source or 'export_onnx'}: holds a {kind!r} predictor ({type(predictor).__name__} "
+            f"{getattr(predictor, 'name', '')!r}): it is not a learned window or streaming "
+            "LSTM; only those checkpoints (train --mode window or streaming) export to ONNX"
         )
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -1,10 +1,17 @@
-"""Settings of the ``phri-intent ros`` node: ROS parameters and the ``[ros]`` TOML table."""
+"""Settings of the ``phri-intent ros`` node: ROS parameters and the ``[ros]`` TOML table.
+
+:func:`preflight` checks the flags, the ``_name:=value`` private parameters and the TOML
+file before the ROS master is contacted (rospy puts the private parameters on the master
+at ``init_node``, where a bad one would stay and break every later start);
+:func:`forget_private_params` removes those parameters again when the node stops.
+"""
 
 from __future__ import annotations
 
 import math
+import sys
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -162,3 +169,145 @@ class NodeConfig:
             else:
                 table[k] = v
         return cls.from_dict(table, where=f"{path} [ros] + ROS parameters")
+
+
+def _ros_value(text: str) -> Any:
+    """A command-line parameter value typed as rospy types it (YAML: 19 -> int, ...)."""
+    try:
+        import yaml
+    except ImportError:  # rospy depends on PyYAML; without it, the common literals
+        low = text.strip().lower()
+        if low in ("true", "false"):
+            return low == "true"
+        for cast in (int, float):
+            try:
+                return cast(text)
+            except ValueError:
+                pass
+        return text
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
+def private_params(argv: Sequence[str]) -> dict[str, Any]:
+    """The private parameters ``_name:=value`` of a command line, as rospy reads them.
+
+    rospy puts each of them on the parameter server at ``init_node`` as ``~name``, where
+    it stays after the node exits; :func:`preflight` checks them before that, and
+    :func:`forget_private_params` removes them again.
+
+    Returns:
+        Name (without the ``_``; ``a/b`` nested as ``{"a": {"b": ...}}``) -> typed value.
+    """
+    out: dict[str, Any] = {}
+    for arg in argv:
+        if ":=" not in arg:
+            continue
+        src, dst = (x.strip() for x in arg.split(":=", 1))
+        if len(src) > 1 and src[0] == "_" and src[1] != "_" and dst:
+            keys = src[1:].split("/")
+            node = out
+            for k in keys[:-1]:
+                node = node.setdefault(k, {})
+            node[keys[-1]] = _ros_value(dst)
+    return out
+
+
+def preflight(overrides: Mapping[str, Any], argv: Sequence[str] = ()) -> NodeConfig | None:
+    """Check what is known before the ROS master is contacted; nothing is set anywhere.
+
+    The command-line flags (``overrides``, None meaning unset), the private parameters
+    ``_name:=value`` of ``argv`` and the ``[ros]`` table of the ``config`` TOML file are
+    checked together, as :meth:`NodeConfig.from_toml` will (the private parameters the
+    master already holds are not known yet, so a missing ``model`` is not an error here).
+    When the model file is known, its horizon bounds ``reference_index``.
+
+    Args:
+        overrides: The flags given (``model``, ``config``, ``backend``, ``alpha``...).
+        argv: The remaining command line (ROS remappings and ``_name:=value``).
+
+    Returns:
+        The config these alone make, or None when the model is left to the master.
+
+    Raises:
+        ValueError: A bad TOML file, an unknown parameter or a bad value, named.
+    """
+    params = private_params(argv)
+    params.update({k: v for k, v in overrides.items() if v is not None})
+    path = params.pop("config", None)
+    placeholder = "model" not in params
+    if path:
+        path = Path(str(path))
+        try:
+            doc = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise ValueError(f"parameter 'config': {path}: no such file") from None
+        except (OSError, UnicodeDecodeError) as e:
+            raise ValueError(f"parameter 'config': {path}: cannot be read: {e}") from None
+        except tomllib.TOMLDecodeError as e:
+            raise ValueError(f"parameter 'config': {path}: not valid TOML: {e}") from None
+        ros = doc.get("ros", {})
+        if not isinstance(ros, Mapping):
+            raise ValueError(f"parameter 'config': {path}: 'ros' must be a table")
+        placeholder = placeholder and "model" not in ros
+        extra = {"model": "(from the ROS parameters)"} if placeholder else {}
+        config = NodeConfig.from_toml(path, {**extra, **params})
+    else:
+        extra = {"model": "(from the ROS parameters)"} if placeholder else {}
+        config = NodeConfig.from_dict({**extra, **params}, where="ros parameters")
+    if placeholder:
+        return None
+    _check_reference_index(config)
+    return config
+
+
+def _check_reference_index(config: NodeConfig) -> None:
+    """``reference_index`` < the model's horizon, read from the checkpoint's layout."""
+    model = Path(config.model)
+    if not model.is_file():
+        raise ValueError(f"parameter 'model': {config.model!r}: no such file")
+    from phri_intent.predict.checkpoint import read_checkpoint
+
+    try:
+        layout = read_checkpoint(model)["layout"]
+    except ValueError as e:
+        raise ValueError(f"parameter 'model': {config.model!r} does not load: {e}") from None
+    horizon = int(layout.get("horizon", 0))
+    if not config.reference_index < horizon:
+        raise ValueError(
+            f"parameter 'reference_index': must be < horizon N={horizon} of {config.model}, "
+            f"got {config.reference_index}"
+        )
+
+
+def forget_private_params(argv: Sequence[str], delete: Callable[[str], Any]) -> list[str]:
+    """Remove from the parameter server the private parameters this command line set.
+
+    Args:
+        argv: The command line given to rospy.
+        delete: ``rospy.delete_param``.
+
+    Returns:
+        The ``~name`` parameters removed (those already gone are skipped).
+    """
+    done = []
+    for name in private_params(argv):
+        try:
+            delete(f"~{name}")
+        except Exception:  # noqa: BLE001 - already gone, or the master went away
+            continue
+        done.append(f"~{name}")
+    return done
+
+
+def forget_after_run(argv: Sequence[str]) -> list[str]:
+    """:func:`forget_private_params` with rospy's ``delete_param``, if the node was started.
+
+    Imports nothing: without an initialised rospy in this process nothing was set.
+    """
+    rospy = sys.modules.get("rospy")
+    if rospy is None or not rospy.core.is_initialized():
+        return []
+    return forget_private_params(argv, rospy.delete_param)

@@ -23,6 +23,14 @@ OPTIMIZERS = ("adam", "adamw", "sgd")
 #: Built-in presets (``src/phri_intent/training/presets/<name>.toml``).
 PRESETS = ("paper", "quick")
 
+#: Upper bounds of the sizes a config may ask for: far above any real run, low enough that
+#: a typo cannot start days of work or exhaust the memory (the refusal states the limit).
+MAX_EPOCHS = 10_000
+MAX_BATCH = 65_536
+MAX_STRIDE = 1_000  # samples (8 s at 125 Hz)
+MAX_HIDDEN = 4_096
+MAX_LAYERS = 16
+
 
 @dataclass(frozen=True)
 class TrainConfig(ConfigDict):
@@ -72,17 +80,19 @@ class TrainConfig(ConfigDict):
 
     def __post_init__(self) -> None:
         ints = (
-            ("epochs", 1),
-            ("batch_size", 1),
-            ("lr_decay_epochs", 1),
-            ("stride", 1),
-            ("val_stride", 1),
-            ("val_horizon", 0),
+            ("epochs", 1, MAX_EPOCHS),
+            ("batch_size", 1, MAX_BATCH),
+            ("lr_decay_epochs", 1, MAX_EPOCHS),
+            ("stride", 1, MAX_STRIDE),
+            ("val_stride", 1, MAX_STRIDE),
+            ("val_horizon", 0, MAX_STRIDE),
         )
-        for name, low in ints:
+        for name, low, high in ints:
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < low:
-                raise ValueError(f"train.{name} must be an integer >= {low}, got {v!r}")
+            if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
+                raise ValueError(
+                    f"train.{name} must be an integer from {low} to {high:,}, got {v!r}"
+                )
         if not isinstance(self.seed, int) or isinstance(self.seed, bool):
             raise ValueError(f"train.seed must be an integer, got {self.seed!r}")
         if not (isinstance(self.lr, int | float) and self.lr > 0 and math.isfinite(self.lr)):
@@ -152,5 +162,26 @@ def load_preset(name_or_path: str | Path) -> tuple[ModelConfig, TrainConfig]:
         if table in data and not isinstance(data[table], dict):
             raise ValueError(f"{where}: {table!r} must be a table")
     model = ModelConfig.from_dict(data.get("model", {}), where=f"{where} [model]")
+    check_model_size(model, where=f"{where} [model]")
     train = TrainConfig.from_dict(data.get("train", {}), where=f"{where} [train]")
     return model, train
+
+
+def check_model_size(model: ModelConfig, *, where: str) -> None:
+    """Refuse an architecture beyond :data:`MAX_HIDDEN` units or :data:`MAX_LAYERS` layers.
+
+    Raises:
+        ValueError: ``hidden``, ``layers`` or an ``fc`` width (or their count) is over the
+            limit; the message names ``where`` and the key.
+    """
+    if model.hidden > MAX_HIDDEN:
+        raise ValueError(
+            f"{where}: hidden must be at most {MAX_HIDDEN:,} units, got {model.hidden}"
+        )
+    if model.layers > MAX_LAYERS:
+        raise ValueError(f"{where}: layers must be at most {MAX_LAYERS}, got {model.layers}")
+    if len(model.fc) > MAX_LAYERS or any(w > MAX_HIDDEN for w in model.fc):
+        raise ValueError(
+            f"{where}: fc must hold at most {MAX_LAYERS} widths of at most {MAX_HIDDEN:,} "
+            f"units, got {list(model.fc)}"
+        )

@@ -9,17 +9,17 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from optuna.trial import FrozenTrial, TrialState
 
+from phri_intent.data.storage.paths import OutputPathError, atomic_write_text, check_output_file
 from phri_intent.predict.config import ModelConfig
 from phri_intent.training.config import TrainConfig
 from phri_intent.tuning.space import configs_from_params
-from phri_intent.tuning.storage import TuneError, describe
+from phri_intent.tuning.storage import TuneError, check_readable, describe
 from phri_intent.tuning.study import ATTR_SIGNATURE, load_tuned_study, trial_counts
 
 
@@ -38,6 +38,7 @@ def best_config(
         TuneError: No such study, or no complete trial yet (the message gives the trial
             counts per state).
     """
+    check_readable(storage, study_name)  # reading a result creates no storage
     study = load_tuned_study(storage, study_name)
     complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
     if not complete:
@@ -105,14 +106,18 @@ def write_best_config(
         The path written.
 
     Raises:
-        TuneError: No such study, no complete trial, ``out`` exists (without
-            ``overwrite``) or its folder is missing.
+        TuneError: No such study (nothing is created: a missing journal or SQLite file
+            is refused), no complete trial, ``out`` exists (without ``overwrite``), is not
+            a regular file, or its folder is missing.
     """
-    out = Path(out)
+    try:
+        out = check_output_file(out, what="--out")
+    except OutputPathError as exc:
+        raise TuneError(str(exc)) from None
     if out.exists() and not overwrite:
-        raise TuneError(f"{out} exists; pass overwrite=True (--force) to replace it")
+        raise TuneError(f"--out {out} exists; pass --force (overwrite=True) to replace it")
     if not out.parent.is_dir():
-        raise TuneError(f"cannot write {out}: folder {out.parent} does not exist")
+        raise TuneError(f"cannot write --out {out}: folder {out.parent} does not exist")
     model, train, best = best_config(storage, study_name)
     where = describe(storage)
     text = config_toml(
@@ -126,7 +131,4 @@ def write_best_config(
             "searched: " + ", ".join(f"{k}={v!r}" for k, v in sorted(best.params.items())),
         ),
     )
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, out)
-    return out
+    return atomic_write_text(out, text, what="--out")

@@ -114,6 +114,34 @@ def open_handle(
     return _open_rdb(spec, scheme, heartbeat_interval, grace_period, connect_timeout)
 
 
+def check_readable(storage: str | None, study_name: str) -> None:
+    """Refuse, creating nothing, a journal or SQLite file that does not exist.
+
+    Opening a storage creates a missing journal (or SQLite) file; reading a result
+    (``tune --best``) must not, so a mistyped ``--storage`` is refused instead of leaving an
+    empty journal behind. Database servers are left to :func:`open_storage`.
+
+    Raises:
+        TuneError: The file is missing (names it and the study).
+    """
+    spec = DEFAULT_STORAGE if storage is None else str(storage).strip()
+    if spec.startswith("journal:"):
+        spec = spec[len("journal:") :].removeprefix("//")
+    if "://" not in spec:
+        path: Path | None = Path(spec).expanduser()
+    elif urlsplit(spec).scheme.split("+")[0].lower() == "sqlite":
+        db = urlsplit(spec).path.removeprefix("/")
+        path = Path(db) if db and db != ":memory:" else None
+    else:
+        path = None
+    if path is not None and not path.is_file():
+        raise TuneError(
+            f"no study named {study_name!r}: the storage {describe(storage)!r} does not exist "
+            f"(no file {str(path)!r}); nothing was created. Run `phri-intent tune --storage "
+            "... --study ...` first, or check --storage"
+        )
+
+
 def _open_journal(path: Path) -> StorageHandle:
     path = path.expanduser()
     if path.is_dir():

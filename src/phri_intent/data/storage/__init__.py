@@ -23,10 +23,23 @@ them behind, and the next :func:`save_dataset` into the same folder (or
 :func:`clean_stale`) removes those whose process is gone, and puts back a previous dataset
 that was moved aside when the kill came between the two renames of an overwrite.
 
+Every writer checks its output path first (:mod:`~phri_intent.data.storage.paths`): only
+a regular file or a folder the command owns is ever replaced; a device, a FIFO, a link or a
+path under a file is refused by name, and the stale temporaries of killed writers in that
+folder are removed.
+
 Files that must stay consistent with the episodes (e.g. the forecasts a server sent) can be
 written inside the dataset folder by the same atomic rename (``attachments``).
 """
 
+from phri_intent.data.storage.paths import (
+    OutputPathError,
+    atomic_write,
+    atomic_write_text,
+    check_output_file,
+    check_output_folder,
+    clean_stale_temporaries,
+)
 from phri_intent.data.storage.read import load_dataset
 from phri_intent.data.storage.schema import (
     EPISODES_FILE,
@@ -47,7 +60,13 @@ __all__ = [
     "SCHEMA_VERSION",
     "DatasetError",
     "FORMAT_NAME",
+    "OutputPathError",
+    "atomic_write",
+    "atomic_write_text",
+    "check_output_file",
+    "check_output_folder",
     "clean_stale",
+    "clean_stale_temporaries",
     "dataset_columns",
     "field_columns",
     "is_dataset",

@@ -28,6 +28,11 @@ import pyarrow.parquet as pq
 
 from phri_intent import __version__
 from phri_intent.data.episode import ARRAY_FIELDS, Episode, axis_names
+from phri_intent.data.storage.paths import (
+    check_output_folder,
+    clean_stale_temporaries,
+    pid_alive,
+)
 from phri_intent.data.storage.schema import (
     EPISODES_FILE,
     FORMAT_NAME,
@@ -39,25 +44,15 @@ from phri_intent.data.storage.schema import (
 )
 
 
-def _pid_alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True  # someone else's live process
-    return True
-
-
 def clean_stale(out_dir: str | Path) -> list[Path]:
     """Remove the temporaries that killed writers of ``out_dir`` left beside it.
 
     ``.<name>.tmp-<pid>-*`` and ``.<name>.old-<pid>-*`` folders whose process no longer runs
     (and such folders of the naming before the pid was added) are removed. When
     ``out_dir`` itself is missing but a complete ``.old`` copy exists (a kill between the
-    two renames of an overwrite), that copy is renamed back to ``out_dir`` first.
+    two renames of an overwrite), that copy is renamed back to ``out_dir`` first. The
+    stale temporaries of other names in the same folder go too
+    (:func:`~phri_intent.data.storage.paths.clean_stale_temporaries`).
 
     Args:
         out_dir: The dataset folder.
@@ -69,11 +64,11 @@ def clean_stale(out_dir: str | Path) -> list[Path]:
     parent = out_dir.parent
     if not parent.is_dir():
         return []
-    done: list[Path] = []
+    done = clean_stale_temporaries(parent)
     for kind in ("old", "tmp"):
         for p in sorted(parent.glob(f".{out_dir.name}.{kind}-*")):
             pid_text = p.name[len(f".{out_dir.name}.{kind}-") :].split("-", 1)[0]
-            if pid_text.isdigit() and _pid_alive(int(pid_text)):
+            if pid_text.isdigit() and pid_alive(int(pid_text)):
                 continue
             if kind == "old" and not out_dir.exists() and is_dataset(p):
                 os.replace(p, out_dir)  # the kill came between the two renames: put it back
@@ -82,7 +77,7 @@ def clean_stale(out_dir: str | Path) -> list[Path]:
             else:
                 p.unlink(missing_ok=True)
             done.append(p)
-    return done
+    return sorted(done, key=lambda p: p.name)
 
 
 def _check_attachment_name(name: str) -> None:
@@ -154,6 +149,7 @@ def save_dataset(
 
     Raises:
         FileExistsError: ``out_dir`` exists, is not empty, and ``overwrite`` is False.
+        OutputPathError: ``out_dir`` is a file, a link, a device, or under a file.
         ValueError: No episodes, mixed dof, duplicate ids, or ``extra_meta`` not JSON data.
     """
     out_dir = Path(out_dir)
@@ -173,10 +169,9 @@ def save_dataset(
     extra = _json_ready(dict(extra_meta or {}), "extra_meta")
     for name in attachments or {}:
         _check_attachment_name(name)
+    check_output_folder(out_dir, what="dataset folder")
     clean_stale(out_dir)
     if out_dir.exists():
-        if not out_dir.is_dir():
-            raise FileExistsError(f"{out_dir}: exists and is not a folder")
         if any(out_dir.iterdir()) and not overwrite:
             raise FileExistsError(
                 f"{out_dir}: exists and is not empty; pass overwrite=True to replace it"
