@@ -1,4 +1,4 @@
-"""kill -9 in the middle of writes: ``phri-intent simulate`` and ``phri-intent serve --record``.
+"""kill -9 in the middle of writes: ``phri-intent simulate``, ``serve --record`` and ``train``.
 
 Usage::
 
@@ -6,8 +6,9 @@ Usage::
 
 The protocol (calibration runs, kill delays, what is checked after each kill and after the
 next run) is :mod:`phri_intent.experiment.kill9`. ``--json FILE`` writes the counts and
-every run's details; ``--only simulate|serve`` reruns one half and keeps the other half of
-an existing ``--json`` file.
+every run's details (with the provenance header of :func:`phri_intent.records.write_record`);
+``--only simulate|serve|train`` reruns one part and keeps the others of an existing
+``--json`` file.
 """
 
 from __future__ import annotations
@@ -22,19 +23,20 @@ from pathlib import Path
 from typing import Any
 
 from phri_intent.experiment.kill9 import run_kill9
+from phri_intent.records import write_record
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    """Run both halves and return (and optionally write) the record."""
+    """Run every part and return (and optionally write) the record."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=20, help="killed runs of each command")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--port", type=int, default=5700, help="first of 2 * runs + 2 TCP ports")
     p.add_argument(
         "--only",
-        choices=("simulate", "serve"),
+        choices=("simulate", "serve", "train"),
         default=None,
-        help="run one half; an existing --json file keeps the other",
+        help="run one part; an existing --json file keeps the others",
     )
     p.add_argument("--json", default=None, metavar="FILE")
     a = p.parse_args(argv)
@@ -50,13 +52,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if a.only and a.json and Path(a.json).is_file():
         # Rerunning one half keeps the other half of the file (each half has its wall_s).
         old = json.loads(Path(a.json).read_text())
-        record.update({k: v for k, v in old.items() if k in ("simulate", "serve_record")})
+        parts = ("simulate", "serve_record", "train")
+        record.update({k: v for k, v in old.items() if k in parts})
 
     def write(record: dict[str, Any]) -> None:
         record["wall_s"] = time.perf_counter() - t0
         if a.json:
-            Path(a.json).parent.mkdir(parents=True, exist_ok=True)
-            Path(a.json).write_text(json.dumps(record, indent=2) + "\n")
+            write_record(a.json, record)
 
     try:
         run_kill9(a.runs, base, seed=a.seed, port=a.port, only=a.only, record=record, on_half=write)

@@ -1,8 +1,9 @@
-"""kill -9 in the middle of writes: ``phri-intent simulate`` and ``phri-intent serve --record``.
+"""kill -9 in the middle of writes: ``phri-intent simulate``, ``serve --record`` and ``train``.
 
-The protocol of ``bench/kill9.py`` (:func:`run_kill9`; halves in
-:mod:`~phri_intent.experiment.kill9.simulate` and :mod:`~phri_intent.experiment.kill9.record`,
-what is checked on disk in :mod:`~phri_intent.experiment.kill9.disk`).
+The protocol of ``bench/kill9.py`` (:func:`run_kill9`; parts in
+:mod:`~phri_intent.experiment.kill9.simulate`, :mod:`~phri_intent.experiment.kill9.record`
+and :mod:`~phri_intent.experiment.kill9.train`, what is checked on disk in
+:mod:`~phri_intent.experiment.kill9.disk`).
 
 ``simulate`` (one dataset folder, every run with ``--force`` so the overwrite path with its
 two renames is exercised): three calibration runs of 4 episodes (the smallest, so the
@@ -38,6 +39,12 @@ Every SIGINT stop (the calibration, the next runs that record) must end within 6
 that does not is counted in ``sigint_hung``, with the stacks of its threads (SIGABRT with
 ``PYTHONFAULTHANDLER=1``).
 
+``train`` (``--mode ridge`` on a small simulated dataset, one checkpoint file): half the
+runs are killed at a random moment of the whole run, half inside the write of the
+checkpoint; after each kill the checkpoint must be missing (never written) or load, and the
+next start, a ``train`` to another name in the same folder, must leave no temporary
+(:mod:`~phri_intent.experiment.kill9.train`).
+
 A kill "landed mid-write" when a temporary of the killed process was on disk right after
 it died. The record holds the counts and every run's details.
 """
@@ -54,8 +61,10 @@ import numpy as np
 from phri_intent.experiment.kill9.disk import dataset_state, hidden, summarise, temporaries_of
 from phri_intent.experiment.kill9.record import recording_ok, recording_state, run_serve
 from phri_intent.experiment.kill9.simulate import run_simulate
+from phri_intent.experiment.kill9.train import checkpoint_state, run_train
 
 __all__ = [
+    "checkpoint_state",
     "dataset_state",
     "hidden",
     "recording_ok",
@@ -63,6 +72,7 @@ __all__ = [
     "run_kill9",
     "run_serve",
     "run_simulate",
+    "run_train",
     "summarise",
     "temporaries_of",
 ]
@@ -78,36 +88,43 @@ def run_kill9(
     record: dict[str, Any] | None = None,
     on_half: Callable[[dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
-    """Both halves (or one, ``only="simulate"`` / ``"serve"``), one random stream for both.
+    """Every part (or one, ``only="simulate"`` / ``"serve"`` / ``"train"``), one random stream.
 
     Args:
         runs: Killed runs of each command (>= 1).
         base: An empty scratch folder (the datasets, checkpoint and logs go there).
         seed: Seed of the one ``numpy`` generator both halves draw from, in order.
         port: First of ``2 * runs + 2`` TCP ports of the servers.
-        only: Run one half; the other is kept from ``record``.
+        only: Run one part; the others are kept from ``record``.
         record: The record to fill (default a new one, ``{"runs", "seed"}``).
-        on_half: Called with the record after the simulate half (before the serve half),
-            so that a failure in the second half keeps the first.
+        on_half: Called with the record after each part, so that a failure in a later part
+            keeps the earlier ones.
 
     Returns:
-        The record with ``simulate`` and / or ``serve_record`` (each with its ``wall_s``).
+        The record with ``simulate``, ``serve_record`` and / or ``train`` (each with its
+        ``wall_s``).
     """
-    if only not in (None, "simulate", "serve"):
-        raise ValueError(f"only must be None, 'simulate' or 'serve', got {only!r}")
+    if only not in (None, "simulate", "serve", "train"):
+        raise ValueError(f"only must be None, 'simulate', 'serve' or 'train', got {only!r}")
     rng = np.random.default_rng(seed)
     if record is None:
         record = {"runs": runs, "seed": seed}
-    if only != "serve":
+    if only in (None, "simulate"):
         t_half = time.perf_counter()
         record["simulate"] = run_simulate(runs, _mkdir(base / "simulate"), rng)
         record["simulate"]["wall_s"] = time.perf_counter() - t_half
         if on_half is not None:
             on_half(record)
-    if only != "simulate":
+    if only in (None, "serve"):
         t_half = time.perf_counter()
         record["serve_record"] = run_serve(runs, _mkdir(base / "serve"), rng, port)
         record["serve_record"]["wall_s"] = time.perf_counter() - t_half
+        if on_half is not None:
+            on_half(record)
+    if only in (None, "train"):
+        t_half = time.perf_counter()
+        record["train"] = run_train(runs, _mkdir(base / "train"), rng)
+        record["train"]["wall_s"] = time.perf_counter() - t_half
     return record
 
 
