@@ -276,9 +276,24 @@ def test_a_jump_past_the_limit_is_rejected_and_restarts_the_history(small_lstm, 
     assert fcs[-1].source == "model"  # recovered within one window (k = 20)
 
 
+def test_a_clock_restarted_far_back_is_followed_at_once(small_lstm, make_episode):
+    ep = make_episode(60)
+    online = OnlinePredictor(small_lstm)
+    for i in range(30):
+        _at(online, ep, i, 10.0 + ep.t[i])
+    with pytest.raises(TimeOrderError, match="max_back_s=1 s back: the clock restarted"):
+        _at(online, ep, 30, ep.t[0])  # the client restarted its clock at 0 without a RESET
+    _at(online, ep, 31, ep.t[1])
+    assert online.n_samples == 1 and online.clock.resets == 1
+    with pytest.raises(TimeOrderError) as err:  # a late stamp, within max_back_s: kept
+        _at(online, ep, 32, ep.t[1] - 0.5)
+    assert not err.value.restarts_history and online.n_samples == 1
+
+
 def test_a_restarted_clock_is_followed_after_max_backwards(small_lstm, make_episode):
     ep = make_episode(60)
-    online = OnlinePredictor(small_lstm, time_policy=TimePolicy(max_backwards=5))
+    policy = TimePolicy(max_backwards=5, max_back_s=50.0)
+    online = OnlinePredictor(small_lstm, time_policy=policy)
     for i in range(30):
         _at(online, ep, i, 10.0 + ep.t[i])
     for i in range(4):  # the client restarted its clock at 0 without a RESET
@@ -299,6 +314,8 @@ def test_time_policy_is_validated():
         TimePolicy(max_abs_time_s=float("inf"))
     with pytest.raises(ValueError, match="max_backwards"):
         TimePolicy(max_backwards=0)
+    with pytest.raises(ValueError, match="max_back_s"):
+        TimePolicy(max_back_s=-1.0)
 
 
 def test_a_bad_ref_future_drops_the_sample(small_lstm, make_episode, small_layout):

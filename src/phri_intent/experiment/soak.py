@@ -19,10 +19,16 @@ Faults (:data:`FAULTS`), each injected with probability ``fault_rate`` per step 
 smooth planar motion sampled every 8 ms (:func:`motion`; episodes of :data:`EPISODE`
 samples, reset between): NaN, inf, a gap of 2-20 samples, a gap longer than
 ``max_fill``, time going backwards, a duplicated stamp, an absurd value (1e39 m or 1e6 N)
-and a spike (+0.3 m, within the limits). Expected input errors (time order, a jump too
-large) are counted as ``rejected``; any other exception counts in ``exceptions``.
-``recovery_max_steps``: most steps after a single NaN / inf / absurd sample until the
-model (not the fallback) speaks again, which the target wants within one window (k = 125).
+and a spike (+0.3 m, within the limits), and the time faults (:data:`TIME_FAULTS`): an
+absurd stamp once (1e308, -1e308, 1e300, NaN or inf), a stamp a day ahead once, a clock
+that really jumps a day ahead (every later stamp too), a reset followed by a stamp of
+-1e308, and a clock that restarts at 0 without a reset. Expected input errors (every
+:class:`~phri_intent.runtime.online.OnlineInputError`: time order, range, jumps) are
+counted as ``rejected``; any other exception counts in ``exceptions``.
+``recovery_max_steps``: most steps after a single NaN / inf / absurd sample or a time
+fault until the model (not the fallback) speaks again, which the target wants within one
+window (k = 125); measured from the last fault (any fault during a recovery restarts the
+count), ``recovery_by_fault`` gives it per fault.
 """
 
 from __future__ import annotations
@@ -52,8 +58,22 @@ from phri_intent.runtime.client import Client, ServerError
 from phri_intent.runtime.online import OnlineInputError, OnlinePredictor
 from phri_intent.runtime.server import serve
 
-FAULTS = ("nan", "inf", "gap", "long_gap", "backwards", "duplicate", "absurd", "spike")
+TIME_FAULTS: tuple[str, ...] = (
+    "time_absurd",
+    "time_day_once",
+    "clock_day_jump",
+    "reset_then_absurd",
+    "clock_restart",
+)
+FAULTS: tuple[str, ...] = ("nan", "inf", "gap", "long_gap", "backwards", "duplicate", "absurd")
+FAULTS += ("spike", *TIME_FAULTS)
 SINGLE_BAD = ("nan", "inf", "absurd")
+#: Faults after which the recovery (steps until the model speaks again) is measured.
+RECOVERY_FAULTS = SINGLE_BAD + TIME_FAULTS
+#: Stamps of a ``time_absurd`` fault.
+ABSURD_TIMES = (1e308, -1e308, 1e300, math.nan, math.inf)
+#: Stamps that never move a stream's clock.
+_CLOCK_KEPT = ("backwards", "duplicate", "time_absurd", "time_day_once", "reset_then_absurd")
 EPISODE = 5000
 
 
@@ -68,6 +88,9 @@ class Tally:
     fallbacks: int = 0
     faults: dict[str, int] = field(default_factory=lambda: dict.fromkeys(FAULTS, 0))
     recovery_max_steps: int = 0
+    recovery_by_fault: dict[str, int] = field(default_factory=dict)
+    time_rejections: int = 0
+    time_resets: int = 0
     exception_examples: list[str] = field(default_factory=list)
     latency_s: np.ndarray = field(default_factory=lambda: np.empty(0))
 
@@ -107,6 +130,7 @@ class FaultStream:
         self.i_ep = 0
         self.phase = 0.0
         self.pending_recovery: int | None = None  # steps since a single bad sample
+        self.pending_fault: str | None = None
 
     def _inject(self) -> tuple[float, tuple[np.ndarray, ...], str | None]:
         """The next sample, with a fault drawn at ``fault_rate``."""
@@ -139,6 +163,19 @@ class FaultStream:
                     u_h = np.array([1e6, u_h[1]])
             elif fault == "spike":
                 x = x + 0.3
+            elif fault == "time_absurd":
+                t = ABSURD_TIMES[int(rng.integers(len(ABSURD_TIMES)))]
+            elif fault == "time_day_once":
+                t += 86400.0
+            elif fault == "clock_day_jump":  # this stamp and every later one
+                self.t_clock += 86400.0
+                t = self.t_clock
+            elif fault == "reset_then_absurd":
+                self.online.reset()
+                t = -1e308
+            elif fault == "clock_restart":  # the client's clock restarts at 0, no reset
+                self.t_clock = 0.0
+                t = 0.0
         return t, (x, xd, u_h, ref), fault
 
     def step(self) -> None:
@@ -149,6 +186,9 @@ class FaultStream:
             self.t_clock, self.i_ep = 0.0, 0
             self.phase = float(self.rng.uniform(0, 6.28))
             self.pending_recovery = None
+        ready_before = online.ready
+        if self.pending_recovery is not None:
+            self.pending_recovery += 1  # steps since the fault, this one included
         t, sample, fault = self._inject()
         t0 = time.perf_counter()
         try:
@@ -167,19 +207,25 @@ class FaultStream:
                 tally.non_finite += 1
             if fc.source == "fallback":
                 tally.fallbacks += 1
-            if self.pending_recovery is not None:
-                self.pending_recovery += 1
-                if fc.source == "model":
-                    tally.recovery_max_steps = max(
-                        tally.recovery_max_steps, self.pending_recovery - 1
-                    )
-                    self.pending_recovery = None
-            if fault in SINGLE_BAD and online.ready:
-                self.pending_recovery = 0
-        # A rejected stamp (backwards / duplicate) does not move the stream's clock back.
-        self.t_clock = (t if fault not in ("backwards", "duplicate") else self.t_clock) + 0.008
+            if self.pending_recovery and fc.source == "model" and fault is None:
+                self._recovered(self.pending_recovery - 1)
+        if fault is not None and (
+            (fault in RECOVERY_FAULTS and ready_before) or self.pending_recovery is not None
+        ):
+            # Measured from the last fault: one that lands during a recovery restarts it.
+            self.pending_recovery, self.pending_fault = 0, fault
+        tally.time_rejections = online.clock.rejections
+        tally.time_resets = online.clock.resets
+        # A rejected stamp (backwards, absurd, ...) does not move the stream's clock.
+        self.t_clock = (t if fault not in _CLOCK_KEPT else self.t_clock) + 0.008
         self.i_ep += 1
         self.s += 1
+
+    def _recovered(self, steps: int) -> None:
+        tally, fault = self.tally, self.pending_fault or "?"
+        tally.recovery_max_steps = max(tally.recovery_max_steps, steps)
+        tally.recovery_by_fault[fault] = max(tally.recovery_by_fault.get(fault, 0), steps)
+        self.pending_recovery = self.pending_fault = None
 
 
 def interleave(streams: list[FaultStream], rng: np.random.Generator) -> None:
@@ -227,6 +273,7 @@ def run_server(steps: int, rng: np.random.Generator, fault_rate: float, port: in
     th.start()
     time.sleep(0.5)
     out = {"messages": 0, "no_reply": 0, "error_replies": 0, "garbage": 0, "alive": False}
+    out["internal_errors"] = 0  # INTERNAL replies: a fault the server did not name
     client = Client(endpoint, timeout_s=2.0)
     t_clock, i_ep, phase = 0.0, 0, 0.0
     for s in range(steps):
@@ -238,7 +285,7 @@ def run_server(steps: int, rng: np.random.Generator, fault_rate: float, port: in
             t_clock, i_ep = 0.0, 0
         x, xd, u_h, ref = motion(i_ep, phase)
         t = t_clock
-        frame_garbage = False
+        frame_garbage = keep_clock = False
         if rng.random() < fault_rate:
             f = int(rng.integers(len(FAULTS) + 1))
             if f == len(FAULTS):
@@ -254,6 +301,23 @@ def run_server(steps: int, rng: np.random.Generator, fault_rate: float, port: in
             elif FAULTS[f] in ("gap", "long_gap"):
                 i_ep += 30
                 t += 30 * 0.008
+            elif FAULTS[f] == "time_absurd":
+                t = ABSURD_TIMES[int(rng.integers(len(ABSURD_TIMES)))]
+            elif FAULTS[f] == "time_day_once":
+                t += 86400.0
+            elif FAULTS[f] == "clock_day_jump":
+                t_clock += 86400.0
+                t = t_clock
+            elif FAULTS[f] == "reset_then_absurd":
+                try:
+                    client.reset()
+                except (ServerError, TimeoutError):
+                    pass
+                t = -1e308
+            elif FAULTS[f] == "clock_restart":
+                t_clock = t = 0.0
+            if f < len(FAULTS) and FAULTS[f] in _CLOCK_KEPT:
+                keep_clock = True
         out["messages"] += 1
         try:
             if frame_garbage:
@@ -262,15 +326,16 @@ def run_server(steps: int, rng: np.random.Generator, fault_rate: float, port: in
                 client.request(rng.bytes(n))
             else:
                 client.step(t, x, xd, u_h, ref)
-        except ServerError:
+        except ServerError as exc:
             out["error_replies"] += 1
+            out["internal_errors"] += int(exc.code == wire.ErrorCode.INTERNAL)
         except TimeoutError:
             out["no_reply"] += 1
             client.close()
             client = Client(endpoint, timeout_s=2.0)
         except wire.ProtocolError:
             out["error_replies"] += 1
-        t_clock = max(t, t_clock) + 0.008
+        t_clock = (t_clock if keep_clock else max(t, t_clock)) + 0.008
         i_ep += 1
     try:
         info = client.info()
@@ -393,6 +458,13 @@ def run_soak(
         "rejected": sum(st.rejected for st in streams),
         "faults": {f: sum(st.faults[f] for st in streams) for f in FAULTS},
         "recovery_max_steps": max(st.recovery_max_steps for st in streams),
+        "recovery_by_fault": {
+            f: max(st.recovery_by_fault.get(f, 0) for st in streams)
+            for f in RECOVERY_FAULTS
+            if any(f in st.recovery_by_fault for st in streams)
+        },
+        "time_rejections": sum(st.time_rejections for st in streams),
+        "time_resets": sum(st.time_resets for st in streams),
         "window": layout.window,
         "exception_examples": [e for st in streams for e in st.exception_examples],
         "streaming": {

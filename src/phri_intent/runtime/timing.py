@@ -11,10 +11,12 @@ every sample's time before anything else. Each rejection raises a named :class:`
   accepted sample: :class:`TimeJumpError`, and the history restarts with the *next* sample
   (counted in :attr:`SampleClock.resets`), so a one-off absurd stamp costs that sample and
   a warm-up, and a clock that really jumped is followed;
-- a time not after the previous sample's (within ``max_jump_s``): :class:`TimeOrderError`,
+- a time more than ``max_back_s`` (default 1 s) before the last accepted one: the clock
+  restarted (a client restarted without a RESET): :class:`TimeOrderError`, and the
+  history restarts with the next sample (counted in :attr:`SampleClock.resets`);
+- a time not after the previous sample's, within ``max_back_s``: :class:`TimeOrderError`,
   the history is kept (a duplicated or late stamp); after ``max_backwards`` (default 25,
-  200 ms) such rejections in a row the clock is taken to have restarted and the history
-  restarts too (counted in :attr:`SampleClock.resets`).
+  200 ms) such rejections in a row the clock is taken to have restarted too.
 
 No time value raises anything else (no OverflowError, no poisoned state).
 """
@@ -62,17 +64,19 @@ class TimePolicy:
             the default 1e10 s covers Unix time stamps until the year 2286.
         max_jump_s: Largest jump from the last accepted sample's time, forward or backward
             (s); a larger one is rejected and the history restarts with the next sample.
+        max_back_s: A time more than this before the last accepted one (s) means the
+            clock restarted: rejected, and the history restarts with the next sample.
         max_backwards: Rejections in a row of a time not after the last accepted one
-            (within ``max_jump_s``) after which the clock is taken to have restarted: the
-            history restarts with the next sample.
+            (within ``max_back_s``) after which the clock is taken to have restarted.
     """
 
     max_abs_time_s: float = 1e10
     max_jump_s: float = 60.0
+    max_back_s: float = 1.0
     max_backwards: int = 25
 
     def __post_init__(self) -> None:
-        for name in ("max_abs_time_s", "max_jump_s"):
+        for name in ("max_abs_time_s", "max_jump_s", "max_back_s"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not 0 < v < math.inf:
                 raise ValueError(f"TimePolicy.{name} must be a finite number > 0 (s), got {v!r}")
@@ -156,19 +160,22 @@ class SampleClock:
         if jump <= 0:
             self.rejections += 1
             self._backwards += 1
-            restarted = self._backwards >= pol.max_backwards
-            if restarted:
+            why = ""
+            if -jump > pol.max_back_s:
+                why = f"more than max_back_s={pol.max_back_s:g} s back"
+            elif self._backwards >= pol.max_backwards:
+                why = f"{pol.max_backwards} such samples in a row"
+            if why:
                 self._restart()
             raise TimeOrderError(
                 f"time went backwards: sample at t={tf!r} s does not come after the previous "
                 f"one at t={last!r} s; call reset() to start a new episode"
                 + (
-                    f" ({pol.max_backwards} such samples in a row: the clock restarted, "
-                    "the history restarts with the next sample)"
-                    if restarted
+                    f" ({why}: the clock restarted, the history restarts with the next sample)"
+                    if why
                     else ""
                 ),
-                restarts_history=restarted,
+                restarts_history=bool(why),
             )
         self._backwards = 0
         return tf
