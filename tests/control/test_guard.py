@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from phri_intent.control import CONTROLLERS, make_controller
-from phri_intent.control.guard import DEFAULT_GUARD, EffortGuard, EffortGuardConfig
+from phri_intent.control.guard import (
+    DEFAULT_GUARD,
+    EffortGuard,
+    EffortGuardConfig,
+    guard_defaults,
+)
 
 F, S = DEFAULT_GUARD.max_force_n, DEFAULT_GUARD.max_force_step_n
 
@@ -113,3 +118,34 @@ def test_a_controller_inside_a_controller_is_guarded_once() -> None:
     u = c.effort_trajectory(z, zero, zero, bad, zero)
     assert np.all(np.isfinite(u)) and c.guard.steps == 1
     assert c.fallback.guard.steps == 0  # type: ignore[attr-defined]
+
+
+def test_guard_defaults_apply_to_controllers_first_used_in_the_block() -> None:
+    tight = EffortGuardConfig(max_force_n=1.0, max_force_step_n=0.5)
+    z = np.zeros((1, 4))
+    far = np.full((1, 2), 0.5)  # a human reference 0.5 m away: about 20 N of CGT effort
+    with guard_defaults(tight):
+        inside = make_controller("cgt")
+        u = inside.effort(z, np.zeros((1, 2)), np.zeros((1, 2)), far)
+    assert inside.guard.config is tight and np.abs(u).max() == 1.0
+    outside = make_controller("cgt")
+    assert outside.guard.config is DEFAULT_GUARD
+    assert np.abs(outside.effort(z, np.zeros((1, 2)), np.zeros((1, 2)), far)).max() > 1.0
+
+
+@pytest.mark.parametrize("controller", ["cgt", "mpc"])
+def test_the_default_guard_never_bites_in_a_seeded_simulation(controller: str) -> None:
+    from phri_intent.experiment.guard_headroom import LOOSE
+    from phri_intent.metrics import f_rms
+    from phri_intent.predict.baselines import make_baseline
+    from phri_intent.sim import SimConfig, simulate
+
+    cfg = SimConfig("curved", "hasty", controller, episodes=2, seed=9, obj="panel")
+    cv = make_baseline("constant-velocity", cfg.layout)
+    guarded = simulate(cfg, cv)
+    with guard_defaults(LOOSE):
+        free = simulate(cfg, cv)
+    for a, b in zip(guarded, free, strict=True):
+        assert a.u_r.tobytes() == b.u_r.tobytes() and a.x.tobytes() == b.x.tobytes()
+        assert f_rms(a.u_h, a.t) == f_rms(b.u_h, b.t)
+        assert np.abs(b.u_r).max() < F / 2 and np.abs(np.diff(b.u_r, axis=0)).max() < S / 2

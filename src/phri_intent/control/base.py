@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from phri_intent.control.guard import DEFAULT_GUARD, EffortGuard, EffortGuardConfig
+from phri_intent.control.guard import EffortGuard, EffortGuardConfig
 from phri_intent.robot import ImpedanceRobot
 
 
@@ -156,8 +156,8 @@ class Controller(ABC):
             (the MPC's N); 0 (the CGT, IMP and MG): the controller takes point references
             through :meth:`effort` only.
         guard: The effort guard (:data:`~phri_intent.control.guard.DEFAULT_GUARD` bounds
-            unless :meth:`set_guard` gave others); its counters say how many episode-steps
-            were limited or replaced.
+            unless :meth:`set_guard` gave others; created at first use); its counters say
+            how many episode-steps were limited or replaced.
     """
 
     name: str
@@ -170,7 +170,7 @@ class Controller(ABC):
     def guard(self) -> EffortGuard:
         """The effort guard every effort of this controller passes."""
         if self._guard is None:  # subclasses need not call an __init__ of this base
-            self._guard = EffortGuard(DEFAULT_GUARD)
+            self._guard = EffortGuard()  # the default bounds (control.guard.default_guard)
         return self._guard
 
     def set_guard(self, config: EffortGuardConfig) -> None:

@@ -33,7 +33,10 @@ most 0.6 N per step (``docs/runtime.md``, "The effort guard"). Axes are guarded 
 
 from __future__ import annotations
 
+import contextvars
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,12 +69,38 @@ class EffortGuardConfig:
 #: The bounds every controller runs with unless given others (:meth:`Controller.set_guard`).
 DEFAULT_GUARD = EffortGuardConfig()
 
+_DEFAULT: contextvars.ContextVar[EffortGuardConfig] = contextvars.ContextVar(
+    "phri_intent_default_guard", default=DEFAULT_GUARD
+)
+
+
+def default_guard() -> EffortGuardConfig:
+    """The bounds a controller's guard gets when it is first used (:data:`DEFAULT_GUARD`)."""
+    return _DEFAULT.get()
+
+
+@contextmanager
+def guard_defaults(config: EffortGuardConfig) -> Iterator[EffortGuardConfig]:
+    """Within the block, controllers first used get ``config`` instead of the defaults.
+
+    For measurements that compare a run with and without the bounds biting (the guard's
+    headroom, :mod:`phri_intent.experiment.guard_headroom`); on a robot give the bounds to
+    :meth:`Controller.set_guard` or ``serve --max-force``. Bounds are always finite.
+    """
+    if not isinstance(config, EffortGuardConfig):
+        raise ValueError(f"config must be an EffortGuardConfig, got {type(config).__name__}")
+    token = _DEFAULT.set(config)
+    try:
+        yield config
+    finally:
+        _DEFAULT.reset(token)
+
 
 class EffortGuard:
     """Keeps each episode's effort finite, bounded and rate-bounded (see the module docstring).
 
     Args:
-        config: The bounds (None: :data:`DEFAULT_GUARD`).
+        config: The bounds (None: :func:`default_guard`, normally :data:`DEFAULT_GUARD`).
 
     Attributes:
         config: The bounds.
@@ -86,7 +115,7 @@ class EffortGuard:
     def __init__(self, config: EffortGuardConfig | None = None) -> None:
         if config is not None and not isinstance(config, EffortGuardConfig):
             raise ValueError(f"config must be an EffortGuardConfig, got {type(config).__name__}")
-        self.config = DEFAULT_GUARD if config is None else config
+        self.config = default_guard() if config is None else config
         self.reset()
 
     def reset(self) -> None:
