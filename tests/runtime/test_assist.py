@@ -118,3 +118,23 @@ def test_a_non_finite_forecast_falls_back_to_the_nominal_reference() -> None:
     np.testing.assert_allclose(u_bad, u_nom, atol=1e-12)
     with pytest.raises(ValueError, match="forecast must have shape"):
         assist.step(x, np.zeros(2), np.zeros(2), x, None, np.zeros((5, 2)))
+
+
+def test_the_assist_itself_refuses_a_bad_sample() -> None:
+    # Defence in depth: even called directly (not through the server), a sample with a
+    # non-finite or implausible value never reaches the controller.
+    assist = OnlineAssist(make_controller("mpc", 2), reference_index=19)
+    x = np.array([0.1, 0.2])
+    fc = np.repeat((x + 0.05)[None], N, axis=0)
+    good = assist.step(x, np.zeros(2), np.zeros(2), x, None, fc)
+    assert not assist.last.safe and np.abs(good).max() > 0
+    for bad_x, bad_rf in (
+        (np.array([np.nan, 0.2]), None),
+        (np.array([1e39, 0.2]), None),
+        (x, np.full((N, 2), 1e39)),
+        (x, np.full((N, 2), np.nan)),
+    ):
+        u = assist.step(bad_x, np.zeros(2), np.zeros(2), x, bad_rf, fc)
+        assert assist.last.safe and np.all(np.isfinite(u))
+        assert np.abs(u).max() <= np.abs(good).max()  # towards zero, never away
+    assert assist.safe_steps == 4 and assist.steps == 5

@@ -35,6 +35,7 @@ import numpy as np
 from phri_intent.control import CONTROLLERS, Controller, make_controller
 from phri_intent.control.guard import EffortGuardConfig
 from phri_intent.control.reference import reference_and_velocity, trajectory_velocity
+from phri_intent.data.plausibility import DEFAULT_LIMITS, PlausibilityLimits
 
 log = logging.getLogger(__name__)
 
@@ -64,6 +65,8 @@ class OnlineAssist:
             reference (the paper's 20th point: 19).
         guard: Bounds of the effort guard (None: the controller's, by default
             :data:`phri_intent.control.guard.DEFAULT_GUARD`).
+        limits: Plausibility limits a sample must meet (default
+            :data:`phri_intent.data.plausibility.DEFAULT_LIMITS`, the online predictor's).
 
     Attributes:
         steps: Efforts served since the last reset (safe ones included).
@@ -78,10 +81,15 @@ class OnlineAssist:
         *,
         reference_index: int = 19,
         guard: EffortGuardConfig | None = None,
+        limits: PlausibilityLimits | None = None,
     ) -> None:
         if reference_index < 0:
             raise ValueError(f"reference_index must be >= 0, got {reference_index}")
         self.controller = controller
+        lim = (limits or DEFAULT_LIMITS).sample_limits(controller.robot.dof)
+        # (4*dof,) per-value limits of [x, xd, u_h, x_ref_r]; ref_future as x_ref_r.
+        self._sample_max = np.concatenate([lim["x"], lim["xd"], lim["u_h"], lim["x_ref_r"]])
+        self._ref_max = lim["x_ref_r"]
         if guard is not None:
             controller.set_guard(guard)
         self.reference_index = reference_index
@@ -138,8 +146,9 @@ class OnlineAssist:
     ) -> np.ndarray:
         """The effort for one sample (arrays (dof,), ``ref_future`` / ``forecast`` (N, dof)).
 
-        The sample must be one the online predictor accepted; one with a non-finite value
-        gets :meth:`safe` all the same, and so does a controller that raises.
+        The sample must be one the online predictor accepted; one with a non-finite or
+        implausible value (the same limits) gets :meth:`safe` all the same, and so does a
+        controller that raises.
 
         Returns:
             (dof,) u_r (N), through the controller's guard.
@@ -158,9 +167,13 @@ class OnlineAssist:
         need = max(ctrl.reference_horizon, self.reference_index + 1)
         if fc.ndim != 2 or fc.shape[1] != d or fc.shape[0] < need:
             raise ValueError(f"forecast must have shape (N >= {need}, {d}), got {fc.shape}")
-        sample = np.concatenate([x, xd, u_h, x_r] + ([] if rf is None else [rf.ravel()]))
-        if not np.isfinite(sample).all():
+        sample = np.concatenate([x, xd, u_h, x_r])
+        if not (np.isfinite(sample).all() and (rf is None or np.isfinite(rf).all())):
             return self.safe("non-finite sample")
+        if (np.abs(sample) > self._sample_max).any() or (
+            rf is not None and (np.abs(rf) > self._ref_max).any()
+        ):
+            return self.safe("implausible sample")
         try:
             u = self._controller_effort(x, xd, u_h, x_r, rf, fc)
         except (ValueError, ArithmeticError) as exc:
