@@ -156,7 +156,7 @@ class EffortGuard:
         u = np.asarray(u, dtype=np.float64)
         if u.ndim != 2:
             raise ValueError(f"effort must have shape (B, d), got {u.shape}")
-        return self._guard(u, np.zeros(u.shape[0], dtype=bool))
+        return self._guard(u, None)
 
     def safe(self, batch: int, dof: int) -> np.ndarray:
         """The safe effort for one step whose input was rejected: zero, reached at the rate bound.
@@ -172,11 +172,25 @@ class EffortGuard:
         """
         return self._guard(np.zeros((batch, dof)), np.ones(batch, dtype=bool))
 
-    def _guard(self, u: np.ndarray, rejected: np.ndarray) -> np.ndarray:
+    def _guard(self, u: np.ndarray, rejected: np.ndarray | None) -> np.ndarray:
         f_max, s_max = self.config.max_force_n, self.config.max_force_step_n
         prev = self._prev
         if prev is not None and prev.shape != u.shape:
             prev = None  # another batch: its previous efforts are unknown
+        if rejected is None:
+            # The fast path (every step of a normal run): a NaN fails both comparisons.
+            ok = bool(np.abs(u).max(initial=0.0) <= f_max)
+            if ok and prev is not None:
+                ok = bool(np.abs(u - prev).max(initial=0.0) <= s_max)
+            if ok:
+                self._prev = u.copy()
+                self.steps += u.shape[0]
+                if self.last_limited.shape != (u.shape[0],) or self.last_limited.any():
+                    self.last_limited = np.zeros(u.shape[0], dtype=bool)
+                if self.last_replaced.shape != (u.shape[0],) or self.last_replaced.any():
+                    self.last_replaced = np.zeros(u.shape[0], dtype=bool)
+                return u
+            rejected = np.zeros(u.shape[0], dtype=bool)
         bad = rejected | ~np.isfinite(u).all(axis=1)
         target = np.where(bad[:, None], 0.0, u) if bad.any() else u
         peak = np.abs(target).max(axis=1, initial=0.0)
