@@ -129,7 +129,11 @@ def add_runtime_parsers(sub: Any) -> None:
 
     sv = sub.add_parser("serve", help="serve forecasts to a robot controller (ZeroMQ REQ/REP)")
     sv.add_argument("--model", required=True)
-    sv.add_argument("--endpoint", default=DEFAULT_ENDPOINT)
+    sv.add_argument(
+        "--endpoint",
+        default=DEFAULT_ENDPOINT,
+        help=f"ZeroMQ endpoint; loopback unless --allow-remote (default: {DEFAULT_ENDPOINT})",
+    )
     sv.add_argument("--record", default=None, metavar="DIR", help="record samples as a dataset")
     sv.add_argument("--backend", choices=("torch", "onnx"), default="torch")
     sv.add_argument("--memory", default=None, help="task memory (.npz) fitted on this model")
