@@ -33,7 +33,10 @@ most 0.6 N per step (``docs/runtime.md``, "The effort guard"). Axes are guarded 
 
 from __future__ import annotations
 
+import contextvars
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,12 +69,38 @@ class EffortGuardConfig:
 #: The bounds every controller runs with unless given others (:meth:`Controller.set_guard`).
 DEFAULT_GUARD = EffortGuardConfig()
 
+_DEFAULT: contextvars.ContextVar[EffortGuardConfig] = contextvars.ContextVar(
+    "phri_intent_default_guard", default=DEFAULT_GUARD
+)
+
+
+def default_guard() -> EffortGuardConfig:
+    """The bounds a controller's guard gets when it is first used (:data:`DEFAULT_GUARD`)."""
+    return _DEFAULT.get()
+
+
+@contextmanager
+def guard_defaults(config: EffortGuardConfig) -> Iterator[EffortGuardConfig]:
+    """Within the block, controllers first used get ``config`` instead of the defaults.
+
+    For measurements that compare a run with and without the bounds biting (the guard's
+    headroom, :mod:`phri_intent.experiment.guard_headroom`); on a robot give the bounds to
+    :meth:`Controller.set_guard` or ``serve --max-force``. Bounds are always finite.
+    """
+    if not isinstance(config, EffortGuardConfig):
+        raise ValueError(f"config must be an EffortGuardConfig, got {type(config).__name__}")
+    token = _DEFAULT.set(config)
+    try:
+        yield config
+    finally:
+        _DEFAULT.reset(token)
+
 
 class EffortGuard:
     """Keeps each episode's effort finite, bounded and rate-bounded (see the module docstring).
 
     Args:
-        config: The bounds (None: :data:`DEFAULT_GUARD`).
+        config: The bounds (None: :func:`default_guard`, normally :data:`DEFAULT_GUARD`).
 
     Attributes:
         config: The bounds.
@@ -86,7 +115,7 @@ class EffortGuard:
     def __init__(self, config: EffortGuardConfig | None = None) -> None:
         if config is not None and not isinstance(config, EffortGuardConfig):
             raise ValueError(f"config must be an EffortGuardConfig, got {type(config).__name__}")
-        self.config = DEFAULT_GUARD if config is None else config
+        self.config = default_guard() if config is None else config
         self.reset()
 
     def reset(self) -> None:
@@ -127,7 +156,7 @@ class EffortGuard:
         u = np.asarray(u, dtype=np.float64)
         if u.ndim != 2:
             raise ValueError(f"effort must have shape (B, d), got {u.shape}")
-        return self._guard(u, np.zeros(u.shape[0], dtype=bool))
+        return self._guard(u, None)
 
     def safe(self, batch: int, dof: int) -> np.ndarray:
         """The safe effort for one step whose input was rejected: zero, reached at the rate bound.
@@ -143,11 +172,25 @@ class EffortGuard:
         """
         return self._guard(np.zeros((batch, dof)), np.ones(batch, dtype=bool))
 
-    def _guard(self, u: np.ndarray, rejected: np.ndarray) -> np.ndarray:
+    def _guard(self, u: np.ndarray, rejected: np.ndarray | None) -> np.ndarray:
         f_max, s_max = self.config.max_force_n, self.config.max_force_step_n
         prev = self._prev
         if prev is not None and prev.shape != u.shape:
             prev = None  # another batch: its previous efforts are unknown
+        if rejected is None:
+            # The fast path (every step of a normal run): a NaN fails both comparisons.
+            ok = bool(np.abs(u).max(initial=0.0) <= f_max)
+            if ok and prev is not None:
+                ok = bool(np.abs(u - prev).max(initial=0.0) <= s_max)
+            if ok:
+                self._prev = u.copy()
+                self.steps += u.shape[0]
+                if self.last_limited.shape != (u.shape[0],) or self.last_limited.any():
+                    self.last_limited = np.zeros(u.shape[0], dtype=bool)
+                if self.last_replaced.shape != (u.shape[0],) or self.last_replaced.any():
+                    self.last_replaced = np.zeros(u.shape[0], dtype=bool)
+                return u
+            rejected = np.zeros(u.shape[0], dtype=bool)
         bad = rejected | ~np.isfinite(u).all(axis=1)
         target = np.where(bad[:, None], 0.0, u) if bad.any() else u
         peak = np.abs(target).max(axis=1, initial=0.0)
