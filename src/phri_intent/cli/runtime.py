@@ -25,40 +25,72 @@ def cmd_export(a: argparse.Namespace) -> None:
     print(f"wrote {path}")
 
 
+def _flag(option: str | None) -> str:
+    """The ``serve`` flag of a :class:`~phri_intent.runtime.protocol.ServeError` option."""
+    return "--" + (option or "").replace("_", "-")
+
+
 def cmd_serve(a: argparse.Namespace) -> None:
-    """Serve forecasts to a robot controller over ZeroMQ until interrupted."""
+    """Serve forecasts to a robot controller over ZeroMQ until interrupted.
+
+    Every flag is checked (the model, memory and backend loaded) before anything is served:
+    a bad one exits with status 2 and a message naming it.
+    """
     import logging
 
-    from phri_intent.runtime.protocol import check_endpoint
+    from phri_intent.control.guard import EffortGuardConfig
+    from phri_intent.runtime.exposure import Exposure
+    from phri_intent.runtime.protocol import ServeError, check_endpoint
     from phri_intent.runtime.recorder import check_record_dir
-    from phri_intent.runtime.server import serve
+    from phri_intent.runtime.server import build_server, serve
 
     if a.threads < 1:
         raise CLIError(f"--threads must be >= 1, got {a.threads}")
     if a.flush_every < 0:
         raise CLIError(f"--flush-every must be >= 0 samples, got {a.flush_every}")
-    check_endpoint(a.endpoint)
-    if a.record is not None:
-        check_record_dir(a.record)
+    try:
+        guard = EffortGuardConfig(max_force_n=a.max_force, max_force_step_n=a.max_force_step)
+    except ValueError as exc:
+        flag = "--max-force-step" if "step" in str(exc) else "--max-force"
+        raise CLIError(f"{flag}: {exc}") from exc
+    exposure = Exposure(a.allow_remote, a.secret_file, a.curve_dir)
+    try:
+        check_endpoint(a.endpoint)
+        exposure.check(a.endpoint)
+        if a.record is not None:
+            check_record_dir(a.record)
+        server = build_server(
+            a.model,
+            record_dir=a.record,
+            fallback=a.fallback,
+            reference_index=a.reference_index,
+            flush_every=a.flush_every,
+            backend=a.backend,
+            memory_path=a.memory,
+            controller=a.controller,
+            guard=guard,
+        )
+    except ServeError as exc:
+        raise CLIError(f"{_flag(exc.option)}: {exc}" if exc.option else str(exc)) from exc
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     print(f"serving {a.model} on {a.endpoint} (Ctrl-C to stop)", file=sys.stderr, flush=True)
-    summary = serve(
-        a.model,
-        a.endpoint,
-        a.record,
-        None,
-        fallback=a.fallback,
-        reference_index=a.reference_index,
-        flush_every=a.flush_every,
-        backend=a.backend,
-        threads=a.threads,
-        memory_path=a.memory,
-        controller=a.controller,
-    )
+    try:
+        summary = serve(
+            a.model,
+            a.endpoint,
+            a.record,
+            None,
+            threads=a.threads,
+            exposure=exposure,
+            server=server,
+        )
+    except ServeError as exc:  # the endpoint is busy
+        server.close()
+        raise CLIError(f"{_flag(exc.option)}: {exc}" if exc.option else str(exc)) from exc
     print(
         f"answered {summary.requests} requests ({summary.errors} errors), recorded "
-        f"{summary.episodes_recorded} episodes"
-        + (f"; model did not load: {summary.load_error}" if summary.load_error else "")
+        f"{summary.episodes_recorded} episodes; efforts {summary.efforts} "
+        f"({summary.efforts_limited} limited, {summary.efforts_safe} safe)"
     )
 
 
@@ -115,7 +147,42 @@ def add_runtime_parsers(sub: Any) -> None:
         help="also return this controller's effort u_r (N) to samples that ask for it "
         "(wire-format flag bit 1; docs/runtime.md)",
     )
-    sv.add_argument("--reference-index", type=int, default=19, help="0-based; 19 is the 20th")
+    sv.add_argument(
+        "--reference-index",
+        type=int,
+        default=19,
+        help="forecast point sent back, 0-based in [0, N); 19 is the paper's 20th (default: 19)",
+    )
+    sv.add_argument(
+        "--max-force",
+        type=float,
+        default=100.0,
+        help="effort guard: largest effort on any axis, N (default: 100; docs/runtime.md)",
+    )
+    sv.add_argument(
+        "--max-force-step",
+        type=float,
+        default=5.0,
+        help="effort guard: largest change of the effort per 8 ms step, N (default: 5)",
+    )
+    sv.add_argument(
+        "--allow-remote",
+        action="store_true",
+        help="allow an endpoint other machines can reach (not loopback); it then needs "
+        "--curve-dir or --secret-file",
+    )
+    sv.add_argument(
+        "--curve-dir",
+        default=None,
+        metavar="DIR",
+        help="CURVE keys (ZeroMQ, encrypted): server.key_secret and the allowed clients' *.key",
+    )
+    sv.add_argument(
+        "--secret-file",
+        default=None,
+        metavar="FILE",
+        help="shared secret (ZeroMQ PLAIN, >= 16 characters; authenticates, does not encrypt)",
+    )
     sv.add_argument("--flush-every", type=int, default=0, help="write chunks of N samples")
     sv.add_argument("--threads", type=int, default=1)
     sv.set_defaults(func=cmd_serve)
