@@ -182,3 +182,45 @@ def test_six_dof_mapping_converts_quaternions(tmp_path: Path, make_trial: MakeTr
     np.testing.assert_allclose(ep.xd[:, 3:], 0.25)
     np.testing.assert_allclose(ep.x[:, 2], 0.045, atol=1e-9)
     np.testing.assert_allclose(quaternion_to_rpy(q), rpy, atol=1e-9)
+
+
+# --- issue 22: a log cut in the middle of a line, in any topic, or a pose log cut short
+@pytest.mark.parametrize("file", [f for f, _ in FIELDS.values()])
+def test_a_line_cut_short_in_any_topic_names_file_line_and_field(
+    tmp_path: Path, make_trial: MakeTrial, file: str
+) -> None:
+    folder = make_trial(tmp_path / "p" / "trial_1", n=300)
+    lines = (folder / file).read_text().splitlines()
+    header = lines[0].split(",")
+    lines[200] = ",".join(lines[200].split(",")[:6])  # a killed recorder's last line
+    (folder / file).write_text("\n".join(lines[:201]))
+    with pytest.raises(LogFormatError) as exc:
+        read_trial(folder)
+    msg = str(exc.value)
+    assert file in msg and "line 201" in msg and repr(header[6]) in msg
+
+
+def test_a_pose_log_cut_short_at_a_line_end_is_refused_not_shortened(
+    tmp_path: Path, make_trial: MakeTrial
+) -> None:
+    from phri_intent.data.plausibility import ImplausibleDataError
+
+    folder = make_trial(tmp_path / "p" / "trial_1", n=300)
+    pose = folder / "current_pose.csv"
+    pose.write_text("\n".join(pose.read_text().splitlines()[:151]) + "\n")
+    with pytest.raises(ImplausibleDataError, match="current_pose.csv.*truncated pose log"):
+        read_trial(folder)
+    ep, _ = read_trial(folder, allow_implausible=True)  # accepted only when asked, warned
+    assert len(ep) == 150
+
+
+def test_an_unterminated_last_line_with_every_field_is_read(
+    tmp_path: Path, make_trial: MakeTrial
+) -> None:
+    """Documented: a complete last line without its newline is data, not a cut line."""
+    folder = make_trial(tmp_path / "p" / "trial_1", n=300)
+    for file, _ in FIELDS.values():
+        text = (folder / file).read_text()
+        (folder / file).write_text(text.rstrip("\n"))
+    ep, _ = read_trial(folder)
+    assert len(ep) == 300

@@ -111,3 +111,38 @@ def test_overwrite_is_atomic(model, tmp_path: Path) -> None:
         load_predictor(path).predict(w.features), model.predict(w.features)
     )
     assert len(list(tmp_path.iterdir())) == 1
+
+
+class _Evil:
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self) -> tuple[object, tuple[str, str]]:
+        return (open, (str(self.marker), "w"))
+
+
+def test_a_malicious_file_is_not_a_phri_intent_checkpoint(tmp_path: Path) -> None:
+    """The refusal never passes on torch's advice to load with ``weights_only=False``."""
+    import pickle
+
+    marker = tmp_path / "ran"
+    torch.save({"x": _Evil(marker)}, tmp_path / "evil.pt")
+    (tmp_path / "raw.pt").write_bytes(pickle.dumps(_Evil(marker)))
+    for name in ("evil.pt", "raw.pt"):
+        with pytest.raises(CheckpointError, match="is not a phri-intent checkpoint") as exc:
+            load_predictor(tmp_path / name)
+        assert name in str(exc.value) and "weights_only" not in str(exc.value)
+        assert exc.value.__cause__ is None and exc.value.__suppress_context__
+    with pytest.raises(CheckpointError, match="pickled code"):
+        load_predictor(tmp_path / "evil.pt")
+    assert not marker.exists()
+
+
+def test_a_checkpoint_is_never_written_over_a_link(tmp_path: Path, model: LSTMPredictor) -> None:
+    from phri_intent.data.storage import OutputPathError
+
+    (tmp_path / "elsewhere.pt").write_bytes(b"keep")
+    (tmp_path / "link.pt").symlink_to(tmp_path / "elsewhere.pt")
+    with pytest.raises(OutputPathError, match="link.pt is a symbolic link"):
+        save_checkpoint(tmp_path / "link.pt", model)
+    assert (tmp_path / "elsewhere.pt").read_bytes() == b"keep"

@@ -487,3 +487,14 @@ def test_tiny_search_on_real_recordings(tmp_path):
     assert all(0.05 < t.value < 50.0 for t in done)
     model, train, _ = best_config(str(tmp_path / "real.journal"), "real")
     assert model.hidden in (4, 8) and train.epochs == 1
+
+
+def test_best_on_a_missing_storage_creates_nothing(tmp_path: Path) -> None:
+    """``tune --best`` reads: a mistyped journal or SQLite file is refused, not created."""
+    from phri_intent.tuning.best import write_best_config
+    from phri_intent.tuning.storage import TuneError
+
+    for storage in (str(tmp_path / "typo.log"), f"sqlite:///{tmp_path / 'typo.db'}"):
+        with pytest.raises(TuneError, match="no study named 's'.*typo.*nothing was created"):
+            write_best_config(storage, "s", tmp_path / "best.toml")
+    assert list(tmp_path.iterdir()) == []
