@@ -170,6 +170,7 @@ class TaskMemory:
 
     def save(self, path: Path | str) -> None:
         """Write the memory to ``path`` (``.npz``), atomically."""
+
         def write(fh: BinaryIO) -> None:
             np.savez(
                 fh,
