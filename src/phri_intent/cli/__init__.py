@@ -40,7 +40,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except (ValueError, FileNotFoundError, KeyError) as e:
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
-        print(f"phri-intent {a.command}: error: {flag_message(str(msg))}", file=sys.stderr)
+        print(f"phri-intent {a.command}: error: {flag_message(str(msg), a)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"phri-intent {a.command}: interrupted", file=sys.stderr)

@@ -106,37 +106,50 @@ def float_in(
 SEED = int_in(0, MAX_SEED)
 
 
-#: Internal config names -> the flag that sets them, for refusals that slip through to a
-#: config's own check (a value from a file is prefixed by the file and keeps its key).
-FIELD_FLAGS: dict[str, str] = {
-    "train.epochs": "--epochs",
-    "train.stride": "--stride",
-    "train.seed": "--seed",
-    "train.lr": "--lr",
-    "PretrainConfig.epochs": "--epochs",
-    "SimConfig.episodes": "--episodes",
-    "SimConfig.seed": "--seed",
-    "SimConfig.obstacle_size": "--obstacle-size",
-    "SimConfig.round_trip": "--round-trip",
-    "SimToRealConfig.seed": "--seed",
-    "SimDataConfig.wide_fraction": "--wide-fraction",
-    "tune.val_fraction": "--val-fraction",
-    "tune.split_seed": "--split-seed",
-    "n_trials": "--trials",
-    "min_iterations": "--min-iterations",
-    "max_iterations": "--max-iterations",
-    "val_fraction": "--val-fraction",
-    "memory k": "--k",
-    "memory tau": "--tau",
-    "stride": "--stride",
+#: Internal config names -> (the flag that sets them, its argparse dest). A refusal that
+#: slips through to a config's own check names the flag instead, where the user gave it
+#: (a value from a file keeps its key: the file is named).
+FIELD_FLAGS: dict[str, tuple[str, str]] = {
+    "train.epochs": ("--epochs", "epochs"),
+    "train.stride": ("--stride", "stride"),
+    "train.seed": ("--seed", "seed"),
+    "train.lr": ("--lr", "lr"),
+    "PretrainConfig.epochs": ("--epochs", "epochs"),
+    "SimConfig.episodes": ("--episodes", "episodes"),
+    "SimConfig.seed": ("--seed", "seed"),
+    "SimConfig.obstacle_size": ("--obstacle-size", "obstacle_size"),
+    "SimToRealConfig.seed": ("--seed", "seed"),
+    "SimDataConfig.wide_fraction": ("--wide-fraction", "wide_fraction"),
+    "ArbitrationConfig.policy": ("--alpha-policy", "alpha_policy"),
+    "tune.val_fraction": ("--val-fraction", "val_fraction"),
+    "tune.split_seed": ("--split-seed", "split_seed"),
+    "n_trials": ("--trials", "trials"),
+    "min_iterations": ("--min-iterations", "min_iterations"),
+    "max_iterations": ("--max-iterations", "max_iterations"),
+    "tol_mm": ("--tol", "tol"),
+    "val_fraction": ("--val-fraction", "val_fraction"),
+    "memory k": ("--k", "k"),
+    "memory tau": ("--tau", "tau"),
+    "stride": ("--stride", "stride"),
 }
 
 
-def flag_message(message: str) -> str:
-    """``message`` with a leading internal config name replaced by its flag."""
+def flag_message(message: str, args: argparse.Namespace | None = None) -> str:
+    """``message`` with the internal names of the flags given in ``args`` replaced by flags.
+
+    Without ``args`` only a leading internal name is replaced.
+    """
+    import re
+
     for field in sorted(FIELD_FLAGS, key=len, reverse=True):
-        if message.startswith(field + " ") or message.startswith(field + ":"):
-            return FIELD_FLAGS[field] + message[len(field) :]
+        flag, dest = FIELD_FLAGS[field]
+        if args is None:
+            if message.startswith((field + " ", field + ":")):
+                message = flag + message[len(field) :]
+            continue
+        if getattr(args, dest, None) is None:
+            continue
+        message = re.sub(rf"(?<![\w.-]){re.escape(field)}(?!\w)", flag, message)
     return message
 
 
@@ -214,12 +227,15 @@ def load(
     """The usable episodes of ``paths`` (skipped ones reported on stderr); CLIError if none."""
     from phri_intent.data.io import load_with_report
 
-    report = load_with_report(
-        list(paths),
-        min_length=min_length,
-        on_short="skip",
-        allow_implausible=allow_implausible,
-    )
+    try:
+        report = load_with_report(
+            list(paths),
+            min_length=min_length,
+            on_short="skip",
+            allow_implausible=allow_implausible,
+        )
+    except (ValueError, FileNotFoundError) as exc:
+        raise CLIError(f"--data: {exc}") from None
     for s in report.skipped:
         print(f"skipped {s}", file=sys.stderr)
     if not report.episodes:
@@ -242,12 +258,37 @@ def progress_bar(desc: str) -> tuple[Callable[[int, int], None], Callable[[], No
     return update, bar.close
 
 
+def load_model(flag: str, path: str, *, lstm_for: str | None = None) -> Any:
+    """The predictor of the checkpoint ``path`` given as ``flag`` (CLIError naming both).
+
+    Args:
+        flag: The flag that gave it (``--model``, ``--from``).
+        path: The checkpoint file.
+        lstm_for: When a window LSTM+FC is needed, what needs it (e.g. ``finetune``).
+    """
+    from phri_intent.predict.checkpoint import CheckpointError
+    from phri_intent.predict.load import load_lstm, load_predictor
+
+    try:
+        return load_predictor(path) if lstm_for is None else load_lstm(path, purpose=lstm_for)
+    except CheckpointError as exc:
+        raise CLIError(f"{flag}: {exc}") from None
+
+
+def preset_configs(flag: str, name_or_path: str) -> tuple[Any, Any]:
+    """The (model, train) configs of the training preset ``--preset`` / ``--config``."""
+    from phri_intent.training.config import load_preset
+
+    try:
+        return load_preset(name_or_path)
+    except ValueError as exc:
+        raise CLIError(f"{flag}: {exc}") from None
+
+
 def predictor_of(a: argparse.Namespace) -> Any:
     """The predictor of ``--model`` or ``--baseline``, with the ``--memory`` added if given."""
     if a.model:
-        from phri_intent.predict.load import load_predictor
-
-        predictor = load_predictor(a.model)
+        predictor = load_model("--model", a.model)
     else:
         from phri_intent.data.layout import FeatureLayout
         from phri_intent.predict.baselines import make_baseline

@@ -16,7 +16,9 @@ from phri_intent.cli.common import (
     add_threads,
     check_out_file,
     check_out_folder,
+    flag_message,
     int_in,
+    load_model,
     progress_bar,
     set_threads,
 )
@@ -49,7 +51,7 @@ def _arbitration(policy: str | None) -> Any:
     try:
         return ArbitrationConfig(policy=policy)
     except ValueError as exc:
-        raise CLIError(f"--alpha-policy: {exc}") from None
+        raise CLIError(flag_message(str(exc))) from None
 
 
 def cmd_simulate(a: argparse.Namespace) -> None:
@@ -64,7 +66,10 @@ def cmd_simulate(a: argparse.Namespace) -> None:
         raise CLIError(f"--out {out} exists and is not empty; pass --force to replace it")
     subject: str | SubjectProfile = a.subject
     if a.subject.endswith(".toml"):
-        subject = SubjectProfile.from_toml(a.subject)
+        try:
+            subject = SubjectProfile.from_toml(a.subject)
+        except (OSError, ValueError) as exc:
+            raise CLIError(f"--subject {a.subject}: {exc}") from None
     cfg = SimConfig(
         trajectory=a.trajectory,
         subject=subject,
@@ -78,9 +83,7 @@ def cmd_simulate(a: argparse.Namespace) -> None:
     )
     predictor = None
     if a.model:
-        from phri_intent.predict.load import load_predictor
-
-        predictor = load_predictor(a.model)
+        predictor = load_model("--model", a.model)
     extra: dict[str, Any] = {"simulate": {k: v for k, v in vars(a).items() if k != "func"}}
     robots = None
     if a.random_robots:

@@ -20,8 +20,10 @@ from phri_intent.cli.common import (
     add_threads,
     check_out_file,
     check_out_folder,
+    flag_message,
     float_in,
     int_in,
+    preset_configs,
     set_threads,
 )
 
@@ -33,14 +35,20 @@ def _stage_printer(stage: str, message: str) -> None:
 def _experiment_config(a: argparse.Namespace) -> Any:
     from phri_intent.experiment.config import configure
 
-    return configure(
-        a.preset,
-        seed=a.seed,
-        threads=a.threads,
-        max_iterations=getattr(a, "max_iterations", None),
-        min_iterations=getattr(a, "min_iterations", None),
-        tol_mm=getattr(a, "tol", None),
-    )
+    try:
+        return configure(
+            a.preset,
+            seed=a.seed,
+            threads=a.threads,
+            max_iterations=getattr(a, "max_iterations", None),
+            min_iterations=getattr(a, "min_iterations", None),
+            tol_mm=getattr(a, "tol", None),
+        )
+    except ValueError as exc:
+        msg = flag_message(str(exc), a)
+        if "preset" in msg and not msg.startswith("--"):
+            msg = f"--preset: {msg}"
+        raise CLIError(msg) from None
 
 
 def cmd_sim_base(a: argparse.Namespace) -> None:
@@ -55,6 +63,7 @@ def cmd_sim_base(a: argparse.Namespace) -> None:
     for flag, path in (("--out", out), ("--save-data", save_data)):
         if path is not None and path.exists() and not a.force:
             raise CLIError(f"{flag} {path} exists: pass --force to replace it")
+    preset_configs("--preset", a.preset)  # a bad name fails before the simulation
     changes: dict[str, Any] = {"seed": a.seed, "preset": a.preset}
     if a.epochs is not None:
         changes["pretrain_epochs"] = a.epochs

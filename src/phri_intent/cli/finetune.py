@@ -17,6 +17,8 @@ from phri_intent.cli.common import (
     data_for,
     float_in,
     int_in,
+    load_model,
+    preset_configs,
     set_threads,
 )
 from phri_intent.cli.train import calibrated
@@ -25,8 +27,6 @@ from phri_intent.cli.train import calibrated
 def cmd_finetune(a: argparse.Namespace) -> None:
     """Transfer learning: freeze the LSTM, fine-tune the FC layers."""
     from phri_intent.predict.checkpoint import save_checkpoint
-    from phri_intent.predict.load import load_lstm
-    from phri_intent.training.config import load_preset
     from phri_intent.training.transfer import (
         finetune,
         finetune_split,
@@ -36,7 +36,8 @@ def cmd_finetune(a: argparse.Namespace) -> None:
 
     set_threads(a.threads)
     check_out_file("--out", a.out)
-    base = load_lstm(a.model, purpose="finetune")
+    _, train_config = preset_configs("--preset", a.preset)
+    base = load_model("--model", a.model, lstm_for="finetune")
     episodes = data_for(base, a)
     mode, frac = finetune_validation(len(episodes), a.validation, a.val_fraction)
     try:
@@ -51,7 +52,6 @@ def cmd_finetune(a: argparse.Namespace) -> None:
         where = f"{a.val_blocks} block(s) of {frac:.0%} cut from each of {len(episodes)} trials"
     else:
         where = f"{len(val_eps)} of {len(episodes)} episodes held out"
-    _, train_config = load_preset(a.preset)
     train_config, freeze = finetune_train_config(
         train_config, freeze=a.freeze, epochs=a.epochs, lr=a.lr, stride=a.stride
     )

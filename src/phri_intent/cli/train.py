@@ -19,14 +19,15 @@ from phri_intent.cli.common import (
     float_in,
     int_in,
     load,
+    load_model,
+    preset_configs,
     set_threads,
 )
 
 
 def _train_configs(a: argparse.Namespace) -> tuple[Any, Any]:
-    from phri_intent.training.config import load_preset
-
-    model_config, train_config = load_preset(a.config or a.preset)
+    flag = "--config" if a.config else "--preset"
+    model_config, train_config = preset_configs(flag, a.config or a.preset)
     changes: dict[str, Any] = {}
     if a.epochs is not None:
         changes["epochs"] = a.epochs
@@ -41,13 +42,12 @@ def _train_configs(a: argparse.Namespace) -> tuple[Any, Any]:
 
 def _continued(path: str | None, *, streaming: bool) -> Any:
     """The model ``train --from`` continues (None without it); CLIError for another kind."""
-    from phri_intent.predict.load import load_predictor
     from phri_intent.predict.streaming import StreamingLSTMPredictor
     from phri_intent.predict.window import LSTMPredictor
 
     if path is None:
         return None
-    model = load_predictor(path)
+    model = load_model("--from", path)
     kind, what = (StreamingLSTMPredictor, "streaming") if streaming else (LSTMPredictor, "window")
     if not isinstance(model, kind):
         raise CLIError(

@@ -23,7 +23,7 @@ def cmd_tune(a: argparse.Namespace) -> None:
     from phri_intent.data.layout import FeatureLayout
     from phri_intent.tuning.best import write_best_config
     from phri_intent.tuning.space import TuneConfig
-    from phri_intent.tuning.storage import DEFAULT_STORAGE, TuneError
+    from phri_intent.tuning.storage import DEFAULT_STORAGE, TuneError, check_spec
     from phri_intent.tuning.study import tune
 
     if a.storage is None:  # resolved here so that building the parser stays torch-free
@@ -37,6 +37,7 @@ def cmd_tune(a: argparse.Namespace) -> None:
             return
         if not a.data or a.trials is None:
             raise CLIError("a search needs --data PATH [PATH ...] and --trials N")
+        check_spec(a.storage)  # before the data are loaded
         set_threads(a.threads)
         layout = FeatureLayout()  # the layout `tune` searches with (the library default)
         episodes = load(a.data, min_length=layout.window + layout.horizon)
@@ -51,7 +52,10 @@ def cmd_tune(a: argparse.Namespace) -> None:
             config=TuneConfig(val_fraction=a.val_fraction, split_seed=a.split_seed),
         )
     except TuneError as e:
-        raise CLIError(str(e)) from e
+        msg = str(e)
+        if msg.startswith(("storage", "journal storage", "cannot reach storage")):
+            msg = f"--storage: {msg}"
+        raise CLIError(msg) from None
     import optuna
 
     states: dict[str, int] = {}

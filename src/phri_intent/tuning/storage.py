@@ -114,6 +114,37 @@ def open_handle(
     return _open_rdb(spec, scheme, heartbeat_interval, grace_period, connect_timeout)
 
 
+def check_spec(storage: str | None) -> None:
+    """The checks of :func:`open_storage` that need no server and create nothing.
+
+    An empty string, an unsupported URL scheme, a journal path that is a folder or whose
+    folder is missing: checked before a search loads its data.
+
+    Raises:
+        TuneError: The message names the storage.
+    """
+    spec = DEFAULT_STORAGE if storage is None else str(storage).strip()
+    if not spec:
+        raise TuneError("storage: empty string; give a database URL or a journal file path")
+    if spec.startswith("journal:"):
+        spec = spec[len("journal:") :].removeprefix("//")
+    if "://" not in spec:
+        path = Path(spec).expanduser()
+        if path.is_dir():
+            raise TuneError(f"journal storage {str(path)!r} is a directory; expected a file path")
+        if not path.parent.is_dir():
+            raise TuneError(
+                f"journal storage {str(path)!r}: folder {str(path.parent)!r} does not exist"
+            )
+        return
+    scheme = urlsplit(spec).scheme.split("+")[0].lower()
+    if scheme not in _RDB_SCHEMES:
+        raise TuneError(
+            f"storage {_mask_url(spec)!r}: unsupported scheme {scheme!r}; give a database URL "
+            f"({', '.join(s + '://' for s in _RDB_SCHEMES)}) or a journal file path"
+        )
+
+
 def check_readable(storage: str | None, study_name: str) -> None:
     """Refuse, creating nothing, a journal or SQLite file that does not exist.
 
