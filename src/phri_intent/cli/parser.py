@@ -48,4 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_ros_parser(sub)
     for command in sub.choices.values():  # one formatter for every group's --help
         command.formatter_class = HelpFormatter
+        for action in command._actions:  # a flag without text still shows its default
+            if action.option_strings and not action.help and action.default is not None:
+                if not isinstance(action.default, bool) and action.default != argparse.SUPPRESS:
+                    action.help = "(default: %(default)s)"
     return p
