@@ -104,3 +104,27 @@ def test_kill9_reaps_the_process() -> None:
     kill9(proc)
     assert proc.returncode == -9
     kill9(proc)  # already gone: no error
+
+
+def test_checkpoint_state(tmp_path: Path) -> None:
+    from phri_intent.experiment.kill9 import checkpoint_state
+
+    assert checkpoint_state(tmp_path / "m.pt") == {
+        "exists": False,
+        "loads": False,
+        "sha256": None,
+        "error": None,
+    }
+    (tmp_path / "m.pt").write_bytes(b"half a checkpoint")
+    cut = checkpoint_state(tmp_path / "m.pt")
+    assert cut["exists"] and not cut["loads"] and "not a phri-intent checkpoint" in cut["error"]
+    assert len(cut["sha256"]) == 64
+
+
+def test_run_kill9_names_its_parts(tmp_path: Path) -> None:
+    import pytest
+
+    from phri_intent.experiment.kill9 import run_kill9
+
+    with pytest.raises(ValueError, match="'train'"):
+        run_kill9(1, tmp_path, only="everything")
