@@ -1039,3 +1039,11 @@ def test_help_shows_every_default_and_every_flag_has_text():
                     action.option_strings,
                 )
         assert "usage:" in text
+
+
+def test_documented_short_pose_log_is_accepted_only_when_asked(env, extra, capsys, caplog):
+    """Documented result: ``inspect`` (which accepts suspicious data) reads it, warning."""
+    o = run_cli(env, ["inspect", "--data", str(extra.logs["pose_half_at_line_end"])], capsys)
+    assert o.crashed is None and o.code == 0 and not o.new_files, o.err
+    warned = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert any("truncated pose log" in w and "current_pose.csv" in w for w in warned)

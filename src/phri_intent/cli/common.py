@@ -237,7 +237,7 @@ def load(
     except (ValueError, FileNotFoundError) as exc:
         raise CLIError(f"--data: {exc}") from None
     for s in report.skipped:
-        print(f"skipped {s}", file=sys.stderr)
+        print(f"skipped {s.episode_id} ({s.path}): {s.reason}", file=sys.stderr)
     if not report.episodes:
         raise CLIError(f"no usable episodes in {', '.join(paths)}")
     return list(report.episodes)
