@@ -123,7 +123,7 @@ def test_wrong_frame_is_dropped_and_reported(small_lstm, make_episode) -> None:
     assert any("no message yet on /human_wrench" in e for e in events)
 
 
-def test_nan_wrench_gives_the_fallback(small_lstm, make_episode) -> None:
+def test_nan_wrench_is_dropped_counted_and_bridged(small_lstm, make_episode) -> None:
     ep = make_episode(60)
     core = _core(small_lstm)
     outs = []
@@ -133,10 +133,16 @@ def test_nan_wrench_gives_the_fallback(small_lstm, make_episode) -> None:
             m["u_h"] = _wrench(_stamp(i), np.array([np.nan, 1.0]))
         for ch, msg in m.items():
             outs += core.on_message(ch, msg, now=i * 0.008)
-    assert outs[45].source == "fallback" and "non-finite input u_h[0]=nan" in outs[45].reason
-    assert np.all(np.isfinite(outs[45].horizon))
-    assert outs[46].source == "model"
-    assert any("mode model -> fallback" in e for o in outs for e in o.events)
+        if i == 46:
+            window = core.online.window()
+    assert len(outs) == len(ep) and core.stats.non_finite == 1
+    assert core.status()["non_finite"] == "1"
+    assert any("non-finite value" in e for o in outs for e in o.events)
+    # the dropped message is bridged by the readers' interpolation of its neighbours
+    t = [stamp_seconds(*_stamp(i)) for i in (44, 45, 46)]
+    want = [np.interp(t[1], [t[0], t[2]], ep.u_h[[44, 46], j]) for j in range(2)]
+    np.testing.assert_array_equal(window[-2, 4:6], np.float32(want))
+    assert outs[45].source == "model" and outs[46].source == "model"
 
 
 def test_watchdog_holds_position_when_the_pose_stops_and_recovers(small_lstm, make_episode) -> None:
@@ -170,9 +176,142 @@ def test_time_jumping_back_resets_history(small_lstm, make_episode) -> None:
         for ch, msg in _messages(ep, i, stamp=_stamp(j)).items():  # stamps restart at 0
             outs += core.on_message(ch, msg, now=1.0 + j * 0.008)
     assert core.stats.time_jumps == 1
-    assert any("time jumped back" in e for o in outs for e in o.events)
+    assert any("time jumped from" in e for o in outs for e in o.events)
+    assert len(outs) == 30  # the poses that confirmed the jump are the new episode's first
     assert outs[0].source == "fallback" and "warming up: 1 of" in (outs[0].reason or "")
     assert outs[-1].source == "model"
+
+
+def _faulty(msg: NS, kind: str, rng: np.random.Generator) -> NS:
+    """A copy of ``msg`` with one fault."""
+    import copy
+
+    bad = copy.deepcopy(msg)
+    if kind == "back":
+        bad.header.stamp.secs -= int(rng.integers(1, 100))
+    elif kind == "future":
+        bad.header.stamp.secs += int(rng.integers(1, 10_000))
+    elif kind == "nan":
+        inner = bad.pose.position if hasattr(bad, "pose") else None
+        if inner is None:
+            inner = bad.twist.linear if hasattr(bad, "twist") else bad.wrench.force
+        inner.x = float("nan")
+    elif kind == "frame":
+        bad.header.frame_id = "elsewhere"
+    return bad
+
+
+def test_five_percent_faulty_messages_cost_no_warm_up(small_lstm, make_episode) -> None:
+    """Issue 22: one bad stamp used to restart the warm-up (100 % fallback at 5 % faults)."""
+    ep = make_episode(600)
+    core = _core(small_lstm, input_frame="base", wrench=WrenchConfig(frame_id="base"))
+    rng = np.random.default_rng(3)
+    kinds = ("back", "future", "nan", "frame")
+    injected = dict.fromkeys(kinds, 0)
+    outs = []
+    for i in range(len(ep)):
+        for ch, msg in _messages(ep, i).items():
+            msg.header.frame_id = "base"
+            if i > 0 and rng.random() < 0.05:
+                kind = kinds[int(rng.integers(len(kinds)))]
+                injected[kind] += 1
+                msg = _faulty(msg, kind, rng)
+            outs += core.on_message(ch, msg, now=i * 0.008)
+        outs += core.tick(now=i * 0.008 + 0.0079)
+    st = core.stats
+    assert sum(injected.values()) > 80
+    assert st.time_jumps == 0 and core.online.n_samples > 500  # the history never restarted
+    assert st.bad_stamp == injected["back"] + injected["future"]
+    assert st.non_finite == injected["nan"] and st.wrong_frame == injected["frame"]
+    after_warm_up = [o for o in outs if o.t > stamp_seconds(*_stamp(25))]
+    model = sum(o.source == "model" for o in after_warm_up)
+    assert model / len(after_warm_up) > 0.99
+    assert all(np.isfinite(o.horizon).all() for o in outs)
+    status = core.status()
+    for key in ("bad_stamp", "non_finite", "wrong_frame"):
+        assert int(status[key]) == getattr(st, key)
+
+
+def test_stamp_gate_drops_one_bad_stamp_and_believes_a_run() -> None:
+    from phri_intent.runtime.topic_sync import Stamped, StampGate
+
+    gate = StampGate(jump_limit_s=0.2, confirm=3)
+    v = np.zeros(2)
+    assert gate.check(Stamped(1.0, v, 0.0))[0] == "accept"
+    assert gate.check(Stamped(0.5, v, 0.0))[0] == "held"
+    verdict, dropped = gate.check(Stamped(1.008, v, 0.0))
+    assert verdict == "accept" and [m.t for m in dropped] == [0.5]
+    assert gate.check(Stamped(1.008, v, 0.0))[0] == "duplicate"
+    assert gate.check(Stamped(9.0, v, 0.0))[0] == "held"  # forward past the limit
+    assert gate.check(Stamped(0.1, v, 0.0))[0] == "held"  # a different run: starts over
+    assert gate.check(Stamped(0.108, v, 0.0))[0] == "held"
+    verdict, run = gate.check(Stamped(0.116, v, 0.0))
+    assert verdict == "switch" and [m.t for m in run] == [0.1, 0.108, 0.116]
+    assert gate.last_t == 0.116
+
+
+def _stream(rate_hz: float, t_end: float, phase_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """A smooth 2-axis force (N) sampled at its own rate, from ``phase_s``."""
+    t = np.arange(phase_s, t_end, 1.0 / rate_hz)
+    f = np.stack([3 * np.sin(2 * np.pi * 0.7 * t), 2 * np.cos(2 * np.pi * 1.3 * t) - 1], axis=1)
+    return t, f
+
+
+@pytest.mark.parametrize("rate_hz", [100.0, 125.0, 1000.0])
+def test_wrench_at_its_own_rate_is_aligned_as_the_readers_do(
+    small_lstm, make_episode, rate_hz: float
+) -> None:
+    from phri_intent.data.alignment import align_onto
+
+    n = 200
+    ep = make_episode(n)
+    core = _core(small_lstm)
+    t_pose = np.array([stamp_seconds(*_stamp(i)) for i in range(n)])
+    rel_w, f = _stream(rate_hz, n * 0.008 + 0.05, phase_s=-0.0031)
+    events: list[tuple[float, int, str, NS]] = []
+    for i in range(n):
+        for ch, msg in _messages(ep, i).items():
+            if ch != "u_h":
+                events.append((t_pose[i] - T0, 0, ch, msg))
+    for tw, fw in zip(rel_w, f, strict=True):
+        ns = round(tw * 1e9)
+        stamp = (T0 + ns // 1_000_000_000, ns % 1_000_000_000)
+        events.append((tw, 1, "u_h", _wrench(stamp, fw)))
+    events.sort(key=lambda e: (e[0], e[1]))
+    got: list[np.ndarray] = []
+    for rel, _, ch, msg in events:
+        done = core.on_message(ch, msg, now=rel)
+        if done:  # one message may complete several steps: their rows are the last ones
+            got.extend(core.online.window()[-len(done) :, 4:6].copy())
+    assert len(got) == n and core.stats.forced_steps == 0
+    t_w = np.array([stamp_seconds(*_wrench_stamp(tw)) for tw in rel_w])
+    want, report = align_onto(t_pose, t_w, f, nominal_dt=0.008)
+    np.testing.assert_array_equal(np.array(got), want.astype(np.float32))
+    assert report.n_samples == len(rel_w)
+
+
+def _wrench_stamp(rel: float) -> tuple[int, int]:
+    ns = round(rel * 1e9)
+    return T0 + ns // 1_000_000_000, ns % 1_000_000_000
+
+
+def test_a_silent_wrench_topic_gives_the_counted_fallback(small_lstm, make_episode) -> None:
+    ep = make_episode(80)
+    core = _core(small_lstm, stale_after_s=0.05, sync_timeout_s=0.004)
+    outs = []
+    for i in range(len(ep)):
+        for ch, msg in _messages(ep, i).items():
+            if ch == "u_h" and i >= 40:
+                continue  # the sensor stops
+            outs += core.on_message(ch, msg, now=i * 0.008)
+        outs += core.tick(now=i * 0.008 + 0.005)
+    assert len(outs) == len(ep)
+    late = [o for o in outs[40:] if "late: latest value held" in (o.reason or "")]
+    stale = [o for o in outs[40:] if "/human_wrench stale" in (o.reason or "")]
+    assert late and stale and len(late) + len(stale) == 40
+    assert all(o.source == "fallback" for o in stale)
+    assert core.stats.forced_steps == 40 and core.stats.fallback >= len(stale)
+    assert all(np.isfinite(o.horizon).all() for o in outs)
 
 
 def test_poses_faster_than_the_period_are_decimated(small_lstm, make_episode) -> None:

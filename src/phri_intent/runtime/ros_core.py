@@ -10,20 +10,29 @@ Everything that does not need a ROS client library lives here, so that the ROS 1
 * **Output**: :class:`~phri_intent.runtime.ros_output.NodeOutput` per period.
 * **Scheduling** (:class:`NodeCore`): the pose topic (``/current_pose``) drives the
   loop. Each pose message is one control step, and one forecast is made per step once
-  every other topic has caught up with its stamp: a message with the same stamp is used
-  as it is, otherwise the topic is linearly interpolated at the pose stamp (as the log
-  readers align topics, :func:`~phri_intent.data.alignment.align_onto`), so a replayed
-  recording gives exactly the offline forecasts. A step whose other topics have not
-  caught up within ``sync_timeout_s`` (receive time) takes their latest value, or NaN
-  when that is older than ``stale_after_s``. The authors' controllers publish one pose
-  per control cycle, so by default every pose is a step; for a faster driver
-  ``min_period_s`` skips poses stamped closer than that to the last step (not by
-  default: the recordings' stamps are 2.5 ms to 18.6 ms apart around the 8 ms period).
-* **Faults**, none of which raises: a message in the wrong frame is dropped; a
-  non-finite wrench (or any non-finite input) is handed on as NaN, so the
-  :class:`~phri_intent.runtime.online.OnlinePredictor` drops the sample and answers
-  with its fallback; a pose stamp that goes back resets the history (a new episode,
-  e.g. a looping bag or a restarted simulator); duplicate stamps are ignored.
+  every other topic has caught up with its stamp. The other topics come at their own
+  rates (a force sensor at 100 Hz to 1 kHz, not in step with the pose): each is
+  linearly interpolated at the pose stamp between its messages around it
+  (:class:`~phri_intent.runtime.topic_sync.TopicBuffer`, the arithmetic of the log
+  readers' :func:`~phri_intent.data.alignment.align_onto`), so a replayed recording gives
+  exactly the offline forecasts. A topic slower than the pose makes a step wait for its
+  next message (up to one of its periods). A step whose other topics have not caught up
+  within ``sync_timeout_s`` (receive time) takes their latest value, or NaN when that is
+  older than ``stale_after_s`` (so a wrench topic silent past the limit gives the
+  counted fallback). The authors' controllers publish one pose per control cycle, so by
+  default every pose is a step; for a faster driver ``min_period_s`` skips poses stamped
+  closer than that to the last step (not by default: the recordings' stamps are 2.5 ms
+  to 18.6 ms apart around the 8 ms period).
+* **Faults**, none of which raises, each dropped and counted (:class:`NodeStats`, on the
+  diagnostics): a message in the wrong frame (``wrong_frame``); one with a non-finite
+  value (``non_finite``; the step at its stamp uses the neighbouring messages); one
+  without a usable stamp or field (``bad_message``); a duplicate stamp (``duplicates``);
+  a stamp out of sequence (``bad_stamp``: back, or forward past ``jump_limit_s``), which
+  is held aside and dropped once the stream goes on from its accepted stamps
+  (:class:`~phri_intent.runtime.topic_sync.StampGate`), so one bad stamp costs no
+  history and no warm-up. Only :data:`CONFIRM_JUMP` poses in a row on a new timeline
+  (a looping bag, a restarted simulator) reset the history (``time_jumps``), and then
+  they are the first samples of the new episode.
 * **Watchdog** (:meth:`NodeCore.tick`, called once per control period by the adapter):
   when no pose has been received for more than ``stale_after_s`` (default 50 ms, about
   6 periods) the node switches to the *watchdog* mode and publishes a hold-position
@@ -56,23 +65,21 @@ from phri_intent.runtime.ros_messages import (
     stamp_seconds,
 )
 from phri_intent.runtime.ros_output import NodeOutput, NodeStats
+from phri_intent.runtime.topic_sync import Stamped, StampGate, TopicBuffer
 
 #: Modes the node reports.
 MODES: tuple[str, ...] = ("waiting", "model", "fallback", "watchdog")
-#: Most messages kept per topic for the alignment onto the pose stamps (8 s at 125 Hz);
-#: messages before the last step's stamp are pruned, so normally 1 or 2 are kept.
+#: Most messages kept per topic for the alignment onto the pose stamps (1 s of a 1 kHz
+#: sensor); messages before the last step's stamp are pruned, so normally a few are kept.
 _HISTORY = 1000
 #: Poses waiting for the other topics before the oldest is forced through (a memory
 #: bound; steps are normally forced by ``sync_timeout_s``, in receive time, so a burst of
 #: queued callbacks after a stall does not force them).
 _MAX_PENDING = 125
-
-
-@dataclass
-class _Msg:
-    t: float
-    value: np.ndarray
-    recv: float
+#: Messages in a row on a new timeline before a stamp jump is believed (see
+#: :class:`~phri_intent.runtime.topic_sync.StampGate`).
+CONFIRM_JUMP = 3
+_OTHERS = ("xd", "u_h", "x_ref_r")
 
 
 @dataclass
@@ -106,22 +113,29 @@ class NodeCore:
         self.online = online
         self.config = config
         self.dt = online.layout.dt
+        #: Largest believed step between two stamps of a stream (s): past it the online
+        #: predictor would restart its history anyway (``max_fill`` lost samples).
+        self.jump_limit_s = (config.max_fill + 1.5) * self.dt
         self.wrench = WrenchConditioner(config.wrench, config.mapping.dof)
         self.stats = NodeStats()
         self.mode = "waiting"
         self._events: list[str] = []
         self._start: float | None = None
         self._reported_missing: set[str] = set()
+        self._gates = {c: StampGate(self.jump_limit_s, CONFIRM_JUMP) for c in MAPPED_FIELDS}
         self._reset_streams()
 
     # ------------------------------------------------------------------ state
     def _reset_streams(self) -> None:
-        self._hist: dict[str, deque[_Msg]] = {
-            c: deque(maxlen=_HISTORY) for c in MAPPED_FIELDS if c != "x"
+        dof = self.config.mapping.dof
+        self._hist: dict[str, TopicBuffer] = {
+            c: TopicBuffer(self.topic(c), dof, _HISTORY) for c in _OTHERS
         }
+        for gate in self._gates.values():
+            gate.reset()
         self._pending: deque[_Pose] = deque()
-        self._last_pose: _Pose | None = None  # last accepted pose (scheduling)
-        self._last_done: _Pose | None = None  # last pose a forecast was made at
+        self._last_pose: _Pose | None = None  # last scheduled pose
+        self._last_done: _Pose | None = None  # last finite pose a forecast was made at
 
     def topic(self, channel: str) -> str:
         """The input topic of a channel (``x``, ``xd``, ``u_h``, ``x_ref_r``)."""
@@ -164,6 +178,8 @@ class NodeCore:
         try:
             sec, nsec = stamp_of(msg)
             t = stamp_seconds(sec, nsec)
+            if not math.isfinite(t):
+                raise MessageError(f"header.stamp {sec}.{nsec:09d} is not a finite time")
             frame = frame_of(msg)
             if channel == "u_h":
                 raw = channel_value(msg, spec)
@@ -183,90 +199,101 @@ class NodeCore:
                     )
                     return []
                 value = channel_value(msg, spec)
-        except (MessageError, TypeError, ValueError) as e:
+        except (MessageError, TypeError, ValueError, OverflowError) as e:
             self.stats.bad_message += 1
             self._event(f"{spec.topic}: unusable message dropped: {e}")
             return []
+        if not np.all(np.isfinite(value)):
+            # Dropped before it can reach the alignment: the step at its stamp uses the
+            # neighbouring messages, as for a lost message.
+            self.stats.non_finite += 1
+            self._event(f"{spec.topic}: non-finite value {value.tolist()} at t={t:.4f} s: dropped")
+            return []
         if channel == "x":
-            return self._on_pose(msg, t, (sec, nsec), value, frame, now)
+            pos = np.array([field_or(msg, f"pose.position.{a}", 0.0) for a in "xyz"])
+            ori = np.array(
+                [field_or(msg, f"pose.orientation.{a}", 1.0 if a == "w" else 0.0) for a in "xyzw"]
+            )
+            return self._on_pose(_Pose(t, (sec, nsec), value, now, pos, ori, frame), now)
+        verdict, run = self._gates[channel].check(Stamped(t, value, now))
         hist = self._hist[channel]
-        if hist and t <= hist[-1].t:
-            if t == hist[-1].t:
-                self.stats.duplicates += 1
-                return []
-            hist.clear()  # time went back on this topic: its old messages are void
-        hist.append(_Msg(t, value, now))
+        if verdict == "duplicate":
+            self.stats.duplicates += 1
+            return []
+        if verdict == "held":
+            self._count_dropped(spec.topic, run)
+            return []
+        if verdict == "switch":
+            self.stats.time_jumps += 1
+            last = hist.messages[-1].t if hist else math.nan
+            self._event(
+                f"{spec.topic}: stamps jumped from {last:.4f} s to {run[0].t:.4f} s "
+                f"({len(run)} messages in a row): its history restarts there"
+            )
+            hist.replace(run)
+        else:
+            self._count_dropped(spec.topic, run)
+            hist.push(Stamped(t, value, now))
         return self._complete(now, force=False)
 
-    def _on_pose(
-        self, msg: Any, t: float, stamp: tuple[int, int], value: np.ndarray, frame: str, now: float
-    ) -> list[NodeOutput]:
+    def _count_dropped(self, topic: str, dropped: list[Stamped]) -> None:
+        if dropped:
+            self.stats.bad_stamp += len(dropped)
+            self._event(
+                f"{topic}: {len(dropped)} message(s) with a stamp out of sequence "
+                f"({', '.join(f'{m.t:.4f}' for m in dropped[:3])} s) dropped"
+            )
+
+    def _on_pose(self, pose: _Pose, now: float) -> list[NodeOutput]:
+        verdict, run = self._gates["x"].check(Stamped(pose.t, pose.value, now, pose))
+        if verdict == "duplicate":
+            self.stats.duplicates += 1
+            return []
+        if verdict == "held":
+            self._count_dropped(self.topic("x"), run)
+            return []
+        if verdict == "accept":
+            self._count_dropped(self.topic("x"), run)
+            return self._schedule(pose, now)
+        # A confirmed jump (back: a new episode, a looping bag, a restarted simulator;
+        # forward past jump_limit_s: a long pause): the history is void.
+        out = self._complete(now, force=True)
+        last = self._last_pose.t if self._last_pose is not None else math.nan
+        self.stats.time_jumps += 1
+        self._event(
+            f"{self.topic('x')}: time jumped from {last:.4f} s to {run[0].t:.4f} s "
+            f"({len(run)} poses in a row): history reset (new episode)"
+        )
+        self.online.reset()
+        self.wrench.reset_filter()
+        self._pending.clear()
+        self._last_pose = None
+        self._last_done = None
+        t_new = run[0].t
+        for c in _OTHERS:  # keep what each topic has on the new timeline, if anything
+            gate, hist = self._gates[c], self._hist[c]
+            if gate.held and abs(gate.held[0].t - t_new) <= self.jump_limit_s:
+                hist.replace(gate.held)
+                gate.reset(gate.held[-1].t)
+            elif not (hist and abs(hist.messages[-1].t - t_new) <= self.jump_limit_s):
+                hist.replace([])
+                gate.reset()
+        for m in run:
+            out += self._schedule(m.payload, now)
+        return out
+
+    def _schedule(self, pose: _Pose, now: float) -> list[NodeOutput]:
         out: list[NodeOutput] = []
         last = self._last_pose
-        if last is not None:
-            if t == last.t:
-                self.stats.duplicates += 1
-                return []
-            if t < last.t:
-                out += self._complete(now, force=True)
-                self.stats.time_jumps += 1
-                self._event(
-                    f"{self.topic('x')}: time jumped back from {last.t:.4f} s to {t:.4f} s: "
-                    "history reset (new episode)"
-                )
-                self.online.reset()
-                self.wrench.reset_filter()
-                self._reset_streams()
-            elif t - last.t < self.config.min_period_s:
-                self.stats.decimated += 1
-                return out
-        pos = np.array([field_or(msg, f"pose.position.{a}", 0.0) for a in "xyz"])
-        ori = np.array(
-            [field_or(msg, f"pose.orientation.{a}", 1.0 if a == "w" else 0.0) for a in "xyzw"]
-        )
-        pose = _Pose(t, stamp, value, now, pos, ori, frame)
+        if last is not None and pose.t - last.t < self.config.min_period_s:
+            self.stats.decimated += 1
+            return out
         self._last_pose = pose
         self._pending.append(pose)
         while len(self._pending) > _MAX_PENDING:
             out += self._step(self._pending.popleft(), now, force=True) or []
         out += self._complete(now, force=False)
         return out
-
-    def _value_at(self, channel: str, t: float, force: bool) -> tuple[bool, np.ndarray | None, str]:
-        """(ready, value at t, note); value None while waiting; NaN when stale/missing."""
-        hist = self._hist[channel]
-        nan = np.full(self.config.mapping.dof, np.nan)
-        if not hist:
-            return (
-                (True, nan, f"no message yet on {self.topic(channel)}")
-                if force
-                else (False, None, "")
-            )
-        newest = hist[-1]
-        if newest.t < t:
-            if not force:
-                return False, None, ""
-            if t - newest.t > self.config.stale_after_s:
-                return (
-                    True,
-                    nan,
-                    (
-                        f"{self.topic(channel)} stale: last stamp {1e3 * (t - newest.t):.0f} ms "
-                        f"before the pose (> stale_after_s={self.config.stale_after_s} s)"
-                    ),
-                )
-            return True, newest.value.copy(), f"{self.topic(channel)} late: latest value held"
-        prev: _Msg | None = None
-        for m in hist:
-            if m.t == t:
-                return True, m.value.copy(), ""
-            if m.t > t:
-                if prev is None:
-                    return True, m.value.copy(), ""  # before the first message: hold it
-                w = (t - prev.t) / (m.t - prev.t)
-                return True, prev.value + w * (m.value - prev.value), ""
-            prev = m
-        return True, newest.value.copy(), ""  # unreachable: newest.t >= t
 
     def _complete(self, now: float, force: bool) -> list[NodeOutput]:
         out: list[NodeOutput] = []
@@ -283,17 +310,17 @@ class NodeCore:
     def _step(self, pose: _Pose, now: float, *, force: bool) -> list[NodeOutput] | None:
         vals: dict[str, np.ndarray] = {"x": pose.value}
         notes: list[str] = []
-        for c in ("xd", "u_h", "x_ref_r"):
-            ready, v, note = self._value_at(c, pose.t, force)
+        stale = self.config.stale_after_s
+        for c in _OTHERS:
+            ready, v, note = self._hist[c].value_at(pose.t, force=force, stale_after_s=stale)
             if not ready:
                 return None
             assert v is not None
             vals[c] = v
-            hist = self._hist[c]
-            while len(hist) >= 2 and hist[1].t <= pose.t:
-                hist.popleft()  # keep the last message at or before this step, for later ones
             if note:
                 notes.append(note)
+        for c in _OTHERS:
+            self._hist[c].prune(pose.t)  # keep the last message at or before this step
         if notes:
             self.stats.forced_steps += 1
         try:
@@ -437,4 +464,4 @@ def build_core(config: NodeConfig) -> NodeCore:
     return NodeCore(online, config)
 
 
-__all__ = ["MODES", "NodeCore", "build_core"]
+__all__ = ["CONFIRM_JUMP", "MODES", "NodeCore", "build_core"]

@@ -52,6 +52,8 @@ class NodeStats:
     watchdog: int = 0
     wrong_frame: int = 0
     bad_message: int = 0
+    non_finite: int = 0
+    bad_stamp: int = 0
     duplicates: int = 0
     decimated: int = 0
     time_jumps: int = 0
