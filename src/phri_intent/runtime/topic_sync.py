@@ -86,13 +86,13 @@ class StampGate:
             be bad (drop them, count them). ``("duplicate", [])``: the same stamp again.
             ``("held", dropped)``: kept aside, not used (yet); ``dropped`` are earlier
             held messages it does not follow (bad: drop and count them).
-            ``("switch", run)``: the jump is believed; ``run`` are the held messages and ``msg``, in order: the stream
-            starts again from them.
+            ``("switch", run)``: the jump is believed; ``run`` are the held messages and
+            ``msg``, in order: the stream starts again from them.
         """
         if self.last_t is None or self._follows(msg.t, self.last_t):
-            dropped, self.held = self.held, []
+            accepted_drop, self.held = self.held, []
             self.last_t = msg.t
-            return "accept", dropped
+            return "accept", accepted_drop
         if msg.t == self.last_t:
             return "duplicate", []
         if self.held and msg.t == self.held[-1].t:
