@@ -1,4 +1,4 @@
-"""Real-time commands: ``export`` (ONNX), ``serve`` (ZeroMQ) and ``ros`` (the ROS 1 node).
+"""Real-time commands: ``export`` (ONNX), ``serve`` (ZeroMQ), ``ros`` and ``ros2`` (the nodes).
 
 For ``ros``, flags given here override the node's private ROS parameters (``_model:=...``
 on the command line or ``<param>`` in a launch file), which override the ``[ros]`` table
@@ -79,6 +79,19 @@ def cmd_ros(a: argparse.Namespace) -> None:
     print(f"phri-intent ros: stopped; {core.stats.as_dict()}")
 
 
+def cmd_ros2(a: argparse.Namespace) -> None:
+    """Run the ROS 2 node until Ctrl-C, then print its counters."""
+    from phri_intent.runtime.ros2 import Ros2UnavailableError, run
+
+    overrides = {"model": a.model, "config": a.config, "backend": a.backend, "alpha": a.alpha}
+    ros_args = ["--ros-args", *a.ros_args] if a.ros_args else []
+    try:
+        core = run(overrides, ros_args, node_name=a.name)
+    except Ros2UnavailableError as e:
+        raise ValueError(str(e)) from e
+    print(f"phri-intent ros2: stopped; {core.stats.as_dict()}")
+
+
 def add_runtime_parsers(sub: Any) -> None:
     """Register ``export`` and ``serve``."""
     from phri_intent.runtime.protocol import DEFAULT_ENDPOINT
@@ -114,7 +127,7 @@ def add_runtime_parsers(sub: Any) -> None:
 
 
 def add_ros_parser(sub: Any) -> None:
-    """Register ``ros``."""
+    """Register ``ros`` (ROS 1) and ``ros2``."""
     r = sub.add_parser(
         "ros",
         help="run the ROS 1 node: /current_pose, ... in, /human_target out",
@@ -131,3 +144,26 @@ def add_ros_parser(sub: Any) -> None:
     r.add_argument("--name", default="phri_intent", help="ROS node name")
     r.add_argument("remap", nargs="*", help="ROS remappings name:=new (passed to rospy)")
     r.set_defaults(func=cmd_ros)
+
+    r2 = sub.add_parser(
+        "ros2",
+        help="run the ROS 2 node (rclpy): the same topics as ros",
+        description=(
+            "Run the ROS 2 node (rclpy, Humble or newer). Unset flags fall back to the "
+            "node's ROS 2 parameters (--ros-args -p name:=value), then to the [ros] table "
+            "of --config. Everything after --ros-args goes to rclpy (-p, -r, --params-file)."
+        ),
+    )
+    r2.add_argument("--model", default=None, help="checkpoint (.pt), window or streaming")
+    r2.add_argument("--config", default=None, help="TOML file with a [ros] table")
+    r2.add_argument("--backend", choices=("torch", "onnx"), default=None)
+    r2.add_argument("--alpha", type=float, default=None, help="assistance level to publish")
+    r2.add_argument("--name", default="phri_intent", help="ROS 2 node name")
+    r2.add_argument(
+        "--ros-args",
+        dest="ros_args",
+        nargs=argparse.REMAINDER,
+        default=[],
+        help="ROS 2 arguments, passed to rclpy (-p name:=value, -r from:=to)",
+    )
+    r2.set_defaults(func=cmd_ros2)

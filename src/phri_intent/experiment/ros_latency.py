@@ -113,11 +113,14 @@ def step_latencies(
         recv: Stamp -> (time received (s), forecast positions (N, dof)).
         index: Stamp -> sample index in the trial.
         offline: (T, N, dof) the offline forecasts of the same model.
-        window: k; steps before sample k - 1 (the fallback answers) are left out.
+        window: k; steps before sample k - 1 (the fallback answers) are left out, and so
+            are forecasts at no sample's stamp (the watchdog's, after the replay).
     """
     lat, diff = [], []
     for stamp, (t_recv, pos) in recv.items():
-        i = index[stamp]
+        i = index.get(stamp)
+        if i is None:
+            continue  # the watchdog's hold forecast once the replay has ended
         if i < window - 1:
             continue  # warm-up: the fallback answers
         lat.append(t_recv - sent[stamp])

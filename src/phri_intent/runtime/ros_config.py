@@ -48,6 +48,8 @@ class NodeConfig:
             0: every pose is a step).
         input_frame: Frame the pose, velocity and reference messages must be in, or None.
         wrench: Wrench conditioning (tare, deadband, low-pass, frame check).
+        input_depth: ROS 2 only: history depth of the input subscriptions (1: the last
+            sample only; see :mod:`phri_intent.runtime.ros2`).
     """
 
     model: str
@@ -68,6 +70,7 @@ class NodeConfig:
     min_period_s: float = 0.0
     input_frame: str | None = None
     wrench: WrenchConfig = field(default_factory=WrenchConfig)
+    input_depth: int = 1
 
     def __post_init__(self) -> None:
         def bad(name: str, want: str) -> ValueError:
@@ -108,6 +111,12 @@ class NodeConfig:
             raise bad("max_fill", "an int >= 0")
         if self.max_fill < 0:
             raise bad("max_fill", "an int >= 0")
+        if (
+            isinstance(self.input_depth, bool)
+            or not isinstance(self.input_depth, int)
+            or self.input_depth < 1
+        ):
+            raise bad("input_depth", "an int >= 1 (messages)")
         if self.input_frame is not None and not isinstance(self.input_frame, str):
             raise bad("input_frame", "a frame name or none")
 
