@@ -166,6 +166,34 @@ def replay_through_node(
     return {"sent": sent, "recv": recv, "poses": poses, "node_log": log, "bag_messages": n_bag}
 
 
+def replay_to_npz(
+    trial: Path,
+    ckpt: Path,
+    out: Path,
+    *,
+    backend: str = "torch",
+    input_depth: int = 1,
+    bag: Path | None = None,
+) -> Path:
+    """Replay ``trial`` into the node on ``ckpt``; save what came back (the replay test).
+
+    The test runs this in the ROS 2 Python (``.ci/ros2.sh``'s venv) and compares in its
+    own. ``out`` (npz): ``pose_stamps`` (T, 2) of the trial, ``stamps`` (M, 2) and
+    ``forecasts`` (M, N, 2) received, ``node_log``, ``bag_messages``.
+    """
+    run = replay_through_node(trial, ckpt, backend=backend, input_depth=input_depth, bag=bag)
+    stamps = sorted(run["recv"])
+    np.savez(
+        out,
+        pose_stamps=np.array([m.stamp for m in run["poses"]], dtype=np.int64),
+        stamps=np.array(stamps, dtype=np.int64).reshape(-1, 2),
+        forecasts=np.array([run["recv"][s][1] for s in stamps]),
+        node_log=np.array(run["node_log"]),
+        bag_messages=np.array(run["bag_messages"]),
+    )
+    return out
+
+
 def run_ros2_latency(
     trial: Path, *, seed: int = 0, src: Path | None = None, input_depth: int = 1
 ) -> dict[str, Any]:
@@ -221,5 +249,6 @@ __all__ = [
     "loopback_env",
     "node_command",
     "replay_through_node",
+    "replay_to_npz",
     "run_ros2_latency",
 ]

@@ -130,7 +130,7 @@ class BagRecorder:
         self._writer.open()
         store = get_typestore(Stores.ROS2_HUMBLE)
         self._lock = threading.Lock()
-        self.count = 0
+        self._received: list[tuple[Any, int, bytes]] = []
         q = ros.qos
         qos = q.QoSProfile(
             history=q.HistoryPolicy.KEEP_LAST, depth=1000, reliability=q.ReliabilityPolicy.RELIABLE
@@ -152,19 +152,29 @@ class BagRecorder:
         self._node = node
 
     def _write(self, conn: Any, data: bytes) -> None:
+        # Kept in memory and written at close(), in the caller's thread: the executor's
+        # thread may not use the sqlite3 connection, and a callback must stay short.
         with self._lock:
-            if self._writer is not None:
-                self._writer.write(conn, time.time_ns(), data)
-                self.count += 1
+            self._received.append((conn, time.time_ns(), bytes(data)))
+
+    @property
+    def count(self) -> int:
+        """Messages received so far."""
+        with self._lock:
+            return len(self._received)
 
     def close(self) -> Path:
-        """Stop recording and close the bag; returns its folder."""
+        """Stop recording, write the bag and close it; returns its folder."""
         for s in self._subs:
             self._node.destroy_subscription(s)
+        self._subs = []
         with self._lock:
-            if self._writer is not None:
-                self._writer.close()
-                self._writer = None
+            received, self._received = self._received, []
+        if self._writer is not None:
+            for conn, stamp_ns, data in received:
+                self._writer.write(conn, stamp_ns, data)
+            self._writer.close()
+            self._writer = None
         return self.path
 
 

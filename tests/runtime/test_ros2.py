@@ -1,0 +1,112 @@
+"""The ROS 2 node's ROS-free parts: CDR output, parameters, the missing-rclpy error."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace as NS
+
+import numpy as np
+import pytest
+
+from phri_intent.runtime import ros2_cdr as cdr
+from phri_intent.runtime.ros2 import config_from_node, nest_parameters
+
+
+def _typestore():
+    pytest.importorskip("rosbags")
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_HUMBLE)
+
+
+@pytest.mark.parametrize("frame", ["", "base_link", "abc"])
+def test_pose_array_cdr_equals_rosbags_serializer(frame: str) -> None:
+    ts = _typestore()
+    T = ts.types
+    rng = np.random.default_rng(0)
+    pos, quat = rng.normal(size=(50, 3)), rng.normal(size=(50, 4))
+    stamp = (1_668_680_001, 123_456_789)
+    msg = T["geometry_msgs/msg/PoseArray"](
+        header=T["std_msgs/msg/Header"](
+            stamp=T["builtin_interfaces/msg/Time"](sec=stamp[0], nanosec=stamp[1]), frame_id=frame
+        ),
+        poses=[
+            T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]),
+                orientation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
+            )
+            for p, q in zip(pos, quat, strict=True)
+        ],
+    )
+    data = cdr.pose_array(stamp, frame, pos, quat)
+    assert data == bytes(ts.serialize_cdr(msg, "geometry_msgs/msg/PoseArray"))
+    got_stamp, got_frame, poses = cdr.read_pose_array(data)
+    assert got_stamp == stamp and got_frame == frame
+    np.testing.assert_array_equal(poses, np.concatenate([pos, quat], axis=1))
+    with pytest.raises(ValueError, match="needs"):
+        cdr.read_pose_array(data[:-8])
+
+
+@pytest.mark.parametrize("frame", ["", "tool0x"])
+def test_pose_stamped_cdr_equals_rosbags_serializer(frame: str) -> None:
+    ts = _typestore()
+    pos, quat = np.array([0.1, -0.5, 0.07]), np.array([1.0, 0.0, 0.0, 0.0])
+    data = cdr.pose_stamped((5, 7), frame, pos, quat)
+    back = ts.deserialize_cdr(data, "geometry_msgs/msg/PoseStamped")
+    assert (back.header.stamp.sec, back.header.stamp.nanosec) == (5, 7)
+    assert back.header.frame_id == frame
+    p, q = back.pose.position, back.pose.orientation
+    assert [p.x, p.y, p.z, q.x, q.y, q.z, q.w] == [*pos, *quat]
+    assert data == bytes(ts.serialize_cdr(back, "geometry_msgs/msg/PoseStamped"))
+
+
+def _node(**params) -> NS:
+    values = {"use_sim_time": False, "qos_overrides./x.depth": 3, **params}
+    return NS(get_parameters_by_prefix=lambda _p: {k: NS(value=v) for k, v in values.items()})
+
+
+def test_ros2_parameters_build_the_node_config(tmp_path) -> None:
+    assert nest_parameters({"a": 1, "wrench.cutoff_hz": 5.0, "wrench.frame_id": "t"}) == {
+        "a": 1,
+        "wrench": {"cutoff_hz": 5.0, "frame_id": "t"},
+    }
+    cfg = config_from_node(
+        _node(model="m.pt", stale_after_s=1, alpha="", input_depth=3, **{"wrench.cutoff_hz": 10.0})
+    )
+    assert cfg.stale_after_s == 1 and cfg.alpha is None and cfg.input_depth == 3
+    assert cfg.wrench.cutoff_hz == 10.0
+    toml = tmp_path / "node.toml"
+    toml.write_text('[ros]\nmodel = "a.pt"\nalpha = 0.5\n[ros.wrench]\ndeadband_n = 0.2\n')
+    cfg = config_from_node(_node(config=str(toml), **{"wrench.cutoff_hz": 10.0}), {"alpha": 0.7})
+    assert cfg.model == "a.pt" and cfg.alpha == 0.7
+    assert cfg.wrench.deadband_n == 0.2 and cfg.wrench.cutoff_hz == 10.0
+
+
+@pytest.mark.parametrize(
+    ("params", "name"),
+    [
+        ({"model": "m.pt", "gap_factor": 0.5}, "gap_factor"),
+        ({"model": "m.pt", "stale_after": 1.0}, "stale_after"),
+        ({"model": "m.pt", "input_depth": 0}, "input_depth"),
+        ({"model": "m.pt", "wrench.cutoff_hz": 99.0}, "cutoff_hz"),
+        ({"model": "m.pt", "alpha": 1, "alpha.x": 2}, "alpha"),
+        ({"backend": "onnx"}, "model"),
+    ],
+)
+def test_a_bad_ros2_parameter_is_named(params: dict, name: str) -> None:
+    with pytest.raises(ValueError, match=name):
+        config_from_node(_node(**params))
+
+
+def test_without_rclpy_the_command_names_the_package(capsys) -> None:
+    import importlib.util
+
+    if importlib.util.find_spec("rclpy") is not None:
+        pytest.skip("rclpy is importable here")
+    from phri_intent.cli import main
+
+    assert main(["ros2", "--model", "m.pt", "--ros-args", "-p", "alpha:=0.5"]) == 2
+    err = capsys.readouterr().err
+    assert "rclpy" in err and "pip install ros-rclpy" in err and "/opt/ros" in err
+    with pytest.raises(SystemExit) as e:  # the rest of the CLI is untouched
+        main(["--help"])
+    assert e.value.code == 0 and "ros2" in capsys.readouterr().out
