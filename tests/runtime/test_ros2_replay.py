@@ -116,7 +116,9 @@ def test_ros2_replay_equals_offline_forecasts_and_bag_round_trips(
     # One forecast per control period, each equal to the offline one to 1e-6 m.
     missing = [p for p in poses if p not in received]
     assert not missing, f"{len(missing)} steps without a forecast; {log[-1500:]}"
-    diffs = np.array([np.max(np.abs(received[poses[int(s)]] - p)) for s, p in zip(steps, pred)])
+    diffs = np.array(
+        [np.max(np.abs(received[poses[int(s)]] - p)) for s, p in zip(steps, pred, strict=True)]
+    )
     assert len(diffs) == len(steps) > 1500
     assert diffs.max() <= 1e-6, f"max |node - offline| = {diffs.max():.3g} m; {log[-1500:]}"
     assert "phri-intent ros2: stopped" in log and "'bad_stamp': 0" in log
