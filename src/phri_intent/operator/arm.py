@@ -8,6 +8,7 @@ import numpy as np
 
 from phri_intent.operator.intention import Trial, draw_trial
 from phri_intent.operator.objects import CarriedObject
+from phri_intent.operator.sensor import fresh_samples
 from phri_intent.operator.subjects import SubjectProfile
 from phri_intent.tasks.instance import TaskInstance
 
@@ -85,6 +86,11 @@ class OperatorBatch:
             ]
         )[:, None]
         self._filter_sensor = bool(np.any(self._a_sens > 0.0))
+        # the sensor at its own rate, held into the loop: (T, B, 1) True on a new sample
+        fresh = np.stack([fresh_samples(n, self.dt, s.sensor_rate_hz) for s in self.subjects])
+        self._fresh = np.ascontiguousarray(fresh.T[:, :, None])
+        self._hold = not bool(fresh.all())
+        self._held = np.zeros((b, dof))
         self._y_sens = np.zeros((b, dof))
         self._shape = (b, dof)
         self._n = n
@@ -200,10 +206,13 @@ class OperatorBatch:
             measured = y2 - self._mass * xdd + self._sensor[i]
         else:
             measured = y + self._sensor[i]
-        if not self._filter_sensor:
-            return measured
-        # the sensor driver's first-order low-pass, from rest at step 0
-        ys = self._y_sens
-        ys *= self._a_sens
-        ys += (1.0 - self._a_sens) * measured
-        return ys.copy()
+        if self._filter_sensor:
+            # the sensor driver's first-order low-pass, from rest at step 0
+            ys = self._y_sens
+            ys *= self._a_sens
+            ys += (1.0 - self._a_sens) * measured
+            measured = ys.copy()
+        if self._hold:  # no new sensor sample at this step: the loop reads the last one
+            measured = np.where(self._fresh[i], measured, self._held)
+            self._held[:] = measured
+        return measured

@@ -43,6 +43,7 @@ _SUBJECT_RANGES: dict[str, tuple[float, float, str]] = {
     "intermittency": (0.0, 1.0, ""),
     "burst_s": (0.1, 5.0, "s"),
     "sensor_lowpass_hz": (0.0, 1000.0, "Hz"),
+    "sensor_rate_hz": (0.0, 10000.0, "Hz"),
 }
 
 
@@ -99,6 +100,11 @@ class SubjectProfile:
             0.529 per 8 ms (f_c = 12.7 Hz), and their velocity is as smooth as that force
             driving the admittance makes it (``docs/calibration.md``, "Rollout baselines").
             Optional in a TOML profile.
+        sensor_rate_hz: Rate (Hz) at which the F/T sensor samples; the loop reads its
+            latest sample, so below the loop rate some steps repeat the previous force
+            exactly (:mod:`phri_intent.operator.sensor`; the recordings: about 100 Hz into
+            the 125 Hz loop, 20 % repeats). 0 (the default): a new sample every step.
+            Optional in a TOML profile.
     """
 
     name: str
@@ -122,6 +128,7 @@ class SubjectProfile:
     intermittency: float = 0.0
     burst_s: float = 0.6
     sensor_lowpass_hz: float = 0.0
+    sensor_rate_hz: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.strip():
