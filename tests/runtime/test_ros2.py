@@ -110,3 +110,26 @@ def test_without_rclpy_the_command_names_the_package(capsys) -> None:
     with pytest.raises(SystemExit) as e:  # the rest of the CLI is untouched
         main(["--help"])
     assert e.value.code == 0 and "ros2" in capsys.readouterr().out
+
+
+def test_the_shipped_ros2_parameters_file_is_a_valid_node_config() -> None:
+    from pathlib import Path
+
+    import yaml
+
+    import phri_intent
+
+    ros = Path(phri_intent.__file__).parent / "ros"
+    doc = yaml.safe_load((ros / "phri_intent_ros2.yaml").read_text())
+    params = doc["phri_intent"]["ros__parameters"]
+
+    def flat(d: dict, prefix: str = "") -> dict:  # as rclpy declares a YAML's nested maps
+        out: dict = {}
+        for k, v in d.items():
+            out.update(flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k: v})
+        return out
+
+    cfg = config_from_node(_node(**flat(params)), {"model": "m.pt"})
+    assert cfg.backend == "onnx" and cfg.alpha is None and cfg.wrench.cutoff_hz is None
+    assert cfg.input_depth == 1 and cfg.stale_after_s == 0.05
+    compile((ros / "phri_intent_ros2.launch.py").read_text(), "launch.py", "exec")
