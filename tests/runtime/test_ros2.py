@@ -133,3 +133,19 @@ def test_the_shipped_ros2_parameters_file_is_a_valid_node_config() -> None:
     assert cfg.backend == "onnx" and cfg.alpha is None and cfg.wrench.cutoff_hz is None
     assert cfg.input_depth == 1 and cfg.stale_after_s == 0.05
     compile((ros / "phri_intent_ros2.launch.py").read_text(), "launch.py", "exec")
+
+
+def test_core_step_times_cover_every_model_step(tmp_path, small_lstm) -> None:
+    import os
+    from pathlib import Path
+
+    from phri_intent.experiment.ros2_latency import core_step_times
+    from phri_intent.predict.checkpoint import save_checkpoint
+
+    trial = Path(os.environ.get("PHRI_SHARED_DATA", "/work/shared/data")) / "real/davide/trial_2"
+    if not trial.is_dir():
+        pytest.skip(f"shared recording {trial} not found")
+    ckpt = save_checkpoint(tmp_path / "m.pt", small_lstm)
+    ms = core_step_times(trial, ckpt, backend="torch")
+    k = small_lstm.layout.window
+    assert ms.shape == (1983 - (k - 1),) and np.all(ms > 0) and np.all(np.isfinite(ms))

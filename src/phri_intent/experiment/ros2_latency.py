@@ -28,6 +28,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -194,6 +195,53 @@ def replay_to_npz(
     return out
 
 
+def _plain_message(m: Any) -> SimpleNamespace:
+    """A ReplayMessage as an attribute tree (what the core reads of an rclpy message)."""
+    root = SimpleNamespace(
+        header=SimpleNamespace(
+            stamp=SimpleNamespace(sec=m.stamp[0], nanosec=m.stamp[1]), frame_id=m.frame_id
+        )
+    )
+    for dotted, value in m.fields.items():
+        *path, last = dotted.split(".")
+        obj = root
+        for part in path:
+            if not hasattr(obj, part):
+                setattr(obj, part, SimpleNamespace())
+            obj = getattr(obj, part)
+        setattr(obj, last, value)
+    return root
+
+
+def core_step_times(trial: Path, ckpt: Path, *, backend: str = "onnx") -> np.ndarray:
+    """(steps,) time (ms) the node's own work takes per step, without DDS or scheduling.
+
+    The trial's messages go straight into the node's core (built as the node builds it,
+    one thread); a step's time runs from handing in its last message to the CDR bytes of
+    its ``/human_target`` and ``/human_target_point``, what the node then publishes.
+    Warm-up steps are left out.
+    """
+    from phri_intent.runtime import ros2_cdr as cdr
+    from phri_intent.runtime.ros_config import NodeConfig
+    from phri_intent.runtime.ros_core import build_core
+    from phri_intent.runtime.ros_output import output_poses
+
+    core = build_core(NodeConfig(model=str(ckpt), backend=backend, threads=1, sync_timeout_s=1.0))
+    i_ref = core.online.reference_index
+    plain = [(m.channel, _plain_message(m)) for m in trial_messages(trial)]
+    times = []
+    for n, (channel, msg) in enumerate(plain):
+        t0 = time.perf_counter()
+        outs = core.on_message(channel, msg, now=n * 0.002)
+        for out in outs:
+            pos, quat = output_poses(out, 2)
+            cdr.pose_array(out.stamp, out.frame_id, pos, quat)
+            cdr.pose_stamped(out.stamp, out.frame_id, pos[i_ref], quat[i_ref])
+        if outs and outs[-1].source == "model":
+            times.append(time.perf_counter() - t0)
+    return np.asarray(times) * 1e3
+
+
 def run_ros2_latency(
     trial: Path, *, seed: int = 0, src: Path | None = None, input_depth: int = 1
 ) -> dict[str, Any]:
@@ -210,6 +258,7 @@ def run_ros2_latency(
     with tempfile.TemporaryDirectory(prefix="phri-ros2-bench-") as tmp:
         ckpt = save_checkpoint(Path(tmp) / "streaming.pt", model)
         run = replay_through_node(trial, ckpt, input_depth=input_depth, src=src)
+        core_ms = core_step_times(trial, ckpt)
     index = {m.stamp: i for i, m in enumerate(run["poses"])}
     ms, diff = step_latencies(run["sent"], run["recv"], index, offline, layout.window)
     return {
@@ -218,6 +267,10 @@ def run_ros2_latency(
         "p99_ms": float(np.percentile(ms, 99)),
         "max_ms": float(ms.max()),
         "max_abs_diff_m": float(max(diff)),
+        "node_work_p50_ms": float(np.percentile(core_ms, 50)),
+        "node_work_p99_ms": float(np.percentile(core_ms, 99)),
+        "node_work_note": "the node's own work per step (core + ONNX + CDR), no DDS: "
+        "core_step_times()",
         "trial": f"{trial.parent.name}/{trial.name}",
         "published_steps": len(run["poses"]),
         "forecasts_received": len(run["recv"]),
@@ -250,5 +303,6 @@ __all__ = [
     "node_command",
     "replay_through_node",
     "replay_to_npz",
+    "core_step_times",
     "run_ros2_latency",
 ]
