@@ -83,3 +83,18 @@ def test_simulated_repeats_match_the_logs_within_two_points() -> None:
     # the default (no sensor rate) never holds while in contact
     off = dataclasses.replace(cfg, subject="base", episodes=1)
     assert repeat_stats(simulate(off)[0].u_h, in_contact=True).fraction < 0.01
+
+
+def test_the_comparison_protocol_reports_logs_and_simulation(tmp_path) -> None:
+    from phri_intent.experiment.sensor_rate import sensor_rate_comparison
+
+    root = Path(os.environ.get("PHRI_SHARED_DATA", REPO.parent / "shared" / "data")) / "real"
+    if not any(root.glob("*/trial_*")):
+        pytest.skip(f"no shared recordings under {root}")
+    out = sensor_rate_comparison(root, episodes=1)
+    real, sim = out["rows"]["real"], out["rows"]["sim base, sensor 100 Hz held"]
+    assert real["period_samples"] == [5] and sim["period_samples"] == [5]
+    assert abs(out["gap_points_in_contact"]) <= 2.0
+    assert out["rows"]["sim base"]["fraction_in_contact"] == 0.0
+    with pytest.raises(FileNotFoundError, match="trial_"):
+        sensor_rate_comparison(tmp_path)
