@@ -162,3 +162,73 @@ def test_a_missing_model_stops_the_node(ros2_python) -> None:
 def test_this_python_is_not_the_ros2_one() -> None:
     # The ROS 2 wheels live in a venv of their own (their geometry_msgs would shadow ROS 1's).
     assert sys.executable != os.environ.get("PHRI_ROS2_PYTHON")
+
+
+_TARE_AND_DIAGNOSTICS = r"""
+import json, signal, subprocess, sys, threading, time
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from diagnostic_msgs.msg import DiagnosticArray
+from std_msgs.msg import Empty
+from std_srvs.srv import Trigger
+
+node = subprocess.Popen(
+    [sys.executable, "-m", "phri_intent.cli", "ros2", "--model", sys.argv[1],
+     "--ros-args", "-p", "wrench.tare_samples:=3"],
+    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+)
+rclpy.init()
+me = rclpy.create_node("phri_tare_check")
+diags = []
+me.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
+client = me.create_client(Trigger, "/phri_intent/tare")
+executor = SingleThreadedExecutor()
+executor.add_node(me)
+threading.Thread(target=executor.spin, daemon=True).start()
+out = {"service": client.wait_for_service(timeout_sec=40)}
+if out["service"]:
+    future = client.call_async(Trigger.Request())
+    deadline = time.time() + 10
+    while not future.done() and time.time() < deadline:
+        time.sleep(0.05)
+    res = future.result()
+    out["success"], out["message"] = bool(res.success), res.message
+    pub = me.create_publisher(Empty, "/phri_intent/tare", 10)
+    time.sleep(1.0)
+    pub.publish(Empty())
+    time.sleep(2.5)
+if diags:
+    st = diags[-1].status[0]
+    out["diag"] = {"name": st.name, "values": {kv.key: kv.value for kv in st.values}}
+node.send_signal(signal.SIGINT)
+out["log"] = node.communicate(timeout=20)[0]
+print("RESULT" + json.dumps(out))
+sys.stdout.flush()
+executor.shutdown()
+me.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def test_ros2_tare_service_topic_and_diagnostics(ros2_python, checkpoint) -> None:
+    import json
+
+    proc = subprocess.run(
+        [ros2_python, "-c", _TARE_AND_DIAGNOSTICS, str(checkpoint)],
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    line = [x for x in proc.stdout.splitlines() if x.startswith("RESULT")]
+    assert line, (proc.stdout + proc.stderr)[-3000:]
+    out = json.loads(line[-1][len("RESULT") :])
+    assert out["service"] and out["success"], out
+    assert out["message"] == "taring over the next 3 wrench samples"
+    # the service and the topic each asked for a tare
+    assert out["log"].count("tare requested: bias measured over the next 3") == 2, out["log"]
+    diag = out["diag"]
+    assert diag["name"] == "phri_intent: intent predictor"
+    for key in ("mode", "forecasts", "bad_stamp", "non_finite", "wrong_frame", "taring"):
+        assert key in diag["values"], diag
+    assert diag["values"]["taring"] == "True"
