@@ -30,6 +30,7 @@ COMMANDS = (
     "export",
     "serve",
     "ros",
+    "ros2",
 )
 
 
