@@ -41,6 +41,7 @@ from phri_intent.runtime.ros_config import NodeConfig
 from phri_intent.runtime.ros_core import NodeCore, build_core
 from phri_intent.runtime.ros_output import NodeOutput, output_poses
 from phri_intent.runtime.ros_replay import ReplayMessage
+from phri_intent.runtime.view import ForecastView
 
 
 class RosUnavailableError(ImportError):
@@ -237,12 +238,19 @@ class RosNode:
 GIL_SWITCH_S = 2e-4
 
 
-def run(overrides: dict[str, Any] | None = None, *, node_name: str = "phri_intent") -> NodeCore:
+def run(
+    overrides: dict[str, Any] | None = None,
+    *,
+    node_name: str = "phri_intent",
+    view: ForecastView | None = None,
+) -> NodeCore:
     """Start the node and spin until shutdown (Ctrl-C); the ``phri-intent ros`` command.
 
     Args:
         overrides: Parameters from the command line, over the ROS parameters.
         node_name: ROS node name.
+        view: A live view given each step's forecast (``--view``), or None; the caller
+            closes it.
 
     Returns:
         The core, for its final statistics.
@@ -258,7 +266,7 @@ def run(overrides: dict[str, Any] | None = None, *, node_name: str = "phri_inten
     sys.setswitchinterval(GIL_SWITCH_S)
     ros.rospy.init_node(node_name, disable_signals=False)
     config = config_from_params(ros, overrides)
-    core = build_core(config)
+    core = build_core(config, view)
     node = RosNode(core, ros)
     ros.rospy.loginfo(
         "phri-intent: %s (%s) on %s -> %s, one forecast per %.1f ms",

@@ -56,6 +56,7 @@ from phri_intent.runtime.ros_messages import (
     stamp_seconds,
 )
 from phri_intent.runtime.ros_output import NodeOutput, NodeStats
+from phri_intent.runtime.view import ForecastView
 
 #: Modes the node reports.
 MODES: tuple[str, ...] = ("waiting", "model", "fallback", "watchdog")
@@ -92,12 +93,15 @@ class NodeCore:
     Args:
         online: The online predictor (its fallback, gap filling and warm-up are used).
         config: The node's settings (topics, watchdog, frames, wrench conditioning).
+        view: A live view (:mod:`.view`) given each step's forecast (``--view``), or None.
 
     Not thread-safe: an adapter whose callbacks run in several threads holds one lock
     around every call.
     """
 
-    def __init__(self, online: OnlinePredictor, config: NodeConfig) -> None:
+    def __init__(
+        self, online: OnlinePredictor, config: NodeConfig, view: ForecastView | None = None
+    ) -> None:
         if online.layout.dof != config.mapping.dof:
             raise ValueError(
                 f"parameter 'mapping': gives {config.mapping.dof} axes, the model "
@@ -105,6 +109,7 @@ class NodeCore:
             )
         self.online = online
         self.config = config
+        self.view = view
         self.dt = online.layout.dt
         self.wrench = WrenchConditioner(config.wrench, config.mapping.dof)
         self.stats = NodeStats()
@@ -315,6 +320,13 @@ class NodeCore:
         else:
             self.stats.fallback += 1
         self._set_mode(fc.source, reason if fc.source == "fallback" else None)
+        if self.view is not None:
+            try:
+                x, ref, u_h = vals["x"], vals["x_ref_r"], vals["u_h"]
+                self.view.log_step(pose.t, x, fc.horizon, ref, u_h, alpha=self.config.alpha)
+            except Exception as e:  # the view must never cost the robot its forecast
+                self._event(f"the view failed ({type(e).__name__}: {e}); running on without it")
+                self.view = None
         return [
             NodeOutput(
                 stamp=pose.stamp,
@@ -400,8 +412,10 @@ class NodeCore:
 
 
 # ------------------------------------------------------------------------ building
-def build_core(config: NodeConfig) -> NodeCore:
+def build_core(config: NodeConfig, view: ForecastView | None = None) -> NodeCore:
     """Load the model of ``config`` and build the core (the node's start-up, ROS-free).
+
+    ``view``: a live view given each step's forecast (``--view``), or None.
 
     Raises:
         ValueError: A parameter is wrong (the message names it), or the model does not
@@ -434,7 +448,7 @@ def build_core(config: NodeConfig) -> NodeCore:
         gap_factor=config.gap_factor,
         max_fill=config.max_fill,
     )
-    return NodeCore(online, config)
+    return NodeCore(online, config, view)
 
 
 __all__ = ["MODES", "NodeCore", "build_core"]

@@ -45,6 +45,7 @@ from phri_intent.runtime.online import OnlineInputError, OnlinePredictor, TimeOr
 from phri_intent.runtime.onnx_backend import to_onnx
 from phri_intent.runtime.protocol import DEFAULT_ENDPOINT, ServeError, check_endpoint
 from phri_intent.runtime.recorder import Recorder
+from phri_intent.runtime.view import ForecastView, controller_alpha
 
 # DEFAULT_ENDPOINT, ServeError and check_endpoint moved to runtime.protocol, Recorder and
 # check_record_dir to runtime.recorder; they stay importable from here until the lead's
@@ -106,6 +107,7 @@ class ForecastServer:
         model_name: Name reported by INFO.
         assist: The controller whose effort a sample may ask for (``serve --controller``),
             or None.
+        view: A live view (:mod:`.view`) given each answered sample, or None.
     """
 
     def __init__(
@@ -116,9 +118,11 @@ class ForecastServer:
         recorder: Recorder | None = None,
         model_name: str = "",
         assist: OnlineAssist | None = None,
+        view: ForecastView | None = None,
     ) -> None:
         self.online = online
         self.assist = assist
+        self.view = view
         self.load_error = load_error
         self.recorder = recorder
         self.model_name = model_name
@@ -205,6 +209,13 @@ class ForecastServer:
             effort = self.assist.step(
                 msg.x, msg.xd, msg.u_h, msg.x_ref_r, msg.ref_future, fc.horizon
             )
+        if self.view is not None:
+            alpha = None if self.assist is None else controller_alpha(self.assist.controller)
+            try:
+                self.view.log_step(msg.t, msg.x, fc.horizon, msg.x_ref_r, msg.u_h, effort, alpha)
+            except Exception:  # the view must never cost the robot its forecast
+                log.exception("the view failed; serving on without it")
+                self.view = None
         return wire.encode_forecast(
             h.seq,
             fc.t,
@@ -240,6 +251,7 @@ def build_server(
     backend: str = "torch",
     memory_path: str | Path | None = None,
     controller: str | None = None,
+    view: ForecastView | None = None,
 ) -> ForecastServer:
     """Load the model and build the handler; a model that does not load is kept as an error.
 
@@ -256,6 +268,7 @@ def build_server(
             fitted on another model is a load error like a bad checkpoint.
         controller: ``cgt``, ``imp``, ``mg`` or ``mpc`` (the paper's robot, default
             settings): a sample may then ask for its effort (:mod:`.assist`); None: none.
+        view: A live view given each answered sample (``serve --view``), or None.
 
     Raises:
         FileExistsError: The record folder already holds a dataset.
@@ -304,6 +317,7 @@ def build_server(
         recorder=recorder,
         model_name=str(model_path),
         assist=assist,
+        view=view,
     )
 
 
@@ -321,6 +335,7 @@ def serve(
     poll_ms: int = 100,
     memory_path: str | Path | None = None,
     controller: str | None = None,
+    view: ForecastView | None = None,
 ) -> ServeSummary:
     """Serve forecasts on ``endpoint`` until ``stop_event`` is set, Ctrl-C or SIGTERM.
 
@@ -343,6 +358,8 @@ def serve(
         memory_path: Task memory added to the model (see :func:`build_server`).
         controller: The controller whose effort samples may ask for (see
             :func:`build_server`), or None.
+        view: A live view given each answered sample (see :func:`build_server`); the
+            caller closes it.
 
     Returns:
         What the session did.
@@ -366,6 +383,7 @@ def serve(
         backend=backend,
         memory_path=memory_path,
         controller=controller,
+        view=view,
     )
     ctx: zmq.Context[zmq.Socket[bytes]] = zmq.Context.instance()
     sock = ctx.socket(zmq.REP)

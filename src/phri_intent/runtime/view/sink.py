@@ -1,0 +1,389 @@
+"""The view's sink: :class:`ForecastView` stores each step and sends batches to rerun.
+
+See :mod:`phri_intent.runtime.view` for the entities and timelines.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from phri_intent.data.episode import Episode, axis_names
+
+#: Steps stored before they are sent to rerun (about 0.1 s at 125 Hz).
+FLUSH_EVERY = 12
+#: Positions kept in each trail (10 s at 125 Hz).
+TRAIL = 1250
+#: The entity paths the view logs, with what each holds (see :mod:`phri_intent.runtime.view`).
+ENTITIES: dict[str, str] = {
+    "world/tip": "tip position x (m), a point per step",
+    "world/forecast": "forecast x_{T+1..T+N} (m), a line strip per step",
+    "world/nominal": "nominal reference x_ref_r (m), a point per step",
+    "world/intention": "intended position x_ref_h (m), a point per step (simulation)",
+    "world/trail/tip": "the tip's last positions (m), a line strip per flush",
+    "world/trail/nominal": "the nominal reference's last positions (m), per flush",
+    "world/trail/intention": "the intention's last positions (m), per flush",
+    "plots/force/human": "human force u_h (N), a series per axis",
+    "plots/force/robot": "robot effort u_r (N), a series per axis",
+    "plots/alpha": "assistance level alpha",
+    "episode": "the name of each episode, at its first step",
+}
+#: Longest wait for the sink to take the last rows on close (s): a viewer that was closed
+#: must not hang the command.
+_CLOSE_TIMEOUT_S = 10.0
+#: Colours (RGB) of the drawn entities.
+_COLORS = {
+    "tip": (31, 119, 180),
+    "forecast": (255, 127, 14),
+    "nominal": (140, 140, 140),
+    "intention": (44, 160, 44),
+}
+
+
+def controller_alpha(controller: Any) -> float | None:
+    """The assistance level a controller runs at now, or None when it has none.
+
+    An online alpha (:class:`phri_intent.control.arbitration.ArbitratedController`) has
+    ``alpha`` (B,), the last step's; a CGT or MPC has a fixed ``config.alpha``; IMP and
+    MG have none.
+    """
+    live = getattr(controller, "alpha", None)
+    if live is not None:
+        a = np.asarray(live, dtype=np.float64).ravel()
+        return float(a[0]) if a.size else None
+    fixed = getattr(getattr(controller, "config", None), "alpha", None)
+    return None if fixed is None else float(fixed)
+
+
+class _Trail:
+    """The last ``n`` positions (n, 3), in order."""
+
+    def __init__(self, n: int) -> None:
+        self.buf = np.zeros((n, 3))
+        self.count = 0
+
+    def add(self, p: np.ndarray) -> None:
+        self.buf[self.count % len(self.buf)] = p
+        self.count += 1
+
+    def points(self) -> np.ndarray:
+        n = len(self.buf)
+        if self.count <= n:
+            return self.buf[: self.count].copy()
+        i = self.count % n
+        return np.concatenate([self.buf[i:], self.buf[:i]])
+
+
+class ForecastView:
+    """Stores each step's data and sends it to rerun in batches (see the module).
+
+    Built by :func:`open_view`; tests may hand in any ``RecordingStream``.
+
+    Args:
+        stream: The rerun ``RecordingStream`` (its sink set).
+        rr: The ``rerun`` module.
+        flush_every: Steps stored before they are sent (>= 1).
+        trail: Positions kept in each trail (>= 2).
+
+    Not thread-safe: an adapter whose callbacks run in several threads calls it under
+    its lock (the ROS nodes do).
+    """
+
+    def __init__(
+        self, stream: Any, rr: Any, *, flush_every: int = FLUSH_EVERY, trail: int = TRAIL
+    ) -> None:
+        if isinstance(flush_every, bool) or not isinstance(flush_every, int) or flush_every < 1:
+            raise ValueError(f"flush_every must be an integer >= 1, got {flush_every!r}")
+        if isinstance(trail, bool) or not isinstance(trail, int) or trail < 2:
+            raise ValueError(f"trail must be an integer >= 2, got {trail!r}")
+        self.stream = stream
+        self.rr = rr
+        self.flush_every = flush_every
+        self.trail = trail
+        self.dof: int | None = None
+        self.horizon: int | None = None
+        self.steps = 0  # rows logged, the ``step`` timeline
+        self.episodes = 0
+        self._n = 0
+        self._last_t: float | None = None
+        self._episode_name: str | None = None
+        self._closed = False
+        self._style()
+
+    def _style(self) -> None:
+        """Log the static colours and sizes; also loads what rerun imports on first use.
+
+        Done when the view opens, so that the first step of a control loop does not pay
+        rerun's lazy imports (about a second).
+        """
+        rr = self.rr
+        pt, ln = rr.Points3D.from_fields, rr.LineStrips3D.from_fields
+        c = _COLORS
+        static = [  # radii < 0: in UI points, whatever the scene's scale
+            ("world/tip", pt(colors=[c["tip"]], radii=[-6.0])),
+            ("world/nominal", pt(colors=[c["nominal"]], radii=[-5.0])),
+            ("world/intention", pt(colors=[c["intention"]], radii=[-5.0])),
+            ("world/forecast", ln(colors=[c["forecast"]], radii=[-2.5])),
+            ("world/trail/tip", ln(colors=[c["tip"]], radii=[-1.0])),
+            ("world/trail/nominal", ln(colors=[c["nominal"]], radii=[-1.0])),
+            ("world/trail/intention", ln(colors=[c["intention"]], radii=[-1.0])),
+        ]
+        for path, arch in static:
+            self.stream.log(path, arch, static=True)
+        # The column builders the flushes use, once (their first call imports modules).
+        rr.TimeColumn("t", duration=np.zeros(1))
+        rr.Scalars.columns(scalars=np.zeros(1))
+        rr.Points3D.columns(positions=np.zeros((1, 3)))
+        rr.LineStrips3D.columns(strips=np.zeros((1, 2, 3))).partition([1])
+        rr.TextLog.columns(text=[""])
+
+    # ------------------------------------------------------------------ set-up
+    def _setup(self, dof: int) -> None:
+        m = self.flush_every
+        self.dof = dof
+        self._t = np.zeros(m)
+        self._step = np.zeros(m, dtype=np.int64)
+        self._x = np.zeros((m, 3))
+        self._ref = np.zeros((m, 3))
+        self._fc = np.zeros((m, 0, 3))  # (m, N, 3) once the first forecast fixes N
+        self._xh = np.zeros((m, 3))
+        self._uh = np.zeros((m, dof))
+        self._ur = np.zeros((m, dof))
+        self._alpha = np.zeros(m)
+        self._has = {k: np.zeros(m, dtype=bool) for k in ("fc", "xh", "ur", "alpha")}
+        self._trails = {k: _Trail(self.trail) for k in ("tip", "nominal", "intention")}
+        names = list(axis_names(dof))
+        rr = self.rr
+        series = [
+            ("plots/force/human", rr.SeriesLines(names=[f"u_h {a}" for a in names])),
+            ("plots/force/robot", rr.SeriesLines(names=[f"u_r {a}" for a in names])),
+            ("plots/alpha", rr.SeriesLines(names=["alpha"])),
+        ]
+        for path, arch in series:
+            self.stream.log(path, arch, static=True)
+        self.stream.send_blueprint(self._blueprint(dof))
+
+    def _blueprint(self, dof: int) -> Any:
+        rrb = self.rr.blueprint
+        eye = None
+        if dof <= 2:  # a planar task: look straight down on the plane z = 0
+            eye = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, eye_up=[0.0, 1.0, 0.0])
+        return rrb.Blueprint(
+            rrb.Horizontal(
+                rrb.Spatial3DView(origin="/world", name="tip, forecast, nominal", eye_controls=eye),
+                rrb.Vertical(
+                    rrb.TimeSeriesView(origin="/plots/force", name="forces (N)"),
+                    rrb.TimeSeriesView(origin="/plots/alpha", name="alpha"),
+                ),
+                column_shares=[3, 2],
+            ),
+            rrb.TimePanel(timeline="t"),
+            collapse_panels=True,
+        )
+
+    @staticmethod
+    def _pos(a: np.ndarray, out: np.ndarray) -> None:
+        """The first three axes of ``a`` (..., dof) into ``out`` (..., 3), zero-padded."""
+        k = min(a.shape[-1], 3)
+        out[..., :k] = a[..., :k]
+        out[..., k:] = 0.0
+
+    # ------------------------------------------------------------------ per step
+    def log_step(
+        self,
+        t: float,
+        x: np.ndarray,
+        forecast: np.ndarray | None,
+        x_ref_r: np.ndarray,
+        u_h: np.ndarray,
+        u_r: np.ndarray | None = None,
+        alpha: float | None = None,
+        x_ref_h: np.ndarray | None = None,
+    ) -> None:
+        """Store one step; every ``flush_every`` steps the stored ones are sent.
+
+        Args:
+            t: Sample time (s). A time before the last step's starts a new episode.
+            x: (dof,) tip position (m).
+            forecast: (N, dof) forecast positions (m), or None (none at this step).
+            x_ref_r: (dof,) nominal reference (m).
+            u_h: (dof,) human force (N).
+            u_r: (dof,) robot effort (N), or None / NaN where unknown.
+            alpha: Assistance level, or None where unknown.
+            x_ref_h: (dof,) the person's intended position (m), or None / NaN (unknown).
+
+        Raises:
+            ValueError: Arrays of another dof than the first step's, or a forecast of another
+                shape than the first one's.
+            RuntimeError: The view is closed.
+        """
+        if self._closed:
+            raise RuntimeError("the view is closed")
+        x = np.asarray(x, dtype=np.float64).reshape(-1)
+        if self.dof is None:
+            self._setup(x.shape[0])
+        d = self.dof
+        if x.shape[0] != d:
+            raise ValueError(f"x has {x.shape[0]} axes; this view logs dof={d}")
+        if self._last_t is not None and t < self._last_t:
+            self.new_episode()
+        self._last_t = float(t)
+        i = self._n
+        self._t[i] = t
+        self._step[i] = self.steps
+        self._pos(x, self._x[i])
+        self._pos(np.asarray(x_ref_r, dtype=np.float64).reshape(d), self._ref[i])
+        self._uh[i] = np.asarray(u_h, dtype=np.float64).reshape(d)
+        has = self._has
+        has["fc"][i] = forecast is not None
+        if forecast is not None:
+            fc = np.asarray(forecast, dtype=np.float64)
+            if self.horizon is None and fc.ndim == 2:
+                self.horizon = fc.shape[0]
+                self._fc = np.zeros((self.flush_every, fc.shape[0], 3))
+            if fc.shape != (self.horizon, d):
+                raise ValueError(
+                    f"forecast has shape {fc.shape}; this view logs (N, dof) = {(self.horizon, d)}"
+                )
+            self._pos(fc, self._fc[i])
+        has["ur"][i] = False
+        if u_r is not None:
+            ur = np.asarray(u_r, dtype=np.float64).reshape(d)
+            has["ur"][i] = bool(np.isfinite(ur).all())
+            self._ur[i] = ur
+        has["alpha"][i] = alpha is not None
+        if alpha is not None:
+            self._alpha[i] = alpha
+        has["xh"][i] = False
+        if x_ref_h is not None:
+            xh = np.asarray(x_ref_h, dtype=np.float64).reshape(d)
+            if np.isfinite(xh).all():
+                has["xh"][i] = True
+                self._pos(xh, self._xh[i])
+                self._trails["intention"].add(self._xh[i])
+        self._trails["tip"].add(self._x[i])
+        self._trails["nominal"].add(self._ref[i])
+        self._n += 1
+        self.steps += 1
+        if self._n >= self.flush_every:
+            self.flush()
+
+    def new_episode(self, name: str | None = None) -> None:
+        """Send what is stored and start a new episode (the trails start afresh)."""
+        self.flush()
+        self._last_t = None
+        self._episode_name = name
+        self.episodes += 1
+        if self.dof is not None:
+            for tr in self._trails.values():
+                tr.count = 0
+
+    def log_episode(
+        self,
+        ep: Episode,
+        forecasts: tuple[np.ndarray, np.ndarray] | None = None,
+        alpha: float | np.ndarray | None = None,
+    ) -> None:
+        """Log a finished episode step by step, as a new episode named by its id.
+
+        Args:
+            ep: The episode (its ``u_r`` and ``x_ref_h`` are logged where finite).
+            forecasts: ``(step (W,), pred (W, N, dof))``: the sample index each forecast
+                was made at and the forecast (m), e.g. of
+                :func:`phri_intent.predict.evaluate.predict_episodes`; None: none.
+            alpha: A fixed alpha, (T,) per sample, or None.
+        """
+        self.new_episode(ep.meta.episode_id)
+        at: dict[int, np.ndarray] = {}
+        if forecasts is not None:
+            steps, pred = forecasts
+            at = {int(s): p for s, p in zip(np.asarray(steps), np.asarray(pred), strict=True)}
+        a = None if alpha is None else np.broadcast_to(np.asarray(alpha, dtype=float), (len(ep),))
+        has_xh = ep.has_intention
+        for i in range(len(ep)):
+            self.log_step(
+                float(ep.t[i]),
+                ep.x[i],
+                at.get(i),
+                ep.x_ref_r[i],
+                ep.u_h[i],
+                u_r=ep.u_r[i],
+                alpha=None if a is None else float(a[i]),
+                x_ref_h=ep.x_ref_h[i] if has_xh else None,
+            )
+
+    # ------------------------------------------------------------------ sending
+    def flush(self) -> None:
+        """Send the stored steps to rerun (one batch per entity) and the trails."""
+        n = self._n
+        if n == 0 or self.dof is None:
+            return
+        rr, send = self.rr, self.stream.send_columns
+        has = self._has
+
+        def idx(mask: np.ndarray | None = None) -> list[Any]:
+            t, s = self._t[:n], self._step[:n]
+            if mask is not None:
+                t, s = t[mask], s[mask]
+            return [rr.TimeColumn("t", duration=t), rr.TimeColumn("step", sequence=s)]
+
+        if self._episode_name is not None:
+            first = [
+                rr.TimeColumn("t", duration=self._t[:1]),
+                rr.TimeColumn("step", sequence=self._step[:1]),
+            ]
+            send("episode", indexes=first, columns=rr.TextLog.columns(text=[self._episode_name]))
+            self._episode_name = None
+        full = idx()
+        send("world/tip", indexes=full, columns=rr.Points3D.columns(positions=self._x[:n]))
+        send("world/nominal", indexes=full, columns=rr.Points3D.columns(positions=self._ref[:n]))
+        send("plots/force/human", indexes=full, columns=rr.Scalars.columns(scalars=self._uh[:n]))
+        m = has["fc"][:n]
+        if m.any():
+            strips = rr.LineStrips3D.columns(strips=self._fc[:n][m]).partition([1] * int(m.sum()))
+            send("world/forecast", indexes=idx(m), columns=strips)
+        m = has["xh"][:n]
+        if m.any():
+            pts = rr.Points3D.columns(positions=self._xh[:n][m])
+            send("world/intention", indexes=idx(m), columns=pts)
+        m = has["ur"][:n]
+        if m.any():
+            send(
+                "plots/force/robot",
+                indexes=idx(m),
+                columns=rr.Scalars.columns(scalars=self._ur[:n][m]),
+            )
+        m = has["alpha"][:n]
+        if m.any():
+            send(
+                "plots/alpha",
+                indexes=idx(m),
+                columns=rr.Scalars.columns(scalars=self._alpha[:n][m]),
+            )
+        last = [
+            rr.TimeColumn("t", duration=self._t[n - 1 : n]),
+            rr.TimeColumn("step", sequence=self._step[n - 1 : n]),
+        ]
+        for key, tr in self._trails.items():
+            if tr.count >= 2:
+                strip = rr.LineStrips3D.columns(strips=tr.points()[None]).partition([1])
+                send(f"world/trail/{key}", indexes=last, columns=strip)
+        self._n = 0
+
+    def close(self) -> None:
+        """Send what is stored and close the sink (a ``.rrd`` file gets its footer)."""
+        if self._closed:
+            return
+        self.flush()
+        self._closed = True
+        try:
+            self.stream.flush(timeout_sec=_CLOSE_TIMEOUT_S)
+        finally:
+            self.stream.disconnect()
+
+    def __enter__(self) -> ForecastView:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
