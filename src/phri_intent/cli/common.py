@@ -130,3 +130,34 @@ def data_for(predictor: Any, a: argparse.Namespace) -> list[Any]:
     what = f"{a.model or predictor.name} (window k={lay.window} samples = {span:g} s)"
     check_period(episodes, lay.dt, what=what)
     return episodes
+
+
+def add_view(sp: argparse.ArgumentParser) -> None:
+    """Add ``--view [FILE.rrd | URL]`` (the live view, rerun-sdk) to a subcommand."""
+    sp.add_argument(
+        "--view",
+        nargs="?",
+        const="viewer",
+        default=None,
+        metavar="FILE.rrd|URL",
+        help="show the tip, forecast, nominal path, forces and alpha in rerun's viewer "
+        "(spawned, or the one already running); --view FILE.rrd records to a new file "
+        "instead; --view rerun+http://HOST:PORT/proxy streams to a viewer elsewhere "
+        "(needs pip install 'phri-intent[view]'; docs/view.md)",
+    )
+
+
+def view_of(a: argparse.Namespace, name: str) -> Any:
+    """The :class:`~phri_intent.runtime.view.ForecastView` of ``--view``, or None without it.
+
+    Opened before any long work, so a bad target or a missing rerun-sdk fails at once
+    (CLIError, naming ``--view``).
+    """
+    if getattr(a, "view", None) is None:
+        return None
+    from phri_intent.runtime.view import ViewTargetError, ViewUnavailableError, open_view
+
+    try:
+        return open_view(a.view, name=name)
+    except (ViewTargetError, ViewUnavailableError) as e:
+        raise CLIError(str(e)) from None

@@ -9,7 +9,15 @@ from typing import Any
 
 import numpy as np
 
-from phri_intent.cli.common import CLIError, add_data_args, add_threads, progress_bar, set_threads
+from phri_intent.cli.common import (
+    CLIError,
+    add_data_args,
+    add_threads,
+    add_view,
+    progress_bar,
+    set_threads,
+    view_of,
+)
 
 
 def _obstacle_size(text: str) -> tuple[float, float]:
@@ -86,17 +94,28 @@ def cmd_simulate(a: argparse.Namespace) -> None:
         robots = random_robots(a.episodes, seed=a.seed)
         extra["robots"] = [vars(r).copy() for r in robots]
     label = "random robots" if robots else a.controller
+    view = view_of(a, f"simulate {a.trajectory}/{a.subject}/{label}")
+    log: list[dict[str, Any]] | None = [] if view is not None and robots is None else None
     update, close = progress_bar(f"simulate {a.trajectory}/{a.subject}/{label}")
     t0 = time.perf_counter()
     try:
         if robots is None:
-            episodes = simulate(cfg, predictor, progress=update)
+            episodes = simulate(cfg, predictor, progress=update, controller_log=log)
         else:
             episodes = simulate_on_robots(cfg, robots, predictor, progress=update)
     finally:
         close()
     wall = time.perf_counter() - t0
     path = save_dataset(episodes, out, overwrite=a.force, extra_meta=extra)
+    if view is not None:
+        from phri_intent.predict.evaluate import predict_episodes
+        from phri_intent.runtime.view import controller_alpha, episode_alphas
+
+        fcs = [None] * len(episodes) if predictor is None else predict_episodes(predictor, episodes)
+        fixed = None if robots else controller_alpha(cfg.make_controller())
+        for ep, fc, al in zip(episodes, fcs, episode_alphas(episodes, fixed, log), strict=True):
+            view.log_episode(ep, fc, alpha=al)
+        view.close()
     sim_s = sum(ep.duration for ep in episodes)
     print(
         f"wrote {len(episodes)} episodes ({sim_s:.0f} s of robot time, simulated in "
@@ -181,6 +200,7 @@ def add_simulate_parser(sub: Any) -> None:
         help="domain randomisation: each episode on its own robot (CGT or MG, inertia, "
         "damping, pull, force lead) drawn from the documented ranges, seeded by --seed",
     )
+    add_view(s)
     add_threads(s)
     s.set_defaults(func=cmd_simulate)
 

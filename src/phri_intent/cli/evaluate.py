@@ -13,10 +13,12 @@ from phri_intent.cli.common import (
     CLIError,
     add_data_args,
     add_threads,
+    add_view,
     check_out_file,
     data_for,
     predictor_of,
     set_threads,
+    view_of,
 )
 from phri_intent.metrics import HORIZONS
 from phri_intent.predict.baselines import BASELINES
@@ -92,6 +94,7 @@ def cmd_predict(a: argparse.Namespace) -> None:
     predictor = predictor_of(a)
     lay = predictor.layout
     episodes = data_for(predictor, a)
+    view = view_of(a, f"predict {predictor.name}")
     arrays: dict[str, np.ndarray] = {}
     for i, ep in enumerate(episodes):
         w = make_windows([ep], lay, stride=a.stride)
@@ -105,6 +108,10 @@ def cmd_predict(a: argparse.Namespace) -> None:
             )
         arrays[f"ep{i}_pred"] = pred
         arrays[f"ep{i}_x"] = ep.x
+        if view is not None:
+            view.log_episode(ep, (w.step, pred))
+    if view is not None:
+        view.close()
     arrays["episode_ids"] = np.array([ep.meta.episode_id for ep in episodes])
     tmp = out.with_name(out.stem + ".tmp.npz")
     np.savez_compressed(tmp, **arrays)  # type: ignore[arg-type]
@@ -138,6 +145,7 @@ def add_evaluate_parsers(sub: Any) -> None:
             e.set_defaults(func=cmd_evaluate)
         else:
             e.add_argument("--out", required=True, help="forecasts file (.npz)")
+            add_view(e)
             e.set_defaults(func=cmd_predict)
 
 

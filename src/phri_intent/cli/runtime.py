@@ -11,7 +11,7 @@ import argparse
 import sys
 from typing import Any
 
-from phri_intent.cli.common import CLIError, check_out_file
+from phri_intent.cli.common import CLIError, add_view, check_out_file, view_of
 from phri_intent.predict.baselines import BASELINES
 
 
@@ -40,6 +40,7 @@ def cmd_serve(a: argparse.Namespace) -> None:
     check_endpoint(a.endpoint)
     if a.record is not None:
         check_record_dir(a.record)
+    view = view_of(a, f"serve {a.model}")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     print(f"serving {a.model} on {a.endpoint} (Ctrl-C to stop)", file=sys.stderr, flush=True)
     summary = serve(
@@ -54,7 +55,10 @@ def cmd_serve(a: argparse.Namespace) -> None:
         threads=a.threads,
         memory_path=a.memory,
         controller=a.controller,
+        view=view,
     )
+    if view is not None:
+        view.close()
     print(
         f"answered {summary.requests} requests ({summary.errors} errors), recorded "
         f"{summary.episodes_recorded} episodes"
@@ -72,10 +76,14 @@ def cmd_ros(a: argparse.Namespace) -> None:
     # rospy reads remappings from sys.argv.
     sys.argv = [sys.argv[0], *a.remap]
     overrides = {"model": a.model, "config": a.config, "backend": a.backend, "alpha": a.alpha}
+    view = view_of(a, f"ros {a.name}")
     try:
-        core = run(overrides, node_name=a.name)
+        core = run(overrides, node_name=a.name, view=view)
     except RosUnavailableError as e:
         raise ValueError(str(e)) from e
+    finally:
+        if view is not None:
+            view.close()
     print(f"phri-intent ros: stopped; {core.stats.as_dict()}")
 
 
@@ -110,6 +118,7 @@ def add_runtime_parsers(sub: Any) -> None:
     sv.add_argument("--reference-index", type=int, default=19, help="0-based; 19 is the 20th")
     sv.add_argument("--flush-every", type=int, default=0, help="write chunks of N samples")
     sv.add_argument("--threads", type=int, default=1)
+    add_view(sv)
     sv.set_defaults(func=cmd_serve)
 
 
@@ -129,5 +138,6 @@ def add_ros_parser(sub: Any) -> None:
     r.add_argument("--backend", choices=("torch", "onnx"), default=None)
     r.add_argument("--alpha", type=float, default=None, help="assistance level to publish")
     r.add_argument("--name", default="phri_intent", help="ROS node name")
+    add_view(r)
     r.add_argument("remap", nargs="*", help="ROS remappings name:=new (passed to rospy)")
     r.set_defaults(func=cmd_ros)

@@ -47,6 +47,7 @@ from phri_intent.runtime.view.sink import (
     TRAIL,
     ForecastView,
     controller_alpha,
+    episode_alphas,
 )
 from phri_intent.runtime.view.target import (
     VIEWER,
@@ -68,6 +69,7 @@ __all__ = [
     "ViewUnavailableError",
     "check_view_target",
     "controller_alpha",
+    "episode_alphas",
     "import_rerun",
     "open_view",
     "read_counts",

@@ -5,6 +5,7 @@ See :mod:`phri_intent.runtime.view` for the entities and timelines.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -54,6 +55,34 @@ def controller_alpha(controller: Any) -> float | None:
         return float(a[0]) if a.size else None
     fixed = getattr(getattr(controller, "config", None), "alpha", None)
     return None if fixed is None else float(fixed)
+
+
+def episode_alphas(
+    episodes: Sequence[Episode],
+    fixed: float | None,
+    controller_log: Sequence[dict[str, Any]] | None = None,
+) -> list[float | np.ndarray | None]:
+    """Each simulated episode's alpha, for :meth:`ForecastView.log_episode`.
+
+    Args:
+        episodes: The episodes of :func:`phri_intent.sim.simulate`.
+        fixed: The controller's fixed alpha (:func:`controller_alpha`), or None.
+        controller_log: The ``controller_log`` that ``simulate`` filled: an online alpha's
+            ``alpha`` (T, B) per loop, by ``episode_ids``; None: none kept.
+
+    Returns:
+        Per episode: its (T,) alpha per sample where the log has it, else ``fixed``.
+    """
+    per_step: dict[str, np.ndarray] = {}
+    for entry in controller_log or []:
+        if entry.get("alpha") is not None:
+            for b, eid in enumerate(entry["episode_ids"]):
+                per_step[eid] = np.asarray(entry["alpha"])[:, b]
+    out: list[float | np.ndarray | None] = []
+    for ep in episodes:
+        a = per_step.get(ep.meta.episode_id)
+        out.append(fixed if a is None else a[: len(ep)])
+    return out
 
 
 class _Trail:
@@ -320,51 +349,40 @@ class ForecastView:
         if n == 0 or self.dof is None:
             return
         rr, send = self.rr, self.stream.send_columns
-        has = self._has
+        # Boolean indexing copies: rerun may keep a reference to what it is handed (zero-copy
+        # into Arrow) past this call, and the buffers are refilled at once.
+        every = np.ones(n, dtype=bool)
 
-        def idx(mask: np.ndarray | None = None) -> list[Any]:
-            t, s = self._t[:n], self._step[:n]
-            if mask is not None:
-                t, s = t[mask], s[mask]
+        def idx(m: np.ndarray) -> list[Any]:
+            t, s = self._t[:n][m], self._step[:n][m]
             return [rr.TimeColumn("t", duration=t), rr.TimeColumn("step", sequence=s)]
 
         if self._episode_name is not None:
-            first = [
-                rr.TimeColumn("t", duration=self._t[:1]),
-                rr.TimeColumn("step", sequence=self._step[:1]),
-            ]
-            send("episode", indexes=first, columns=rr.TextLog.columns(text=[self._episode_name]))
+            first = np.arange(n) == 0
+            text = rr.TextLog.columns(text=[self._episode_name])
+            send("episode", indexes=idx(first), columns=text)
             self._episode_name = None
-        full = idx()
-        send("world/tip", indexes=full, columns=rr.Points3D.columns(positions=self._x[:n]))
-        send("world/nominal", indexes=full, columns=rr.Points3D.columns(positions=self._ref[:n]))
-        send("plots/force/human", indexes=full, columns=rr.Scalars.columns(scalars=self._uh[:n]))
-        m = has["fc"][:n]
+        points: dict[str, tuple[np.ndarray, np.ndarray]] = {
+            "world/tip": (self._x, every),
+            "world/nominal": (self._ref, every),
+        }
+        points["world/intention"] = (self._xh, self._has["xh"][:n])
+        for path, (arr, m) in points.items():
+            if m.any():
+                send(path, indexes=idx(m), columns=rr.Points3D.columns(positions=arr[:n][m]))
+        m = self._has["fc"][:n]
         if m.any():
             strips = rr.LineStrips3D.columns(strips=self._fc[:n][m]).partition([1] * int(m.sum()))
             send("world/forecast", indexes=idx(m), columns=strips)
-        m = has["xh"][:n]
-        if m.any():
-            pts = rr.Points3D.columns(positions=self._xh[:n][m])
-            send("world/intention", indexes=idx(m), columns=pts)
-        m = has["ur"][:n]
-        if m.any():
-            send(
-                "plots/force/robot",
-                indexes=idx(m),
-                columns=rr.Scalars.columns(scalars=self._ur[:n][m]),
-            )
-        m = has["alpha"][:n]
-        if m.any():
-            send(
-                "plots/alpha",
-                indexes=idx(m),
-                columns=rr.Scalars.columns(scalars=self._alpha[:n][m]),
-            )
-        last = [
-            rr.TimeColumn("t", duration=self._t[n - 1 : n]),
-            rr.TimeColumn("step", sequence=self._step[n - 1 : n]),
-        ]
+        scalars: dict[str, tuple[np.ndarray, np.ndarray]] = {
+            "plots/force/human": (self._uh, every),
+            "plots/force/robot": (self._ur, self._has["ur"][:n]),
+            "plots/alpha": (self._alpha, self._has["alpha"][:n]),
+        }
+        for path, (arr, m) in scalars.items():
+            if m.any():
+                send(path, indexes=idx(m), columns=rr.Scalars.columns(scalars=arr[:n][m]))
+        last = idx(np.arange(n) == n - 1)
         for key, tr in self._trails.items():
             if tr.count >= 2:
                 strip = rr.LineStrips3D.columns(strips=tr.points()[None]).partition([1])
