@@ -21,6 +21,7 @@ import torch
 
 from phri_intent.experiment.controller_latency import QP_SCENARIO, controller_rows
 from phri_intent.experiment.latency import PERIOD_MS, run_latency
+from phri_intent.records import write_record
 from phri_intent.report.bench_pages import LATENCY_BEGIN, LATENCY_END, latency_section
 from phri_intent.report.sections import replace_section
 
@@ -56,12 +57,14 @@ def main(argv: list[str] | None = None) -> int:
             )
         return 0
     report = run_latency(args.steps, args.roundtrip_steps, onnx=not args.skip_onnx)
-    args.json.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    write_record(args.json, report)
     for r in report["results"]:
         print(
             f"{r['mode']:15s} p50 {r['p50_ms']:7.3f} ms  p99 {r['p99_ms']:7.3f} ms  "
             f"max {r['max_ms']:7.3f} ms  x{r['speedup_vs_window_eager']:.1f}"
         )
+    if "view_cost_p50_ms" in report:
+        print(f"--view adds {report['view_cost_p50_ms']:.3f} ms per served step at p50")
     if args.docs:
         command = "python bench/latency.py " + " ".join(argv if argv is not None else sys.argv[1:])
         replace_section(args.docs, LATENCY_BEGIN, LATENCY_END, latency_section(report, command))

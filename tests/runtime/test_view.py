@@ -293,3 +293,18 @@ def test_simulate_view_records_each_episode(tmp_path: Path) -> None:
     assert counts["world/tip"] == counts["world/intention"] == total
     assert counts["plots/alpha"] == counts["plots/force/robot"] == total  # CGT: alpha 0.8
     assert counts["episode"] == 2 and "world/forecast" not in counts  # no --model
+
+
+@needs_rerun
+def test_the_latency_protocol_times_both_servers_and_the_view_alone(
+    tmp_path: Path, small_streaming, small_layout
+) -> None:
+    pytest.importorskip("onnxruntime")
+    from phri_intent.experiment.controller_latency import WARM
+    from phri_intent.experiment.latency import time_serve_view
+
+    plain, viewed, own = time_serve_view(small_streaming, small_layout, 30, tmp_path / "b.rrd")
+    assert plain.shape == viewed.shape == own.shape == (30,)  # after the warm-up
+    assert np.all(plain > 0) and np.all(viewed > 0) and np.all(own > 0)
+    # Every answered sample went to the view, warm-up included.
+    assert read_counts(tmp_path / "b.rrd")["world/forecast"] == small_layout.window + WARM + 30

@@ -19,10 +19,21 @@ depend on the weights):
 
 Each is driven through :class:`~phri_intent.runtime.online.OnlinePredictor` (ring buffer,
 checks, fallback logic included) and timed around ``step()`` over ``steps`` model
-forecasts after :data:`WARM` warm-up forecasts. ``server_roundtrip``: a ``phri-intent``
-server in a separate process (streaming model, ONNX backend unless ``onnx=False``,
-``ipc://`` endpoint) and the Python client; the time from sending a SAMPLE to decoding
-the FORECAST. The controller rows are timed by :mod:`phri_intent.experiment.controller_latency`.
+forecasts after :data:`WARM` warm-up forecasts.
+
+``serve-handle`` and ``serve-handle+view``: the server's request handler
+(:meth:`~phri_intent.runtime.server.ForecastServer.handle`: decoding the SAMPLE frame,
+the ``streaming-onnx`` model, encoding the FORECAST) in process, without and with a live
+view (:mod:`phri_intent.runtime.view`) recording to a ``.rrd`` file, the two servers
+answering the same stream in turns, sample by sample; ``view_cost_p50_ms`` is the
+difference of their p50s. ``view-log-step``: the view's ``log_step`` alone on that
+stream (every ``FLUSH_EVERY``-th step sends the stored ones to rerun). The three rows
+are left out when rerun-sdk is not installed.
+
+``server_roundtrip``: a ``phri-intent`` server in a separate process (streaming model,
+ONNX backend unless ``onnx=False``, ``ipc://`` endpoint) and the Python client; the time
+from sending a SAMPLE to decoding the FORECAST. The controller rows are timed by
+:mod:`phri_intent.experiment.controller_latency`.
 
 Statistics per row (:func:`latency_row`): p50, p99 and max over the timed steps (ms), and
 ``speedup_vs_window_eager`` = the ``window-eager`` p50 / the row's p50.
@@ -51,9 +62,12 @@ from phri_intent.predict.memory import TaskMemory, with_memory
 from phri_intent.predict.normalizer import Normalizer
 from phri_intent.predict.streaming import StreamingLSTMPredictor
 from phri_intent.predict.window import LSTMPredictor
+from phri_intent.runtime import protocol as wire
 from phri_intent.runtime.client import Client
 from phri_intent.runtime.online import OnlinePredictor
 from phri_intent.runtime.onnx_backend import OnnxWindowPredictor, export_onnx, to_onnx
+from phri_intent.runtime.server import ForecastServer
+from phri_intent.runtime.view import open_view
 
 #: The control period the latencies are read against (ms).
 PERIOD_MS = 8.0
@@ -205,6 +219,63 @@ def predictor_rows(
     return rows, streaming
 
 
+def time_serve_view(
+    predictor: StreamingLSTMPredictor, layout: FeatureLayout, steps: int, rrd: Path
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Handler latencies (s) without and with a view, and the view's own ``log_step`` (s).
+
+    Two :class:`~phri_intent.runtime.server.ForecastServer` on two copies of ``predictor``
+    (ONNX sessions are not shared) answer each pre-encoded SAMPLE in turns, so load on the
+    machine hits both alike; the view records to ``rrd``.
+    """
+    d = layout.dof
+    data = sample_stream(layout.window + WARM + steps, layout, seed=4)
+    frames = [
+        wire.encode_sample(i, i * layout.dt, s[:d], s[d : 2 * d], s[2 * d : 3 * d], s[3 * d :])
+        for i, s in enumerate(data)
+    ]
+    plain = ForecastServer(OnlinePredictor(to_onnx(predictor, threads=1)))
+    view = open_view(str(rrd), name="bench/latency.py")
+    viewed = ForecastServer(OnlinePredictor(to_onnx(predictor, threads=1)), view=view)
+    lat = np.empty((2, len(frames)))
+    for i, frame in enumerate(frames):
+        for k, server in enumerate((plain, viewed)):
+            t0 = time.perf_counter()
+            server.handle(frame)
+            lat[k, i] = time.perf_counter() - t0
+    view.close()
+    # The view's step alone, on the same stream with a 50-point forecast.
+    alone = open_view(str(rrd.with_name("alone.rrd")), name="bench/latency.py")
+    n = layout.horizon
+    own = np.empty(len(data))
+    for i, s in enumerate(data):
+        fc = np.repeat(s[None, :d], n, axis=0)
+        t0 = time.perf_counter()
+        alone.log_step(i * layout.dt, s[:d], fc, s[3 * d :], s[2 * d : 3 * d])
+        own[i] = time.perf_counter() - t0
+    alone.close()
+    keep = slice(layout.window + WARM, None)  # model forecasts only, after the warm-up
+    return lat[0, keep], lat[1, keep], own[keep]
+
+
+def view_rows(
+    predictor: StreamingLSTMPredictor, layout: FeatureLayout, steps: int
+) -> list[dict[str, Any]]:
+    """Rows ``serve-handle``, ``serve-handle+view`` and ``view-log-step``; [] without rerun."""
+    try:
+        import rerun  # noqa: F401
+    except ImportError:
+        return []
+    with tempfile.TemporaryDirectory() as tmp:
+        plain, viewed, own = time_serve_view(predictor, layout, steps, Path(tmp) / "view.rrd")
+    what = "ForecastServer.handle, streaming cell, ONNX Runtime 1 thread"
+    return [
+        latency_row("serve-handle", what, plain),
+        latency_row("serve-handle+view", f"{what}, --view to a .rrd file", viewed),
+        latency_row("view-log-step", "ForecastView.log_step alone (N=50, dof=2)", own),
+    ]
+
+
 def add_speedups(rows: list[dict[str, Any]]) -> None:
     """Set each row's ``speedup_vs_window_eager`` (the first row's p50 / its p50), in place."""
     base = rows[0]["p50_ms"]
@@ -236,14 +307,22 @@ def run_latency(
     layout = FeatureLayout()
     results, streaming = predictor_rows(steps, onnx=onnx, layout=layout)
     results += controller_rows(steps)
+    if onnx:
+        results += view_rows(streaming, layout, steps)
     add_speedups(results)
     with tempfile.TemporaryDirectory() as tmp:
         ckpt = save_checkpoint(Path(tmp) / "streaming.pt", streaming)
         backend = "onnx" if onnx else "torch"
         rt = time_roundtrip(ckpt, layout, roundtrip_steps, backend) * 1e3
-    return {
+    record: dict[str, Any] = {
         "period_ms": PERIOD_MS,
         "threads": torch.get_num_threads(),
         "results": results,
         "server_roundtrip": roundtrip_record(rt),
     }
+    by_mode = {r["mode"]: r for r in results}
+    if "serve-handle+view" in by_mode:  # what --view adds to a served step, p50 (ms)
+        record["view_cost_p50_ms"] = (
+            by_mode["serve-handle+view"]["p50_ms"] - by_mode["serve-handle"]["p50_ms"]
+        )
+    return record
