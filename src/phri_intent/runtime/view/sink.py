@@ -33,13 +33,21 @@ ENTITIES: dict[str, str] = {
 #: Longest wait for the sink to take the last rows on close (s): a viewer that was closed
 #: must not hang the command.
 _CLOSE_TIMEOUT_S = 10.0
+#: Height of a planar task's eye above the tip (m): about 0.4 m of the plane in view.
+EYE_HEIGHT = 0.45
 #: Colours (RGB) of the drawn entities.
+_HUMAN = [(31, 119, 180), (23, 190, 207), (148, 103, 189)]  # u_h per axis
+_ROBOT = [(214, 39, 40), (255, 127, 14), (227, 119, 194)]  # u_r per axis
 _COLORS = {
     "tip": (31, 119, 180),
     "forecast": (255, 127, 14),
     "nominal": (140, 140, 140),
     "intention": (44, 160, 44),
 }
+
+
+def _cycle(colors: list[tuple[int, int, int]], n: int) -> list[tuple[int, int, int]]:
+    return [colors[i % len(colors)] for i in range(n)]
 
 
 def controller_alpha(controller: Any) -> float | None:
@@ -153,13 +161,14 @@ class ForecastView:
             ("world/tip", pt(colors=[c["tip"]], radii=[-6.0])),
             ("world/nominal", pt(colors=[c["nominal"]], radii=[-5.0])),
             ("world/intention", pt(colors=[c["intention"]], radii=[-5.0])),
-            ("world/forecast", ln(colors=[c["forecast"]], radii=[-2.5])),
+            ("world/forecast", ln(colors=[c["forecast"]], radii=[-4.0])),
             ("world/trail/tip", ln(colors=[c["tip"]], radii=[-1.0])),
             ("world/trail/nominal", ln(colors=[c["nominal"]], radii=[-1.0])),
             ("world/trail/intention", ln(colors=[c["intention"]], radii=[-1.0])),
         ]
         for path, arch in static:
             self.stream.log(path, arch, static=True)
+        self.stream.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         # The column builders the flushes use, once (their first call imports modules).
         rr.TimeColumn("t", duration=np.zeros(1))
         rr.Scalars.columns(scalars=np.zeros(1))
@@ -168,8 +177,9 @@ class ForecastView:
         rr.TextLog.columns(text=[""])
 
     # ------------------------------------------------------------------ set-up
-    def _setup(self, dof: int) -> None:
-        m = self.flush_every
+    def _setup(self, x: np.ndarray) -> None:
+        """Buffers, series names and the layout, at the first step (its tip position x)."""
+        m, dof = self.flush_every, x.shape[0]
         self.dof = dof
         self._t = np.zeros(m)
         self._step = np.zeros(m, dtype=np.int64)
@@ -184,20 +194,42 @@ class ForecastView:
         self._trails = {k: _Trail(self.trail) for k in ("tip", "nominal", "intention")}
         names = list(axis_names(dof))
         rr = self.rr
+        lines = rr.SeriesLines
         series = [
-            ("plots/force/human", rr.SeriesLines(names=[f"u_h {a}" for a in names])),
-            ("plots/force/robot", rr.SeriesLines(names=[f"u_r {a}" for a in names])),
-            ("plots/alpha", rr.SeriesLines(names=["alpha"])),
+            (
+                "plots/force/human",
+                lines(names=[f"u_h {a}" for a in names], colors=_cycle(_HUMAN, dof)),
+            ),
+            (
+                "plots/force/robot",
+                lines(names=[f"u_r {a}" for a in names], colors=_cycle(_ROBOT, dof)),
+            ),
+            ("plots/alpha", lines(names=["alpha"], colors=[_COLORS["intention"]])),
         ]
         for path, arch in series:
             self.stream.log(path, arch, static=True)
-        self.stream.send_blueprint(self._blueprint(dof))
+        start = np.zeros(3)
+        self._pos(x, start)
+        self.stream.send_blueprint(self._blueprint(dof, start))
 
-    def _blueprint(self, dof: int) -> Any:
+    def _blueprint(self, dof: int, start: np.ndarray) -> Any:
+        """The layout: the scene beside the forces and alpha; a planar task seen from above.
+
+        Args:
+            dof: Axes of the data.
+            start: (3,) the first tip position (m), where a planar task's eye looks.
+        """
         rrb = self.rr.blueprint
         eye = None
-        if dof <= 2:  # a planar task: look straight down on the plane z = 0
-            eye = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, eye_up=[0.0, 1.0, 0.0])
+        if dof <= 2:  # straight down on the plane z = 0, following the tip
+            target = [float(start[0]), float(start[1]), 0.0]
+            eye = rrb.EyeControls3D(
+                kind=rrb.Eye3DKind.Orbital,
+                position=[target[0], target[1] - 1e-3, EYE_HEIGHT],
+                look_target=target,
+                eye_up=[0.0, 1.0, 0.0],
+                tracking_entity="/world/tip",
+            )
         return rrb.Blueprint(
             rrb.Horizontal(
                 rrb.Spatial3DView(origin="/world", name="tip, forecast, nominal", eye_controls=eye),
@@ -207,8 +239,9 @@ class ForecastView:
                 ),
                 column_shares=[3, 2],
             ),
-            rrb.TimePanel(timeline="t"),
-            collapse_panels=True,
+            rrb.TimePanel(timeline="t", state="collapsed"),
+            rrb.BlueprintPanel(state="collapsed"),
+            rrb.SelectionPanel(state="collapsed"),
         )
 
     @staticmethod
@@ -251,7 +284,7 @@ class ForecastView:
             raise RuntimeError("the view is closed")
         x = np.asarray(x, dtype=np.float64).reshape(-1)
         if self.dof is None:
-            self._setup(x.shape[0])
+            self._setup(x)
         d = self.dof
         if x.shape[0] != d:
             raise ValueError(f"x has {x.shape[0]} axes; this view logs dof={d}")
