@@ -308,3 +308,15 @@ def test_the_latency_protocol_times_both_servers_and_the_view_alone(
     assert np.all(plain > 0) and np.all(viewed > 0) and np.all(own > 0)
     # Every answered sample went to the view, warm-up included.
     assert read_counts(tmp_path / "b.rrd")["world/forecast"] == small_layout.window + WARM + 30
+
+
+@needs_rerun
+def test_no_viewer_and_no_display_is_refused_with_the_alternatives(monkeypatch) -> None:
+    from phri_intent.runtime.view import target
+
+    monkeypatch.setattr(target, "_viewer_listening", lambda port=9876: False)
+    monkeypatch.setattr(target.sys, "platform", "linux")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(ViewTargetError, match=r"no display .*--view FILE\.rrd.*rerun\+http://"):
+        open_view()

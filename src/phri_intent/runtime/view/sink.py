@@ -5,12 +5,15 @@ See :mod:`phri_intent.runtime.view` for the entities and timelines.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from phri_intent.data.episode import Episode, axis_names
+
+log = logging.getLogger(__name__)
 
 #: Steps stored before they are sent to rerun (about 0.1 s at 125 Hz).
 FLUSH_EVERY = 12
@@ -430,6 +433,8 @@ class ForecastView:
         self._closed = True
         try:
             self.stream.flush(timeout_sec=_CLOSE_TIMEOUT_S)
+        except Exception as e:  # a viewer closed meanwhile: the command's work is done
+            log.warning("the view did not take its last steps: %s", e)
         finally:
             self.stream.disconnect()
 

@@ -5,6 +5,9 @@ rerun-sdk is imported here only, inside :func:`import_rerun`; see :mod:`phri_int
 
 from __future__ import annotations
 
+import os
+import socket
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -12,6 +15,8 @@ from phri_intent.runtime.view.sink import FLUSH_EVERY, TRAIL, ForecastView
 
 #: The ``--view`` value meaning "spawn or connect to the native viewer".
 VIEWER = "viewer"
+#: The port a local viewer listens on (rerun's default), where ``--view`` finds one.
+VIEWER_PORT = 9876
 _INSTALL = "pip install 'phri-intent[view]'  (or: pip install 'rerun-sdk>=0.46,<0.47')"
 
 
@@ -68,6 +73,22 @@ def check_view_target(target: str, flag: str = "--view") -> tuple[str, str | Pat
     return "file", path
 
 
+def _viewer_listening(port: int = VIEWER_PORT) -> bool:
+    """Whether something accepts connections on the viewer's local port."""
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+            return True
+    except OSError:
+        return False
+
+
+def _has_display() -> bool:
+    """Whether a native window can open (always assumed off Linux)."""
+    if not sys.platform.startswith("linux"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
 def open_view(
     target: str = VIEWER,
     *,
@@ -91,14 +112,21 @@ def open_view(
     """
     kind, where = check_view_target(target, flag)
     rr = import_rerun()
+    if kind == "viewer" and not _viewer_listening() and not _has_display():
+        raise ViewTargetError(
+            f"{flag}: no viewer is running on port {VIEWER_PORT} and there is no display "
+            "(DISPLAY / WAYLAND_DISPLAY unset) to start one on; record with "
+            f"{flag} FILE.rrd, or stream to a viewer elsewhere with "
+            f"{flag} rerun+http://HOST:{VIEWER_PORT}/proxy"
+        )
     stream = rr.RecordingStream("phri_intent")
     try:
         if kind == "file":
             stream.save(str(where))
         elif kind == "url":
             stream.connect_grpc(str(where))
-        else:
-            stream.spawn()
+        else:  # connects to the viewer on VIEWER_PORT if there is one, else starts one
+            stream.spawn(port=VIEWER_PORT)
     except Exception as e:  # a viewer that does not start, a file that cannot be made
         raise ViewTargetError(f"{flag} {target}: rerun could not open it: {e}") from e
     if name:
