@@ -320,3 +320,37 @@ def test_no_viewer_and_no_display_is_refused_with_the_alternatives(monkeypatch) 
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     with pytest.raises(ViewTargetError, match=r"no display .*--view FILE\.rrd.*rerun\+http://"):
         open_view()
+
+
+@needs_rerun
+def test_serve_shows_the_last_steps_while_idle(tmp_path: Path, small_lstm, make_episode) -> None:
+    import threading
+    import time
+    import uuid
+
+    from phri_intent.predict.checkpoint import save_checkpoint
+    from phri_intent.runtime.client import Client
+    from phri_intent.runtime.server import serve
+
+    ckpt = save_checkpoint(tmp_path / "model.pt", small_lstm)
+    endpoint = f"ipc:///tmp/phri-view-{uuid.uuid4().hex[:12]}.ipc"
+    view = open_view(str(tmp_path / "serve.rrd"))  # flushes every 12 steps
+    stop = threading.Event()
+    th = threading.Thread(
+        target=serve, args=(ckpt, endpoint, None, stop), kwargs={"poll_ms": 20, "view": view}
+    )
+    th.start()
+    ep = make_episode(5)
+    try:
+        with Client(endpoint, timeout_s=5.0) as client:
+            for i in range(len(ep)):
+                client.step(ep.t[i], ep.x[i], ep.xd[i], ep.u_h[i], ep.x_ref_r[i])
+            deadline = time.monotonic() + 5.0
+            while view._n and time.monotonic() < deadline:
+                time.sleep(0.02)
+            assert view.steps == 5 and view._n == 0  # sent while idle, before any close
+    finally:
+        stop.set()
+        th.join(10)
+    view.close()
+    assert read_counts(tmp_path / "serve.rrd")["world/forecast"] == 5

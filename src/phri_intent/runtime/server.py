@@ -400,6 +400,12 @@ def serve(
     try:
         while stop_event is None or not stop_event.is_set():
             if not poller.poll(poll_ms):
+                if server.view is not None:  # idle: show the last steps of an episode
+                    try:
+                        server.view.flush()
+                    except Exception:  # as in handle(): never at the robot's cost
+                        log.exception("the view failed; serving on without it")
+                        server.view = None
                 continue
             frames = sock.recv_multipart(copy=True)
             if len(frames) != 1:
