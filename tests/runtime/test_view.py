@@ -111,14 +111,16 @@ def test_a_recording_reads_back_with_every_entity_and_count(tmp_path: Path) -> N
     np.testing.assert_array_equal(strip[:, 2], 0.0)  # 2 DoF lie in the plane z = 0
     force = _table(path, "plots/force/human")
     np.testing.assert_allclose(np.array(force["Scalars:scalars"])[:, 0], 1.0 + np.arange(n))
-    trail = _table(path, "world/trail/tip")
-    assert len(trail["LineStrips3D:strips"][-1][0]) == n  # the whole path so far
+    trail = np.array(_table(path, "world/trail/tip")["LineStrips3D:strips"][-1][0])
+    # The whole path so far, one position in 4 (steps 0, 4, ..., 36): its last is the tip's.
+    assert len(trail) == 10
+    np.testing.assert_allclose(trail[-1, :2], [0.3 * np.cos(0.288), 0.3 * np.sin(0.288)], atol=1e-6)
 
 
 @needs_rerun
 def test_time_going_back_starts_a_new_episode_on_the_step_timeline(tmp_path: Path) -> None:
     path = tmp_path / "two.rrd"
-    view = open_view(str(path), flush_every=5, trail=8)
+    view = open_view(str(path), flush_every=5, trail=8, trail_every=1)
     _steps(view, 9)
     _steps(view, 6)  # t starts again at 0: a new episode
     view.close()
@@ -354,3 +356,19 @@ def test_serve_shows_the_last_steps_while_idle(tmp_path: Path, small_lstm, make_
         th.join(10)
     view.close()
     assert read_counts(tmp_path / "serve.rrd")["world/forecast"] == 5
+
+
+def test_a_trail_keeps_one_position_in_every_and_ends_at_the_newest() -> None:
+    from phri_intent.runtime.view.sink import _Trail
+
+    tr = _Trail(span=10, every=4)  # room for 3 kept positions
+    for i in range(14):
+        tr.add(np.array([float(i), 0.0, 0.0]))
+    # Kept: 0, 4, 8, 12; the oldest (0) dropped; then the newest sample, 13.
+    assert tr.points()[:, 0].tolist() == [4.0, 8.0, 12.0, 13.0]
+    tr.add(np.array([14.0, 0.0, 0.0]))
+    tr.add(np.array([15.0, 0.0, 0.0]))
+    tr.add(np.array([16.0, 0.0, 0.0]))  # kept: it is also the newest, not repeated
+    assert tr.points()[:, 0].tolist() == [8.0, 12.0, 16.0]
+    tr.reset()
+    assert len(tr.points()) == 0

@@ -15,7 +15,7 @@ so a 2-DoF task lies in the plane z = 0):
 ``world/forecast``        the forecast x_{T+1..T+N} (m), a line strip of N points per step
 ``world/nominal``         the nominal reference x_ref_r, one point per step
 ``world/intention``       the person's intended position x_ref_h, where a simulation knows it
-``world/trail/tip``       the tip's path: a line strip of its last ``trail`` positions
+``world/trail/tip``       the tip's path over the last ``trail`` samples (one in 4), a strip
 ``world/trail/nominal``   the nominal path so far, likewise
 ``world/trail/intention`` the intended path so far, likewise (simulation only)
 ``plots/force/human``     the human force u_h (N), one series per axis
@@ -45,6 +45,7 @@ from phri_intent.runtime.view.sink import (
     ENTITIES,
     FLUSH_EVERY,
     TRAIL,
+    TRAIL_EVERY,
     ForecastView,
     controller_alpha,
     episode_alphas,
@@ -63,6 +64,7 @@ __all__ = [
     "ENTITIES",
     "FLUSH_EVERY",
     "TRAIL",
+    "TRAIL_EVERY",
     "VIEWER",
     "ForecastView",
     "ViewTargetError",

@@ -17,8 +17,11 @@ log = logging.getLogger(__name__)
 
 #: Steps stored before they are sent to rerun (about 0.1 s at 125 Hz).
 FLUSH_EVERY = 12
-#: Positions kept in each trail (10 s at 125 Hz).
+#: Samples each trail covers (10 s at 125 Hz).
 TRAIL = 1250
+#: A trail keeps one position in this many (every 32 ms at 125 Hz: a few mm apart at hand
+#: speeds), and the newest: a quarter of the data each flush re-sends.
+TRAIL_EVERY = 4
 #: The entity paths the view logs, with what each holds (see :mod:`phri_intent.runtime.view`).
 ENTITIES: dict[str, str] = {
     "world/tip": "tip position x (m), a point per step",
@@ -97,22 +100,36 @@ def episode_alphas(
 
 
 class _Trail:
-    """The last ``n`` positions (n, 3), in order."""
+    """One position in ``every`` of the last ``span`` samples, and the newest, in order."""
 
-    def __init__(self, n: int) -> None:
-        self.buf = np.zeros((n, 3))
-        self.count = 0
+    def __init__(self, span: int, every: int) -> None:
+        self.buf = np.zeros((-(-span // every), 3))
+        self.every = every
+        self.reset()
+
+    def reset(self) -> None:
+        self.seen = 0  # samples added
+        self.kept = 0  # positions stored
+        self.last = np.zeros(3)
 
     def add(self, p: np.ndarray) -> None:
-        self.buf[self.count % len(self.buf)] = p
-        self.count += 1
+        if self.seen % self.every == 0:
+            self.buf[self.kept % len(self.buf)] = p
+            self.kept += 1
+        self.last[:] = p
+        self.seen += 1
 
     def points(self) -> np.ndarray:
+        """(n, 3) the kept positions, oldest first, ending at the newest sample."""
         n = len(self.buf)
-        if self.count <= n:
-            return self.buf[: self.count].copy()
-        i = self.count % n
-        return np.concatenate([self.buf[i:], self.buf[:i]])
+        if self.kept <= n:
+            kept = self.buf[: self.kept]
+        else:
+            i = self.kept % n
+            kept = np.concatenate([self.buf[i:], self.buf[:i]])
+        if self.seen == 0 or (self.seen - 1) % self.every == 0:  # newest kept (or none)
+            return kept.copy()
+        return np.concatenate([kept, self.last[None]])
 
 
 class ForecastView:
@@ -124,23 +141,34 @@ class ForecastView:
         stream: The rerun ``RecordingStream`` (its sink set).
         rr: The ``rerun`` module.
         flush_every: Steps stored before they are sent (>= 1).
-        trail: Positions kept in each trail (>= 2).
+        trail: Samples each trail covers (>= 2).
+        trail_every: A trail keeps one position in this many samples (>= 1), and the
+            newest.
 
     Not thread-safe: an adapter whose callbacks run in several threads calls it under
     its lock (the ROS nodes do).
     """
 
     def __init__(
-        self, stream: Any, rr: Any, *, flush_every: int = FLUSH_EVERY, trail: int = TRAIL
+        self,
+        stream: Any,
+        rr: Any,
+        *,
+        flush_every: int = FLUSH_EVERY,
+        trail: int = TRAIL,
+        trail_every: int = TRAIL_EVERY,
     ) -> None:
         if isinstance(flush_every, bool) or not isinstance(flush_every, int) or flush_every < 1:
             raise ValueError(f"flush_every must be an integer >= 1, got {flush_every!r}")
         if isinstance(trail, bool) or not isinstance(trail, int) or trail < 2:
             raise ValueError(f"trail must be an integer >= 2, got {trail!r}")
+        if isinstance(trail_every, bool) or not isinstance(trail_every, int) or trail_every < 1:
+            raise ValueError(f"trail_every must be an integer >= 1, got {trail_every!r}")
         self.stream = stream
         self.rr = rr
         self.flush_every = flush_every
         self.trail = trail
+        self.trail_every = trail_every
         self.dof: int | None = None
         self.horizon: int | None = None
         self.steps = 0  # rows logged, the ``step`` timeline
@@ -194,7 +222,9 @@ class ForecastView:
         self._ur = np.zeros((m, dof))
         self._alpha = np.zeros(m)
         self._has = {k: np.zeros(m, dtype=bool) for k in ("fc", "xh", "ur", "alpha")}
-        self._trails = {k: _Trail(self.trail) for k in ("tip", "nominal", "intention")}
+        self._trails = {
+            k: _Trail(self.trail, self.trail_every) for k in ("tip", "nominal", "intention")
+        }
         names = list(axis_names(dof))
         rr = self.rr
         lines = rr.SeriesLines
@@ -342,7 +372,7 @@ class ForecastView:
         self.episodes += 1
         if self.dof is not None:
             for tr in self._trails.values():
-                tr.count = 0
+                tr.reset()
 
     def log_episode(
         self,
@@ -389,9 +419,14 @@ class ForecastView:
         # into Arrow) past this call, and the buffers are refilled at once.
         every = np.ones(n, dtype=bool)
 
-        def idx(m: np.ndarray) -> list[Any]:
+        def build(m: np.ndarray) -> list[Any]:
             t, s = self._t[:n][m], self._step[:n][m]
             return [rr.TimeColumn("t", duration=t), rr.TimeColumn("step", sequence=s)]
+
+        full = build(every)
+
+        def idx(m: np.ndarray) -> list[Any]:  # most entities have every row: built once
+            return full if m.all() else build(m)
 
         if self._episode_name is not None:
             first = np.arange(n) == 0
@@ -420,7 +455,7 @@ class ForecastView:
                 send(path, indexes=idx(m), columns=rr.Scalars.columns(scalars=arr[:n][m]))
         last = idx(np.arange(n) == n - 1)
         for key, tr in self._trails.items():
-            if tr.count >= 2:
+            if tr.seen >= 2:
                 strip = rr.LineStrips3D.columns(strips=tr.points()[None]).partition([1])
                 send(f"world/trail/{key}", indexes=last, columns=strip)
         self._n = 0

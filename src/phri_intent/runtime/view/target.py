@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from phri_intent.runtime.view.sink import FLUSH_EVERY, TRAIL, ForecastView
+from phri_intent.runtime.view.sink import FLUSH_EVERY, TRAIL, TRAIL_EVERY, ForecastView
 
 #: The ``--view`` value meaning "spawn or connect to the native viewer".
 VIEWER = "viewer"
@@ -96,6 +96,7 @@ def open_view(
     name: str | None = None,
     flush_every: int = FLUSH_EVERY,
     trail: int = TRAIL,
+    trail_every: int = TRAIL_EVERY,
 ) -> ForecastView:
     """Open a view: the native viewer, a ``.rrd`` recording or a remote viewer.
 
@@ -104,7 +105,8 @@ def open_view(
         flag: The command-line flag that gave ``target``, for error messages.
         name: The recording's name in the viewer (e.g. the command).
         flush_every: Steps stored before they are sent (>= 1).
-        trail: Positions kept in each trail (>= 2).
+        trail: Samples each trail covers (>= 2).
+        trail_every: A trail keeps one position in this many samples (>= 1).
 
     Raises:
         ViewTargetError: A bad target (named with ``flag``).
@@ -131,7 +133,7 @@ def open_view(
         raise ViewTargetError(f"{flag} {target}: rerun could not open it: {e}") from e
     if name:
         stream.send_recording_name(name)
-    return ForecastView(stream, rr, flush_every=flush_every, trail=trail)
+    return ForecastView(stream, rr, flush_every=flush_every, trail=trail, trail_every=trail_every)
 
 
 def read_counts(path: str | Path) -> dict[str, int]:
