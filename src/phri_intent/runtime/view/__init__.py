@@ -37,8 +37,10 @@ Where the view goes (:func:`open_view`, the ``--view [TARGET]`` flag):
 * ``rerun+http://HOST:PORT/proxy``: stream to a viewer elsewhere (started with
   ``rerun --serve-grpc`` or a plain ``rerun``).
 
-rerun-sdk is imported only by :func:`open_view`; without it the error names the package
-and the extra to install (``pip install 'phri-intent[view]'``).
+A bare ``--view`` where no viewer listens on 9876 and there is no display is refused with
+the two alternatives. rerun-sdk is imported only inside :func:`import_rerun` (by
+:func:`open_view` and :func:`read_counts`); without it the error names the package and the
+extra to install (``pip install 'phri-intent[view]'``), and nothing else needs it.
 """
 
 from phri_intent.runtime.view.sink import (
