@@ -11,7 +11,7 @@ import argparse
 import sys
 from typing import Any
 
-from phri_intent.cli.common import CLIError, check_out_file
+from phri_intent.cli.common import CLIError, add_view, check_out_file, view_of
 from phri_intent.predict.baselines import BASELINES
 
 
@@ -72,6 +72,12 @@ def cmd_serve(a: argparse.Namespace) -> None:
         )
     except ServeError as exc:
         raise CLIError(f"{_flag(exc.option)}: {exc}" if exc.option else str(exc)) from exc
+    try:
+        server.view = view_of(a, f"serve {a.model}")  # opened once every flag passed
+    except CLIError:
+        server.close()
+        raise
+    view = server.view
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     print(f"serving {a.model} on {a.endpoint} (Ctrl-C to stop)", file=sys.stderr, flush=True)
     try:
@@ -87,6 +93,9 @@ def cmd_serve(a: argparse.Namespace) -> None:
     except ServeError as exc:  # the endpoint is busy
         server.close()
         raise CLIError(f"{_flag(exc.option)}: {exc}" if exc.option else str(exc)) from exc
+    finally:
+        if view is not None:
+            view.close()
     print(
         f"answered {summary.requests} requests ({summary.errors} errors), recorded "
         f"{summary.episodes_recorded} episodes; efforts {summary.efforts} "
@@ -106,12 +115,15 @@ def cmd_ros(a: argparse.Namespace) -> None:
     sys.argv = [sys.argv[0], *a.remap]
     overrides = {"model": a.model, "config": a.config, "backend": a.backend, "alpha": a.alpha}
     preflight(overrides, a.remap)  # before the master: a bad _name:=value is never set on it
+    view = view_of(a, f"ros {a.name}")
     try:
-        core = run(overrides, node_name=a.name)
+        core = run(overrides, node_name=a.name, view=view)
     except RosUnavailableError as e:
         raise ValueError(str(e)) from e
     finally:
         forget_after_run(a.remap)  # the _name:=value parameters rospy put on the master
+        if view is not None:
+            view.close()
     print(f"phri-intent ros: stopped; {core.stats.as_dict()}")
 
 
@@ -198,6 +210,7 @@ def add_runtime_parsers(sub: Any) -> None:
     )
     sv.add_argument("--flush-every", type=int, default=0, help="write chunks of N samples")
     sv.add_argument("--threads", type=int, default=1)
+    add_view(sv)
     sv.set_defaults(func=cmd_serve)
 
 
@@ -217,6 +230,7 @@ def add_ros_parser(sub: Any) -> None:
     r.add_argument("--backend", choices=("torch", "onnx"), default=None)
     r.add_argument("--alpha", type=float, default=None, help="assistance level to publish")
     r.add_argument("--name", default="phri_intent", help="ROS node name")
+    add_view(r)
     r.add_argument("remap", nargs="*", help="ROS remappings name:=new (passed to rospy)")
     r.set_defaults(func=cmd_ros)
 

@@ -20,6 +20,7 @@ from phri_intent.runtime import protocol as wire
 from phri_intent.runtime.assist import OnlineAssist
 from phri_intent.runtime.online import OnlineInputError, OnlinePredictor, TimeError
 from phri_intent.runtime.recorder import Recorder
+from phri_intent.runtime.view import ForecastView, controller_alpha
 
 log = logging.getLogger("phri_intent.runtime.server")
 
@@ -58,6 +59,7 @@ class ForecastServer:
         model_name: Name reported by INFO.
         assist: The controller whose effort a sample may ask for (``serve --controller``),
             or None.
+        view: A live view (:mod:`.view`) given each answered sample, or None.
     """
 
     def __init__(
@@ -68,9 +70,11 @@ class ForecastServer:
         recorder: Recorder | None = None,
         model_name: str = "",
         assist: OnlineAssist | None = None,
+        view: ForecastView | None = None,
     ) -> None:
         self.online = online
         self.assist = assist
+        self.view = view
         self.load_error = load_error
         self.recorder = recorder
         self.model_name = model_name
@@ -192,6 +196,8 @@ class ForecastServer:
             if safe:
                 reason = f"{reason}; " if reason else ""
                 reason += f"safe effort sent ({out.reason})"
+        if self.view is not None and fc.accepted:
+            self._view_step(msg, fc.horizon, effort)
         return wire.encode_forecast(
             h.seq,
             fc.t,
@@ -204,6 +210,28 @@ class ForecastServer:
             effort_limited=limited,
             effort_safe=safe,
         )
+
+    def _view_step(
+        self, msg: wire.SampleMsg, forecast: np.ndarray, effort: np.ndarray | None
+    ) -> None:
+        """Give the view one answered sample; a failing view is dropped, never the reply."""
+        assert self.view is not None
+        alpha = None if self.assist is None else controller_alpha(self.assist.controller)
+        try:
+            self.view.log_step(msg.t, msg.x, forecast, msg.x_ref_r, msg.u_h, effort, alpha)
+        except Exception:  # the view must never cost the robot its forecast
+            log.exception("the view failed; serving on without it")
+            self.view = None
+
+    def flush_view(self) -> None:
+        """Send what the view holds (the server is idle); a failing view is dropped."""
+        if self.view is None:
+            return
+        try:
+            self.view.flush()
+        except Exception:  # as in _view_step: never at the robot's cost
+            log.exception("the view failed; serving on without it")
+            self.view = None
 
     def _effort_safe(self, reason: str) -> np.ndarray:
         """The safe effort for a sample that must not reach the controller (counted)."""

@@ -54,6 +54,7 @@ from phri_intent.runtime.online import OnlinePredictor
 from phri_intent.runtime.onnx_backend import to_onnx
 from phri_intent.runtime.protocol import DEFAULT_ENDPOINT, ServeError, check_endpoint
 from phri_intent.runtime.recorder import Recorder
+from phri_intent.runtime.view import ForecastView
 
 # DEFAULT_ENDPOINT, ServeError and check_endpoint moved to runtime.protocol, Recorder and
 # check_record_dir to runtime.recorder; they stay importable from here until the lead's
@@ -99,6 +100,7 @@ def build_server(
     memory_path: str | Path | None = None,
     controller: str | None = None,
     guard: EffortGuardConfig | None = None,
+    view: ForecastView | None = None,
 ) -> ForecastServer:
     """Load the model and build the handler; every option is checked before it serves.
 
@@ -116,6 +118,7 @@ def build_server(
             settings): a sample may then ask for its effort (:mod:`.assist`); None: none.
         guard: Bounds of the controller's effort guard (None: the defaults,
             :data:`phri_intent.control.guard.DEFAULT_GUARD`).
+        view: A live view given each answered sample (``serve --view``), or None.
 
     Raises:
         ServeError: A bad option, named in :attr:`ServeError.option`: a model that does not
@@ -183,7 +186,9 @@ def build_server(
         assist = build_assist(
             controller, online.layout.dof, reference_index=reference_index, guard=guard
         )
-    return ForecastServer(online, recorder=recorder, model_name=str(model_path), assist=assist)
+    return ForecastServer(
+        online, recorder=recorder, model_name=str(model_path), assist=assist, view=view
+    )
 
 
 def serve(
@@ -203,6 +208,7 @@ def serve(
     guard: EffortGuardConfig | None = None,
     exposure: Exposure | None = None,
     server: ForecastServer | None = None,
+    view: ForecastView | None = None,
 ) -> ServeSummary:
     """Serve forecasts on ``endpoint`` until ``stop_event`` is set, Ctrl-C or SIGTERM.
 
@@ -230,6 +236,8 @@ def serve(
         exposure: Who may connect (None: loopback, ipc or inproc only, unauthenticated).
         server: A handler :func:`build_server` already built (then ``model_path`` and the
             options above it are not read again), or None.
+        view: A live view given each answered sample (when ``server`` is None; the caller
+            closes it).
 
     Returns:
         What the session did.
@@ -258,6 +266,7 @@ def serve(
             memory_path=memory_path,
             controller=controller,
             guard=guard,
+            view=view,
         )
     # An authenticated server gets a context of its own (one ZAP handler per context).
     ctx: zmq.Context[zmq.Socket[bytes]] = (
@@ -279,6 +288,7 @@ def serve(
     try:
         while stop_event is None or not stop_event.is_set():
             if not poller.poll(poll_ms):
+                server.flush_view()  # idle: show the last steps of an episode
                 continue
             frames = sock.recv_multipart(copy=True)
             if len(frames) != 1:
