@@ -1025,8 +1025,6 @@ def test_help_shows_every_default_and_every_flag_has_text():
     parser = cli.build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     for name, p in sub.choices.items():
-        if name in ("export", "serve", "ros"):
-            continue  # cli/runtime.py's texts are another change's
         text = p.format_help()
         for action in p._actions:
             if not action.option_strings or action.help == argparse.SUPPRESS:

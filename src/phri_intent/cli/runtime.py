@@ -145,12 +145,14 @@ def add_runtime_parsers(sub: Any) -> None:
     from phri_intent.runtime.protocol import DEFAULT_ENDPOINT
 
     ex = sub.add_parser("export", help="export a checkpoint to ONNX")
-    ex.add_argument("--model", required=True)
+    ex.add_argument(
+        "--model", required=True, help="checkpoint to export (.pt, window or streaming LSTM)"
+    )
     ex.add_argument("--out", required=True, help="FILE.onnx")
     ex.set_defaults(func=cmd_export)
 
     sv = sub.add_parser("serve", help="serve forecasts to a robot controller (ZeroMQ REQ/REP)")
-    sv.add_argument("--model", required=True)
+    sv.add_argument("--model", required=True, help="checkpoint to serve (.pt, window or streaming)")
     sv.add_argument(
         "--endpoint",
         default=DEFAULT_ENDPOINT,
@@ -227,7 +229,12 @@ def add_ros_parser(sub: Any) -> None:
     )
     r.add_argument("--model", default=None, help="checkpoint (.pt), window or streaming")
     r.add_argument("--config", default=None, help="TOML file with a [ros] table")
-    r.add_argument("--backend", choices=("torch", "onnx"), default=None)
+    r.add_argument(
+        "--backend",
+        choices=("torch", "onnx"),
+        default=None,
+        help="inference backend (default: the [ros] table's, else torch)",
+    )
     r.add_argument("--alpha", type=float, default=None, help="assistance level to publish")
     r.add_argument("--name", default="phri_intent", help="ROS node name")
     add_view(r)
@@ -245,7 +252,12 @@ def add_ros_parser(sub: Any) -> None:
     )
     r2.add_argument("--model", default=None, help="checkpoint (.pt), window or streaming")
     r2.add_argument("--config", default=None, help="TOML file with a [ros] table")
-    r2.add_argument("--backend", choices=("torch", "onnx"), default=None)
+    r2.add_argument(
+        "--backend",
+        choices=("torch", "onnx"),
+        default=None,
+        help="inference backend (default: the [ros] table's, else torch)",
+    )
     r2.add_argument("--alpha", type=float, default=None, help="assistance level to publish")
     r2.add_argument("--name", default="phri_intent", help="ROS 2 node name")
     r2.add_argument(
