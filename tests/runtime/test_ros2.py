@@ -107,9 +107,8 @@ def test_without_rclpy_the_command_names_the_package(capsys) -> None:
     assert main(["ros2", "--model", "m.pt", "--ros-args", "-p", "alpha:=0.5"]) == 2
     err = capsys.readouterr().err
     assert "rclpy" in err and "pip install ros-rclpy" in err and "/opt/ros" in err
-    with pytest.raises(SystemExit) as e:  # the rest of the CLI is untouched
-        main(["--help"])
-    assert e.value.code == 0 and "ros2" in capsys.readouterr().out
+    assert main(["--help"]) == 0  # the rest of the CLI is untouched
+    assert "ros2" in capsys.readouterr().out
 
 
 def test_the_shipped_ros2_parameters_file_is_a_valid_node_config() -> None:
