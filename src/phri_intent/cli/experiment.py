@@ -61,11 +61,12 @@ def cmd_sim_base(a: argparse.Namespace) -> None:
     )
     if a.save_data:
         save_dataset(episodes, a.save_data, overwrite=a.force)
-    result = pretrain(episodes, config, progress=True)
+    result = pretrain(episodes, config, target=a.target, progress=True)
     path = save_checkpoint(out, result.predictor)
     best = result.history[result.best_epoch]
     print(
-        f"pre-trained on {len(episodes)} simulated episodes in {result.wall_s:.0f} s (best "
+        f"target {a.target}: pre-trained on {len(episodes)} simulated episodes in "
+        f"{result.wall_s:.0f} s (best "
         f"epoch {result.best_epoch} of {config.pretrain.epochs}, validation e_RMS "
         f"{best.val_e_rms_mm:.2f} mm on held-out simulated episodes); wrote {path}"
         + (f" and the dataset {a.save_data}" if a.save_data else "")
@@ -135,6 +136,13 @@ def add_sim_base_parser(sub: Any) -> None:
     )
     sb.add_argument("--seed", type=int, default=0)
     sb.add_argument("--save-data", default=None, metavar="DIR", help="also save the episodes")
+    sb.add_argument(
+        "--target",
+        choices=("path", "intention"),
+        default="path",
+        help="what the model forecasts: path (the measured positions) or intention (the "
+        "simulated people's hidden x_ref_h, over eq. 12 inverted; docs/intention.md)",
+    )
     sb.add_argument("--force", action="store_true", help="replace an existing output")
     add_threads(sb, default=2)
     sb.set_defaults(func=cmd_sim_base)

@@ -13,7 +13,7 @@ from phri_intent.cli.common import (
     data_for,
     set_threads,
 )
-from phri_intent.cli.train import calibrated
+from phri_intent.cli.train import add_target_arg, calibrated
 
 
 def cmd_finetune(a: argparse.Namespace) -> None:
@@ -30,8 +30,22 @@ def cmd_finetune(a: argparse.Namespace) -> None:
 
     set_threads(a.threads)
     check_out_file("--out", a.out)
+    from phri_intent.data.episode import EpisodeError
+    from phri_intent.data.windows import check_intention
+
     base = load_lstm(a.model, purpose="finetune")
     episodes = data_for(base, a)
+    target = a.target or base.config.target
+    if target == "intention":
+        try:
+            asked = "--target intention" if a.target else f"{a.model} forecasts the intention"
+            check_intention(episodes, what=f"{asked} (--data {' '.join(a.data)})")
+        except EpisodeError as exc:
+            raise CLIError(
+                f"{exc}. A model of a real person's intention: keep the sim-pretrained "
+                "intention model, or fine-tune it on their path (--target path), see "
+                "docs/intention.md"
+            ) from exc
     mode, frac = finetune_validation(len(episodes), a.validation, a.val_fraction)
     try:
         train_eps, val_eps = finetune_split(
@@ -50,14 +64,21 @@ def cmd_finetune(a: argparse.Namespace) -> None:
         train_config, freeze=a.freeze, epochs=a.epochs, lr=a.lr, stride=a.stride
     )
     result = finetune(
-        base, train_eps, val_eps, train_config=train_config, freeze=freeze, progress=True
+        base,
+        train_eps,
+        val_eps,
+        train_config=train_config,
+        freeze=freeze,
+        target=target,
+        progress=True,
     )
     model = calibrated(a, result.predictor, val_eps)
     path = save_checkpoint(a.out, model)
     best = result.history[result.best_epoch]
     layers = "FC layers" if freeze == "lstm" else "all layers"
     print(
-        f"fine-tuned the {layers} for {train_config.epochs} epochs (lr {train_config.lr:g}) in "
+        f"target {result.predictor.config.target}: fine-tuned the {layers} for "
+        f"{train_config.epochs} epochs (lr {train_config.lr:g}) in "
         f"{result.wall_s:.0f} s; validation on {where}: e_RMS {best.val_e_rms_mm:.2f} mm at "
         f"epoch {result.best_epoch} (epoch 0 is the base model); wrote {path}"
     )
@@ -107,5 +128,6 @@ def add_finetune_parser(sub: Any) -> None:
         "(default 0.2)",
     )
     f.add_argument("--split-seed", type=int, default=0)
+    add_target_arg(f, "default: the base model's own")
     add_threads(f)
     f.set_defaults(func=cmd_finetune)

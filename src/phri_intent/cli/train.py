@@ -52,6 +52,22 @@ def _continued(path: str | None, *, streaming: bool) -> Any:
     return model
 
 
+def targeted(a: argparse.Namespace, model_config: Any, train_eps: list[Any]) -> Any:
+    """``model_config`` for ``--target`` (None: the config's own); CLIError naming the flag."""
+    from phri_intent.data.episode import EpisodeError
+    from phri_intent.training.target import with_target
+
+    target = a.target or model_config.target
+    if target == model_config.target == "path":
+        return model_config
+    try:
+        return with_target(
+            model_config, target, train_eps, what=f"--target {target} (--data {' '.join(a.data)})"
+        )
+    except EpisodeError as exc:
+        raise CLIError(str(exc)) from exc
+
+
 def cmd_train(a: argparse.Namespace) -> None:
     """Train a predictor on datasets, CSV logs or bags."""
     from phri_intent.data.layout import FeatureLayout
@@ -70,8 +86,17 @@ def cmd_train(a: argparse.Namespace) -> None:
     if not val_eps:
         print("warning: no validation episode: the last epoch is kept", file=sys.stderr)
     model_config, train_config = _train_configs(a)
+    if a.target == "intention" and a.mode != "window":
+        raise CLIError(f"--target intention trains the window model only, not --mode {a.mode}")
     if a.from_model:
-        model_config = None  # continuing: the checkpoint's own architecture
+        model_config = None  # continuing: the checkpoint's own architecture (and target)
+        if a.target is not None:
+            raise CLIError(
+                "--target with --from: a continued model keeps its checkpoint's target; "
+                "fine-tune it to another with `phri-intent finetune --target`"
+            )
+    elif a.mode == "window":
+        model_config = targeted(a, model_config, train_eps)
     result: Any
     if a.mode == "ridge":
         _train_ridge(a, train_eps, val_eps, layout)
@@ -108,7 +133,8 @@ def cmd_train(a: argparse.Namespace) -> None:
     path = save_checkpoint(a.out, model)
     best = result.history[result.best_epoch]
     print(
-        f"trained on {len(train_eps)} episodes, validated on {len(val_eps)}; best epoch "
+        f"target {getattr(model.config, 'target', 'path')}: trained on {len(train_eps)} "
+        f"episodes, validated on {len(val_eps)}; best epoch "
         f"{result.best_epoch}/{len(result.history) - 1} (val e_RMS {best.val_e_rms_mm:.2f} mm) "
         f"in {result.wall_s:.0f} s; wrote {path}"
     )
@@ -170,6 +196,18 @@ def _train_ridge(
     print(f"{msg}) in {time.perf_counter() - t0:.1f} s; wrote {path}")
 
 
+def add_target_arg(p: Any, default: str) -> None:
+    """Register ``--target path|intention`` (the checkpoint records it)."""
+    p.add_argument(
+        "--target",
+        choices=("path", "intention"),
+        default=None,
+        help=f"what the model forecasts; {default}; intention: the person's hidden "
+        "intention x_ref_h, over eq. 12 inverted (x + u_h / K_h, K_h fitted on the data): "
+        "only data that hold it (simulated people; a real log is an error)",
+    )
+
+
 def add_train_parser(sub: Any) -> None:
     """Register ``train``."""
     t = sub.add_parser("train", help="train the LSTM+FC predictor")
@@ -192,6 +230,7 @@ def add_train_parser(sub: Any) -> None:
     )
     t.add_argument("--val-fraction", type=float, default=0.2, help="episodes kept for validation")
     t.add_argument("--split-seed", type=int, default=0)
+    add_target_arg(t, "path (the default): the measured positions, eq. 14")
     t.add_argument(
         "--no-calibrate",
         dest="calibrate",

@@ -198,3 +198,53 @@ def split_validation(
             label = "val" if blocks == 1 else f"val{i}"
             val.append(ep.slice(a, b).with_meta(episode_id=f"{name}[{label}]"))
     return train, val
+
+
+#: What a predictor can be trained to forecast (see :func:`select_target`).
+TARGETS: tuple[str, ...] = ("path", "intention")
+
+
+def check_intention(episodes: Sequence[Episode], *, what: str = "target 'intention'") -> None:
+    """Raise unless every episode holds the person's intention x_ref_h.
+
+    Raises:
+        EpisodeError: The first episode whose ``x_ref_h`` is not finite (a real recording,
+            where the intention is unknown), named with its file.
+    """
+    for ep in episodes:
+        if not ep.has_intention:
+            where = f" ({ep.meta.path})" if ep.meta.path else ""
+            raise EpisodeError(
+                f"{what}: episode {ep.meta.episode_id!r}{where} does not hold the person's "
+                "intention (x_ref_h is NaN: a real recording, where nobody can measure where "
+                "the person wanted to go); train on simulated episodes, or on the path"
+            )
+
+
+def select_target(windows: Windows, target: str, episodes: Sequence[Episode]) -> Windows:
+    """The windows with the forecast ``target`` as their ``target``.
+
+    Args:
+        windows: Windows cut from ``episodes`` (:func:`make_windows`).
+        target: ``path`` (the measured positions, as cut) or ``intention`` (the person's
+            hidden x_ref_h at T+1..T+N, ``intent_future``).
+        episodes: The episodes ``windows`` index, checked for the intention.
+
+    Raises:
+        ValueError: An unknown target.
+        EpisodeError: ``intention`` asked of an episode without it (named, with its file).
+    """
+    if target not in TARGETS:
+        raise ValueError(f"target must be one of {list(TARGETS)}, got {target!r}")
+    if target == "path":
+        return windows
+    check_intention(episodes)
+    return Windows(
+        features=windows.features,
+        target=windows.intent_future,
+        ref_future=windows.ref_future,
+        intent_future=windows.intent_future,
+        episode=windows.episode,
+        step=windows.step,
+        layout=windows.layout,
+    )

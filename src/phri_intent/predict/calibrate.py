@@ -24,7 +24,7 @@ import torch
 
 from phri_intent.data.episode import Episode
 from phri_intent.data.layout import Windows
-from phri_intent.data.windows import make_windows
+from phri_intent.data.windows import make_windows, select_target
 from phri_intent.metrics import HORIZONS, horizon_errors
 from phri_intent.predict.ridge import RidgeResidual
 from phri_intent.predict.window import LSTMPredictor, base_prediction
@@ -154,4 +154,6 @@ def calibrate_on_episodes(
     windows = make_windows(val_episodes, predictor.layout, stride=stride)
     if len(windows) == 0:
         return predictor, None
-    return calibrate_residual(predictor, windows)
+    # scored against what the model forecasts: the path, or the intention (issue 26)
+    target = getattr(predictor.config, "target", "path")
+    return calibrate_residual(predictor, select_target(windows, target, val_episodes))

@@ -14,19 +14,33 @@ from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 
+from phri_intent.data.windows import TARGETS as WINDOW_TARGETS
 from phri_intent.predict.baselines import ACC_SAMPLES
+from phri_intent.predict.intention import (
+    ADVANCES,
+    DEFAULT_ADVANCE,
+    DEFAULT_DAMPING,
+    DEFAULT_DIFF_SAMPLES,
+    DEFAULT_LAG_S,
+    DEFAULT_STIFFNESS,
+    IntentionParams,
+)
 
 OUTPUTS = ("residual", "relative", "absolute")
-BASES = ("constant-velocity", "hold", "impedance", "constant-acceleration")
+BASES = ("constant-velocity", "hold", "impedance", "constant-acceleration", "intention")
+#: What a model is trained to forecast (:data:`phri_intent.data.windows.TARGETS`): the
+#: measured ``path`` (eq. 14's target) or the person's ``intention`` x_ref_h.
+TARGETS = WINDOW_TARGETS
 INPUTS = ("relative", "absolute")
 REF_ORIGINS = ("x_T", "ref_T")
 ACTIVATIONS = ("relu", "tanh")
 STREAM_INPUTS = ("delta", "absolute")
 
-#: Bases the streaming model decodes over (all of the window model's). The rollouts that
-#: need an acceleration (``impedance``, ``constant-acceleration``) carry the last
-#: ``acc_samples`` velocities in the state, beside the previous position.
-STREAM_BASES: tuple[str, ...] = BASES
+#: Bases the streaming model decodes over (the window model's path rollouts). The rollouts
+#: that need an acceleration (``impedance``, ``constant-acceleration``) carry the last
+#: ``acc_samples`` velocities in the state, beside the previous position. The ``intention``
+#: base (whose ``nominal`` advance reads two samples of the plan) is the window model's only.
+STREAM_BASES: tuple[str, ...] = tuple(b for b in BASES if b != "intention")
 
 #: Bases whose per-step rollout reads an acceleration estimate.
 ACC_BASES = ("impedance", "constant-acceleration")
@@ -102,8 +116,18 @@ class ModelConfig(ConfigDict):
         output: ``residual`` (over ``base``), ``relative`` (to x_T) or ``absolute``.
         base: Physical baseline the residual is taken over: ``constant-velocity``
             (x_T + xd_T * j * dt), ``hold`` (x_T), ``impedance`` (the robot's own model
-            rolled forward, :class:`phri_intent.predict.baselines.PhysicalRollout`) or
-            ``constant-acceleration``. Only read when ``output="residual"``.
+            rolled forward, :class:`phri_intent.predict.baselines.PhysicalRollout`),
+            ``constant-acceleration`` or ``intention`` (eq. 12 inverted,
+            :class:`phri_intent.predict.intention.IntentionBaseline`). Only read when
+            ``output="residual"``.
+        target: What the model forecasts: ``path`` (the measured positions, eq. 14) or
+            ``intention`` (the person's hidden x_ref_h; trained only on data that hold it).
+        intention_stiffness: K_h of the ``intention`` base (N/m).
+        intention_damping: C_h of the ``intention`` base (N s/m, >= 0).
+        intention_advance: How the ``intention`` base carries its estimate over the
+            horizon: ``hold``, ``velocity`` or ``nominal``.
+        intention_lag_s: The muscles' lag tau_a the ``intention`` base undoes (s).
+        intention_diff_samples: Samples of its force difference (du_h/dt).
         base_mass: Inertia M of the ``impedance`` base (kg, every axis; the paper: 10).
         base_damping: Damping C of the ``impedance`` base (Ns/m, every axis; the paper: 100).
         acc_samples: Samples L of the acceleration estimate of the ``impedance`` and
@@ -139,9 +163,22 @@ class ModelConfig(ConfigDict):
     base_damping: float = 100.0
     acc_samples: int = ACC_SAMPLES
     residual_gain: tuple[float, ...] = ()
+    target: str = "path"
+    intention_stiffness: float = DEFAULT_STIFFNESS
+    intention_damping: float = DEFAULT_DAMPING
+    intention_advance: str = DEFAULT_ADVANCE
+    intention_lag_s: float = DEFAULT_LAG_S
+    intention_diff_samples: int = DEFAULT_DIFF_SAMPLES
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fc", tuple(self.fc))
+        try:
+            params = self.intention_params()
+        except ValueError as exc:
+            raise ValueError(str(exc).replace("intention.", "model.intention_")) from exc
+        object.__setattr__(self, "intention_stiffness", params.stiffness)
+        object.__setattr__(self, "intention_damping", params.damping)
+        object.__setattr__(self, "intention_lag_s", params.lag_s)
         gain = tuple(float(g) for g in self.residual_gain)
         if not all(0.0 <= g <= 1.0 for g in gain):
             raise ValueError(f"model.residual_gain must hold values in [0, 1], got {list(gain)!r}")
@@ -180,12 +217,24 @@ class ModelConfig(ConfigDict):
                 ("inputs", INPUTS),
                 ("ref_origin", REF_ORIGINS),
                 ("activation", ACTIVATIONS),
+                ("target", TARGETS),
+                ("intention_advance", ADVANCES),
             ),
         )
         if not isinstance(self.zero_init_head, bool):
             raise ValueError(
                 f"model.zero_init_head must be true or false, got {self.zero_init_head!r}"
             )
+
+    def intention_params(self) -> IntentionParams:
+        """The ``intention`` base's K_h, C_h and advance."""
+        return IntentionParams(
+            stiffness=self.intention_stiffness,
+            damping=self.intention_damping,
+            advance=self.intention_advance,
+            lag_s=self.intention_lag_s,
+            diff_samples=self.intention_diff_samples,
+        )
 
 
 @dataclass(frozen=True)

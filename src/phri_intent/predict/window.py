@@ -35,6 +35,7 @@ from phri_intent.predict.base import check_windows, count_parameters
 from phri_intent.predict.baselines import RolloutRobot, rollout_coefficients
 from phri_intent.predict.checkpoint import learned_payload, rebuild_predictor
 from phri_intent.predict.config import ModelConfig, StreamingConfig
+from phri_intent.predict.intention import advance_steps, intention_forecast
 from phri_intent.predict.normalizer import Normalizer
 
 
@@ -77,7 +78,10 @@ def base_prediction(
     ``x_T + xd_T * j * dt`` (j = 1..N) for a ``constant-velocity`` residual; the rollout of
     :func:`~phri_intent.predict.baselines.rollout_coefficients` for ``impedance`` and
     ``constant-acceleration``, ``x_T + xd_T g_j + a_T c_j`` with
-    ``a_T = (xd_T - xd_{T-L}) / (L dt)`` (the window must hold L + 1 samples).
+    ``a_T = (xd_T - xd_{T-L}) / (L dt)`` (the window must hold L + 1 samples); for
+    ``intention``, eq. 12 inverted and carried forward
+    (:func:`~phri_intent.predict.intention.intention_forecast`, the formula of
+    :class:`~phri_intent.predict.intention.IntentionBaseline`).
     """
     b, k, _ = features.shape
     n, d = layout.horizon, layout.dof
@@ -86,6 +90,9 @@ def base_prediction(
     x_t = _group(features, layout, "x")[:, -1:, :]  # (B, 1, d)
     if config.output == "relative" or config.base == "hold":
         return x_t.expand(b, n, d)
+    if config.base == "intention":
+        steps = torch.as_tensor(advance_steps(layout), dtype=features.dtype, device=features.device)
+        return intention_forecast(features, layout, config.intention_params(), steps)
     xd = _group(features, layout, "xd")
     xd_t = xd[:, -1:, :]
     if config.base == "constant-velocity":

@@ -15,11 +15,11 @@ from dataclasses import dataclass, replace
 
 from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout
-from phri_intent.data.windows import make_windows, split_by_episode, split_validation
+from phri_intent.data.windows import split_by_episode, split_validation
 from phri_intent.predict.window import LSTMPredictor
 from phri_intent.training.config import TrainConfig
 from phri_intent.training.loop import EpochStats, check_disjoint
-from phri_intent.training.window import TrainResult, run_training
+from phri_intent.training.window import TrainResult, run_training, target_windows
 
 #: What :func:`finetune` can freeze: the LSTM (the paper) or nothing (full fine-tuning).
 FREEZE = ("lstm", "none")
@@ -94,6 +94,7 @@ def finetune(
     *,
     train_config: TrainConfig,
     freeze: str = "lstm",
+    target: str | None = None,
     on_epoch: Callable[[EpochStats], None] | None = None,
     progress: bool = False,
 ) -> TrainResult:
@@ -105,6 +106,10 @@ def finetune(
         val_episodes: Held-out episodes of the new data (may be empty: last epoch kept).
         train_config: Optimisation settings (typically fewer epochs than from scratch).
         freeze: ``lstm`` (the paper: only the FC head is trained) or ``none``.
+        target: What the fine-tuned model forecasts, ``path`` or ``intention`` (None: the
+            base model's own target). An intention model fine-tuned on the ``path`` becomes
+            a path model (its config says so): on data without the intention (a real
+            person) that is the only choice, see docs/intention.md for what it keeps.
         on_epoch: Called with each epoch's stats; may raise to stop.
         progress: tqdm progress bar on stderr.
 
@@ -115,6 +120,7 @@ def finetune(
     Raises:
         ValueError: Not an LSTM window model, unknown ``freeze``, or the data's DoF does
             not match the model's feature layout.
+        EpisodeError: ``target="intention"`` on an episode that does not hold it (named).
     """
     if not isinstance(predictor, LSTMPredictor):
         raise ValueError(
@@ -130,8 +136,12 @@ def finetune(
                 f"{predictor.name!r} expects {layout.dof} (features {list(layout.names)})"
             )
     check_disjoint(train_episodes, val_episodes)
+    config = predictor.config if target is None else replace(predictor.config, target=target)
+    train_w, val_w = target_windows(
+        config.target, train_episodes, val_episodes, layout, train_config
+    )
     tuned = LSTMPredictor(
-        predictor.config,
+        config,
         layout,
         predictor.normalizer,  # kept: never refitted on the new data
         module=copy.deepcopy(predictor.module),
@@ -140,16 +150,11 @@ def finetune(
     if freeze == "lstm":
         for p in tuned.module.lstm.parameters():
             p.requires_grad_(False)
-    train_w = make_windows(train_episodes, layout, stride=train_config.stride)
-    if len(train_w) == 0:
-        raise ValueError(
-            f"no fine-tuning windows: each episode needs >= {layout.window + layout.horizon} "
-            "samples"
-        )
-    val_w = make_windows(val_episodes, layout, stride=train_config.val_stride)
     provenance = {
         "mode": "finetune",
         "freeze": freeze,
+        "target": config.target,
+        "base_target": predictor.config.target,
         "base_provenance": predictor.provenance,
         "train_episodes": [e.meta.episode_id for e in train_episodes],
         "val_episodes": [e.meta.episode_id for e in val_episodes],

@@ -18,7 +18,7 @@ import torch
 
 from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout, Windows
-from phri_intent.data.windows import make_windows
+from phri_intent.data.windows import make_windows, select_target
 from phri_intent.metrics import MM, window_rms
 from phri_intent.predict.config import ModelConfig
 from phri_intent.predict.window import LSTMPredictor, fit_normalizer
@@ -98,13 +98,9 @@ def train_model(
         raise ValueError("model_config is required when training from scratch (init=None)")
     layout = layout or FeatureLayout()
     check_disjoint(train_episodes, val_episodes)
-    train_w = make_windows(train_episodes, layout, stride=train_config.stride)
-    if len(train_w) == 0:
-        raise ValueError(
-            f"no training windows: {len(train_episodes)} episode(s), each must hold at least "
-            f"k + N = {layout.window + layout.horizon} samples"
-        )
-    val_w = make_windows(val_episodes, layout, stride=train_config.val_stride)
+    train_w, val_w = target_windows(
+        model_config.target, train_episodes, val_episodes, layout, train_config
+    )
     torch.manual_seed(train_config.seed)
     if start_pred is None:
         normalizer = fit_normalizer(train_w.features, train_w.target, layout, model_config)
@@ -121,6 +117,7 @@ def train_model(
         init_desc = init_source if init_source is not None else f"<{start_pred.name}>"
     provenance = {
         "mode": "train" if start_pred is None else "continue",
+        "target": model_config.target,
         "init": init_desc,
         "init_provenance": start_pred.provenance if start_pred is not None else None,
         "train_episodes": [e.meta.episode_id for e in train_episodes],
@@ -134,6 +131,35 @@ def train_model(
         on_epoch=on_epoch,
         progress=progress,
         provenance=provenance,
+    )
+
+
+def target_windows(
+    target: str,
+    train_episodes: Sequence[Episode],
+    val_episodes: Sequence[Episode],
+    layout: FeatureLayout,
+    train_config: TrainConfig,
+) -> tuple[Windows, Windows]:
+    """Training and validation windows whose ``target`` is the model's forecast target.
+
+    ``path``: the measured positions; ``intention``: the person's x_ref_h (validation, and
+    so the choice of the epoch, is scored against it too).
+
+    Raises:
+        ValueError: No training window.
+        EpisodeError: ``intention`` asked of an episode that does not hold it (named).
+    """
+    train_w = make_windows(train_episodes, layout, stride=train_config.stride)
+    if len(train_w) == 0:
+        raise ValueError(
+            f"no training windows: {len(train_episodes)} episode(s), each must hold at least "
+            f"k + N = {layout.window + layout.horizon} samples"
+        )
+    val_w = make_windows(val_episodes, layout, stride=train_config.val_stride)
+    return (
+        select_target(train_w, target, train_episodes),
+        select_target(val_w, target, val_episodes),
     )
 
 

@@ -25,6 +25,7 @@ from phri_intent.sim.batch import simulate_many
 from phri_intent.sim.config import SimConfig
 from phri_intent.sim.robots import SimRobot
 from phri_intent.tasks import OBSTACLE_SIZE
+from phri_intent.training.target import with_target
 from phri_intent.training.window import TrainResult, train_model
 
 
@@ -124,12 +125,25 @@ def pretrain(
     episodes: Sequence[Episode],
     config: SimToRealConfig,
     *,
+    target: str = "path",
     progress: bool = False,
 ) -> TrainResult:
     """Pre-train the window LSTM+FC on simulated episodes (validation: held-out episodes).
 
+    Args:
+        episodes: The simulated base dataset (:func:`simulate_base`).
+        config: The sim-to-real settings (preset, pre-training schedule, seed).
+        target: ``path`` (the measured positions) or ``intention`` (the simulated people's
+            hidden x_ref_h, over eq. 12 inverted with K_h fitted on the training people:
+            :func:`phri_intent.training.target.with_target`).
+        progress: tqdm progress bar on stderr.
+
     Returns:
-        The training result; its predictor is named ``sim``.
+        The training result; its predictor is named ``sim`` (``sim-intention`` for the
+        intention).
+
+    Raises:
+        EpisodeError: ``intention`` on an episode that does not hold it (named).
     """
     model_config, train_config = config.configs()
     train_config = replace(
@@ -138,14 +152,15 @@ def pretrain(
     tr, va, _ = split_by_episode(
         len(episodes), val_fraction=config.pretrain.val_fraction, seed=config.seed
     )
+    train_eps = [episodes[i] for i in tr]
     result = train_model(
-        [episodes[i] for i in tr],
+        train_eps,
         [episodes[i] for i in va],
-        model_config=model_config,
+        model_config=with_target(model_config, target, train_eps),
         train_config=train_config,
         progress=progress,
     )
-    result.predictor.name = "sim"
+    result.predictor.name = "sim" if target == "path" else f"sim-{target}"
     return result
 
 
