@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -30,6 +32,8 @@ def _robot():
         ({"force_low_n": 5.0, "force_high_n": 5.0}, "force_low_n < force_high_n"),
         ({"error_lag": 0}, "error_lag must be an integer >= 1"),
         ({"grid_step": 0.0}, r"grid_step must be in \(0, 0.5\]"),
+        ({"error_reference": "tip"}, "error_reference must be one of position, intention"),
+        ({"intention_stiffness": 0.0}, "intention_stiffness must be positive"),
     ],
 )
 def test_bad_config_rejected(kwargs, match):
@@ -142,6 +146,31 @@ def test_confidence_policy_tracks_the_forecast_error():
         c.effort_trajectory(z, ref, ref, wrong, ref)
     assert c.alpha[0] == pytest.approx(cfg.alpha_min)
     del robot
+
+
+def test_intention_check_distrusts_a_forecast_the_person_pushes_against():
+    from phri_intent.control.arbitration import INTENTION_ARBITRATION
+
+    cfg = replace(INTENTION_ARBITRATION, rate_per_s=100.0, smoothing_s=0.0)
+    assert cfg.alpha_max > 0.95  # the re-tuned bound may go above the old 0.95
+    k = cfg.intention_stiffness
+    z = np.zeros((1, 4))
+    ref = np.zeros((1, 50, 2))
+    # The tip sits where the (wrong) forecast says: a position check trusts it; the person
+    # pulls 20 mm back towards where they want to be, and the intention check does not.
+    wrong = np.full((1, 50, 2), 0.02)
+    z_at = np.concatenate([wrong[:, 0], np.zeros((1, 2))], axis=1)
+    pull = np.full((1, 2), -0.02 * k)
+    for reference, expect in (("position", cfg.alpha_max), ("intention_now", cfg.alpha_min)):
+        c = make_controller("mpc", arbitration=replace(cfg, error_reference=reference))
+        for _ in range(60):
+            c.effort_trajectory(z_at, wrong, ref, wrong, ref, u_h=pull)
+        assert c.alpha is not None and c.alpha[0] == pytest.approx(expect), reference
+    # A forecast that agrees with the force keeps alpha at its bound.
+    c = make_controller("mpc", arbitration=cfg)
+    for _ in range(60):
+        c.effort_trajectory(z, ref, ref, ref, ref, u_h=np.zeros((1, 2)))
+    assert c.alpha[0] == pytest.approx(cfg.alpha_max)
 
 
 def test_arbitration_refused_where_it_cannot_apply():

@@ -9,8 +9,13 @@ from 1 to about 0.15 as the person starts to move, and so does the robot's force
   smoothed norm of the measured force between ``force_low_n`` and ``force_high_n`` maps
   alpha from ``alpha`` to ``alpha_max``), ``confidence`` (more assistance when the predictor
   has been right: the smoothed distance between the position forecast ``error_lag`` steps
-  ago and the position then reached, between ``error_low_m`` and ``error_high_m``, maps
-  alpha from ``alpha_max`` down to ``alpha_min``);
+  ago and what it is checked against, between ``error_low_m`` and ``error_high_m``, maps
+  alpha from ``alpha_max`` down to ``alpha_min``). It is checked against the position then
+  reached (``error_reference="position"``, the default) or against the person's intention
+  then, as their force tells it (``"intention"``: ``x + u_h / K_h``, eq. 12 inverted,
+  :mod:`phri_intent.predict.intention`). The tip follows a trusted forecast, so at a high
+  alpha a wrong forecast comes true for the position and the position check keeps trusting
+  it; the person pushes back against it, so the intention check does not (issue 26);
 * the target is **bounded** to ``[alpha_min, alpha_max]`` (inside (0, 1)) and
   **rate-limited** to ``rate_per_s``;
 * the step is **bumpless**: the gains of the controller are precomputed on a grid of alphas
@@ -44,10 +49,14 @@ from phri_intent.control.cgt import CGTConfig, CGTController
 from phri_intent.control.mpc.config import MPCConfig
 from phri_intent.control.mpc.controller import MPCController
 from phri_intent.control.mpc.gains import mpc_gains
+from phri_intent.predict.intention import DEFAULT_STIFFNESS
 from phri_intent.robot import ImpedanceRobot
 
 #: Policies of :class:`ArbitrationConfig`.
 POLICIES: tuple[str, ...] = ("fixed", "force", "confidence")
+
+#: What the confidence policy checks a forecast against (see the module docstring).
+ERROR_REFERENCES: tuple[str, ...] = ("position", "intention", "intention_now")
 
 #: Bisection steps of the bumpless shortening (the step taken is exact to 2^-12 of it).
 _BISECT = 12
@@ -79,6 +88,9 @@ class ArbitrationConfig:
             alpha is ``alpha_max`` and above which it is ``alpha_min``; 0 <= low < high.
         error_lag: Forecast step (1-based) compared with the position reached that many steps
             later, >= 1.
+        error_reference: Confidence policy: ``position`` (the tip then) or ``intention`` (the
+            person's intention then, ``x + u_h / intention_stiffness``).
+        intention_stiffness: K_h of the ``intention`` check (N/m), > 0.
         smoothing_s: Time constant of the first-order smoothing of the policy's signal (s), >= 0.
         grid_step: Spacing of the alpha grid the gains are precomputed on, in (0, 0.5].
     """
@@ -94,6 +106,8 @@ class ArbitrationConfig:
     error_low_m: float = 0.003
     error_high_m: float = 0.03
     error_lag: int = 20
+    error_reference: str = "position"
+    intention_stiffness: float = DEFAULT_STIFFNESS
     smoothing_s: float = 0.1
     grid_step: float = 0.025
 
@@ -122,6 +136,14 @@ class ArbitrationConfig:
                 raise ValueError(
                     f"ArbitrationConfig needs 0 <= {low} < {high}, got {lv!r} and {hv!r}"
                 )
+        if self.error_reference not in ERROR_REFERENCES:
+            raise ValueError(
+                f"ArbitrationConfig.error_reference must be one of {', '.join(ERROR_REFERENCES)}"
+                f", got {self.error_reference!r}"
+            )
+        k = _unit(self.intention_stiffness, "intention_stiffness", open_interval=False)
+        if not k > 0:
+            raise ValueError(f"ArbitrationConfig.intention_stiffness must be positive, got {k!r}")
         lag = self.error_lag
         if isinstance(lag, bool) or not isinstance(lag, int) or lag < 1:
             raise ValueError(f"ArbitrationConfig.error_lag must be an integer >= 1, got {lag!r}")
@@ -137,6 +159,22 @@ class ArbitrationConfig:
         n = max(1, int(np.ceil((self.alpha_max - self.alpha_min) / self.grid_step - 1e-9)))
         g = np.linspace(self.alpha_min, self.alpha_max, n + 1)
         return np.unique(np.append(g, self.alpha))
+
+
+#: The confidence policy re-tuned on the intention forecast (issue 26): alpha from 0.99
+#: (where the forecast agrees with the person's force) down to the paper's 0.8 (where it
+#: disagrees by 12 mm or more). The forecast's first point is checked against the intention
+#: the force gives now (``intention_now``), so a fault is seen at once, not a lag later
+#: when the robot, trusting it, has already moved there. Measured in docs/intention.md.
+INTENTION_ARBITRATION = ArbitrationConfig(
+    policy="confidence",
+    alpha=0.8,
+    alpha_min=0.8,
+    alpha_max=0.99,
+    error_reference="intention_now",
+    error_low_m=0.004,
+    error_high_m=0.012,
+)
 
 
 class GainSchedule:
@@ -337,11 +375,18 @@ class ArbitratedController(Controller):
             lo, hi, a0, a1 = cfg.force_low_n, cfg.force_high_n, cfg.alpha, cfg.alpha_max
         else:
             lag = cfg.error_lag
-            self._past.append(np.array(x_h[:, lag - 1], copy=True))
-            if len(self._past) > lag:
-                raw = np.linalg.norm(self._past.pop(0) - z[:, :d], axis=1)
+            now = z[:, :d]
+            if cfg.error_reference != "position" and u_h is not None:
+                now = now + u_h / cfg.intention_stiffness  # eq. 12 inverted
+            if cfg.error_reference == "intention_now":
+                # the forecast's first point against where the force says the person is
+                raw = np.linalg.norm(x_h[:, 0] - now, axis=1)
             else:
-                raw = np.full(b, cfg.error_low_m)  # no forecast has come due yet
+                self._past.append(np.array(x_h[:, lag - 1], copy=True))
+                if len(self._past) > lag:
+                    raw = np.linalg.norm(self._past.pop(0) - now, axis=1)
+                else:
+                    raw = np.full(b, cfg.error_low_m)  # no forecast has come due yet
             lo, hi, a0, a1 = cfg.error_low_m, cfg.error_high_m, cfg.alpha_max, cfg.alpha_min
         k = 1.0 if cfg.smoothing_s == 0 else 1.0 - np.exp(-self.robot.dt / cfg.smoothing_s)
         self._signal = raw if self._signal is None else self._signal + k * (raw - self._signal)

@@ -12,6 +12,12 @@ protocol adds such a fault on purpose, a constant offset of every forecast point
 (:class:`BiasedForecast`), and runs the same trials with alpha fixed at each value and with
 the policy. The policy earns its place where it is at least as good as the best fixed alpha
 on every fault level at once: no fixed alpha is.
+
+With the intention forecast (issue 26) the best fixed alpha on a good forecast is 0.99,
+so the fixed rows include it and the policy to compare is
+:data:`phri_intent.control.arbitration.INTENTION_ARBITRATION` (``alpha_max`` 0.99); the
+issue's target is the policy within 5 % of the best fixed alpha on every level
+(``policy_within_5pct``).
 """
 
 from __future__ import annotations
@@ -91,7 +97,7 @@ def run_alpha_robustness(
     trials: int = 2,
     seed: int = 11,
     biases_m: Sequence[float] = (0.0, 0.02),
-    alphas: Sequence[float] = (0.6, 0.8, 0.95),
+    alphas: Sequence[float] = (0.6, 0.8, 0.95, 0.99),
     arbitration: ArbitrationConfig = COMPARISON_ARBITRATION,
     mpc: MPCConfig = COMPARISON_MPC,
 ) -> dict[str, Any]:
@@ -114,7 +120,8 @@ def run_alpha_robustness(
         a row holding per-trial ``f_rms_n`` and ``intent_rms_mm`` (and the policy's ``alpha``
         summary and largest alpha-induced force step); the summary gives per fault level the
         best fixed alpha's mean force and the policy's, ``policy_never_worse`` (the policy's
-        mean force within 2 % of the best fixed alpha's on every level), ``worst_regret``
+        mean force within 2 % of the best fixed alpha's on every level; ``policy_within_5pct``
+        the same within 5 %, issue 26's target), ``worst_regret``
         (per row, the largest excess force over the best fixed alpha across the levels) and
         ``smallest_worst_regret`` (the row to choose when the fault level is unknown).
     """
@@ -141,6 +148,7 @@ def run_alpha_robustness(
         }
     levels = [v for v in summary.values() if isinstance(v, dict)]
     summary["policy_never_worse"] = all(v["policy_vs_best_fixed"] <= 0.02 for v in levels)
+    summary["policy_within_5pct"] = all(v["policy_vs_best_fixed"] <= 0.05 for v in levels)
     # Regret: how much more force than the best fixed alpha of each fault level; the row
     # whose worst regret is smallest is the one to pick not knowing which level comes.
     names = list(levels[0]["f_rms_mean_n"])
