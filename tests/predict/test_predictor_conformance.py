@@ -1,9 +1,9 @@
 """One conformance test over every predictor kind (Gymnasium's ``check_env`` for predictors).
 
-Every kind the library offers: each baseline of ``BASELINES``, the window LSTM (every
-output, both learned bases, reloaded), the streaming LSTM (fresh and reloaded), the ridge
-model, memory-wrapped predictors (window and streaming) and the ONNX twins (skipped
-without onnxruntime). Each is checked for shape, finiteness, determinism, layout, its
+Every kind the library offers: each baseline of ``BASELINES``, the intention baseline,
+the window LSTM (every output, both learned bases and the intention base, reloaded), the
+streaming LSTM (fresh and reloaded), the ridge model, memory-wrapped predictors (window
+and streaming) and the ONNX twins (skipped without onnxruntime). Each is checked for shape, finiteness, determinism, layout, its
 checkpoint round trip where it has one, and ``step`` == ``predict`` where it streams.
 """
 
@@ -23,6 +23,7 @@ from phri_intent.predict.base import Predictor, StreamingPredictor, is_streaming
 from phri_intent.predict.baselines import BASELINES, make_baseline
 from phri_intent.predict.checkpoint import KINDS, save_checkpoint
 from phri_intent.predict.config import OUTPUTS, StreamingConfig
+from phri_intent.predict.intention import IntentionBaseline
 from phri_intent.predict.load import LOADERS, load_predictor
 from phri_intent.predict.memory import TaskMemory, with_memory
 from phri_intent.predict.ridge import RidgeConfig, fit_ridge
@@ -53,6 +54,13 @@ def _reloaded(tmp: Path) -> Predictor:
 
 def _lstm_impedance(_tmp: Path) -> LSTMPredictor:
     cfg = replace(TINY_MODEL, base="impedance", zero_init_head=False)
+    w = make_windows([wavy_episode(0)], TINY, stride=4)
+    torch.manual_seed(0)
+    return LSTMPredictor(cfg, TINY, fit_normalizer(w.features, w.target, TINY, cfg))
+
+
+def _lstm_intention() -> LSTMPredictor:
+    cfg = replace(TINY_MODEL, base="intention", target="intention", zero_init_head=False)
     w = make_windows([wavy_episode(0)], TINY, stride=4)
     torch.manual_seed(0)
     return LSTMPredictor(cfg, TINY, fit_normalizer(w.features, w.target, TINY, cfg))
@@ -98,6 +106,11 @@ FACTORIES: dict[str, Callable[[Path], Any]] = {
     **{f"lstm-{o}": (lambda _t, o=o: _lstm(o)) for o in OUTPUTS},
     "lstm-reloaded": _reloaded,
     "lstm-impedance": _lstm_impedance,
+    "lstm-intention-reloaded": lambda t: load_predictor(
+        save_checkpoint(t / "i.pt", _lstm_intention())
+    ),
+    "intention-baseline": lambda _t: IntentionBaseline(TINY),
+    "onnx-intention": _onnx(_lstm_intention),
     "ridge-reloaded": _ridge,
     "streaming-impedance": lambda _t: _streaming(),
     "streaming-constant-velocity": lambda _t: _streaming("constant-velocity"),
