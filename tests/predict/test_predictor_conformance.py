@@ -3,8 +3,9 @@
 Every kind the library offers: each baseline of ``BASELINES``, the intention baseline,
 the window LSTM (every output, both learned bases and the intention base, reloaded), the
 streaming LSTM (fresh and reloaded), the ridge model, memory-wrapped predictors (window
-and streaming) and the ONNX twins (skipped without onnxruntime). Each is checked for shape, finiteness, determinism, layout, its
-checkpoint round trip where it has one, and ``step`` == ``predict`` where it streams.
+and streaming) and the ONNX twins (skipped without onnxruntime). Each is checked for
+shape, finiteness, determinism, layout, its checkpoint round trip where it has one, and
+``step`` == ``predict`` where it streams.
 """
 
 from collections.abc import Callable
