@@ -41,6 +41,13 @@ def test_intention_target_trains_on_simulated_data_and_is_recorded(
         "--target", "intention", "--mode", "streaming", *quick,
     )  # fmt: skip
     assert code != 0 and "--target intention trains the window model only" in err
+    toml = tmp_path / "intent.toml"
+    toml.write_text('[model]\ntarget = "intention"\n')
+    code, _, err = run(
+        capsys, "train", "--data", str(sim_data), "--out", str(tmp_path / "r.pt"),
+        "--config", str(toml), "--mode", "ridge",
+    )  # fmt: skip
+    assert code != 0 and "(target = 'intention') trains the window model only" in err
 
 
 def test_intention_target_on_real_logs_is_an_error_naming_the_file(

@@ -86,8 +86,9 @@ def cmd_train(a: argparse.Namespace) -> None:
     if not val_eps:
         print("warning: no validation episode: the last epoch is kept", file=sys.stderr)
     model_config, train_config = _train_configs(a)
-    if a.target == "intention" and a.mode != "window":
-        raise CLIError(f"--target intention trains the window model only, not --mode {a.mode}")
+    if (a.target or model_config.target) == "intention" and a.mode != "window":
+        what = "--target intention" if a.target else f"{a.config} (target = 'intention')"
+        raise CLIError(f"{what} trains the window model only, not --mode {a.mode}")
     if a.from_model:
         model_config = None  # continuing: the checkpoint's own architecture (and target)
         if a.target is not None:
