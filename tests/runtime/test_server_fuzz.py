@@ -31,11 +31,15 @@ def _free_port() -> int:
 @pytest.mark.parametrize("controller", CONTROLLERS)
 def test_fuzzed_server_sends_only_finite_bounded_efforts(controller: str) -> None:
     t = fuzz_one(controller, valid=250, fuzzed=500, seed=7, port=_free_port())
-    assert t.messages == 750 and t.unanswered == 0, t.examples
+    assert t.valid == 250 and t.messages == t.valid + t.fuzzed >= 750
+    assert t.unanswered == 0, t.examples
     assert t.non_finite == 0 and t.out_of_bound == 0 and t.missing_effort == 0, t.examples
     # Not vacuous: efforts were sent, the safe one among them, and errors answered.
     assert t.efforts >= 250 and t.effort_safe > 50 and sum(t.errors.values()) > 100
     assert t.max_abs_effort_n <= F and t.max_abs_step_n <= S * (1 + 1e-9)
+    if controller in ("cgt", "mpc"):  # the extreme bursts drive the effort to the bounds
+        assert t.kinds["extreme"] > 0 and t.effort_limited > 0
+        assert t.max_abs_effort_n == pytest.approx(F) and t.max_abs_step_n == pytest.approx(S)
 
 
 def _server(controller: str) -> ForecastServer:

@@ -12,6 +12,10 @@ messages (:data:`FUZZ_KINDS`, drawn uniformly):
 
 * a value of the sample (x, xd, u_h, x_ref_r or ref_future) set to NaN, +-inf, 1e39,
   +-1e308, 1e6 or a denormal;
+* in :data:`EXTREME_SHARE` of the fuzzed slots, a burst of :data:`EXTREME_BURST` extreme
+  but plausible samples (positions near the 3 m limit, the reference on the other side,
+  velocities near 2 m/s; each counted as a fuzzed message): accepted, and the
+  controller's effort beyond the guard's bounds, which must scale it;
 * a time of NaN, inf, +-1e308, 1e300, a day ahead, half a second back or the last one again;
 * a structural fault: random bytes, a truncated frame, a bad magic or version, another
   dof, a wrong number of ``ref_future`` rows, an unknown type, random flags;
@@ -52,7 +56,9 @@ from phri_intent.runtime.server import serve
 #: Samples per episode of the valid stream (a RESET between episodes).
 EPISODE = 1000
 #: Kinds of fuzzed message.
-FUZZ_KINDS = ("value", "ref_future", "time", "structure", "control")
+FUZZ_KINDS = ("value", "ref_future", "extreme", "time", "structure", "control")
+#: Share of fuzzed slots that send a burst of extreme samples, and the burst's length.
+EXTREME_SHARE, EXTREME_BURST = 0.02, 40
 #: Values a fuzzed field takes.
 BAD_VALUES = (np.nan, np.inf, -np.inf, 1e39, 1e308, -1e308, 1e6, 5e-324)
 #: Times a fuzzed sample takes (callables of the last valid time).
@@ -112,7 +118,8 @@ class _Stream:
 
 def _fuzzed(stream: _Stream, rng: np.random.Generator, seq: int) -> tuple[str, bytes, bool]:
     """One fuzzed frame: (kind, frame, whether it is a SAMPLE of the right dof)."""
-    kind = FUZZ_KINDS[int(rng.integers(len(FUZZ_KINDS)))]
+    kinds = [k for k in FUZZ_KINDS if k != "extreme"]  # bursts: see fuzz_one
+    kind = kinds[int(rng.integers(len(kinds)))]
     d, n = stream.layout.dof, stream.layout.horizon
     ahead = np.stack([motion(stream.i + j, stream.phase)[3] for j in range(1, n + 1)])
     if kind in ("value", "ref_future"):  # a sample of the motion (its time moves on)
@@ -165,6 +172,17 @@ def _fuzzed(stream: _Stream, rng: np.random.Generator, seq: int) -> tuple[str, b
         if rng.random() < 0.5:  # random flags on a SAMPLE instead
             frame = good[:7] + bytes([int(rng.integers(256))]) + good[8:]
     return kind, frame, False
+
+
+def _extreme(stream: _Stream, rng: np.random.Generator, seq: int, side: np.ndarray) -> bytes:
+    """One sample of an extreme burst: plausible, far from its reference (time moves on)."""
+    d, n = stream.layout.dof, stream.layout.horizon
+    t, _, _ = stream.next()
+    x = 2.9 * side
+    ref = -2.9 * side
+    xd = rng.uniform(-1.9, 1.9, size=d)
+    u_h = rng.uniform(-250.0, 250.0, size=d)
+    return wire.encode_sample(seq, t, x, xd, u_h, ref, np.repeat(ref[None], n, 0), want_effort=True)
 
 
 class _Checker:
@@ -279,28 +297,40 @@ def fuzz_one(
     client = Client(endpoint, timeout_s=timeout_s)
     try:
         client.info()  # waits for the start-up
-        for seq, is_fuzz in enumerate(order, start=1):
+        seq = 0
+        for is_fuzz in order:
             if not is_fuzz and stream.i >= EPISODE:
                 client.reset()
                 stream.restart()
                 checker.prev = np.zeros(layout.dof)
-            if is_fuzz:
+            frames: list[tuple[str, bytes, bool]] = []
+            if is_fuzz and rng.random() < EXTREME_SHARE:
+                side = rng.choice([-1.0, 1.0], size=layout.dof)
+                for _ in range(EXTREME_BURST):
+                    seq += 1
+                    frames.append(("extreme", _extreme(stream, rng, seq, side), True))
+            elif is_fuzz:
+                seq += 1
                 kind, frame, _ = _fuzzed(stream, rng, seq)
-                tally.fuzzed += 1
-                tally.kinds[kind] += 1
-                expect = False
+                frames.append((kind, frame, False))
             else:
+                seq += 1
                 t, (x, xd, u_h, ref), ahead = stream.next()
                 frame = wire.encode_sample(seq, t, x, xd, u_h, ref, ahead, want_effort=True)
-                tally.valid += 1
-                kind, expect = "valid", True
-            tally.messages += 1
-            try:
-                reply = client.request(frame)
-            except TimeoutError:
-                tally.unanswered += 1
-                continue
-            _check_reply(reply, checker, tally, expect, f"{kind} #{seq}")
+                frames.append(("valid", frame, True))
+            for kind, frame, expect in frames:
+                if kind == "valid":
+                    tally.valid += 1
+                else:
+                    tally.fuzzed += 1
+                    tally.kinds[kind] += 1
+                tally.messages += 1
+                try:
+                    reply = client.request(frame)
+                except TimeoutError:
+                    tally.unanswered += 1
+                    continue
+                _check_reply(reply, checker, tally, expect, f"{kind} #{seq}")
     finally:
         client.close()
         stop.set()
