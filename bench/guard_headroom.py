@@ -4,7 +4,7 @@ Usage::
 
     nice -n 10 python bench/guard_headroom.py --json bench/results/guard_headroom.json
 
-The protocol (389 seeded configurations, each simulated with the default guard and with
+The protocol (207 seeded configurations, each simulated with the default guard and with
 bounds that never bite) is :mod:`phri_intent.experiment.guard_headroom`. ``--json FILE``
 writes ``episodes_differing`` (the target: 0), the largest effort and change of effort
 per step and their headroom to the bounds, with the record's provenance.

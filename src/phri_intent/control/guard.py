@@ -26,9 +26,10 @@ returned bit for bit.
 
 The defaults (:data:`DEFAULT_GUARD`: F = 100 N, S = 5 N per 8 ms step, i.e. 625 N/s) never
 bite in the paper's simulations: over every trajectory, simulated subject, with and without
-the panel and a forecast, the CGT's and the MPC's efforts stay below 26 N and change by at
-most 0.6 N per step (``docs/runtime.md``, "The effort guard"). Axes are guarded alike; for
-6-DoF wrenches the torque axes (N m) share the bounds.
+the panel and a forecast, the CGT's and the MPC's efforts stay below 28 N and change by at
+most 0.9 N per step, and every episode is bit-identical with and without the guard
+(``bench/results/guard_headroom.json``; ``docs/runtime.md``, "The effort guard"). Axes
+are guarded alike; for 6-DoF wrenches the torque axes (N m) share the bounds.
 """
 
 from __future__ import annotations

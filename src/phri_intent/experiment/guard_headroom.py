@@ -1,8 +1,8 @@
 """Does the effort guard ever bite in the simulations? Its headroom, and runs with and without it.
 
 The protocol of ``bench/guard_headroom.py`` (:func:`guard_headroom`). Every configuration
-of :func:`sweep` (by default 389: ``cgt``, ``mpc``, ``imp``, ``mg`` on every trajectory and
-simulated subject, with and without the panel and a constant-velocity forecast; the three
+of :func:`sweep` (207: ``cgt``, ``mpc``, ``imp``, ``mg`` on every trajectory and simulated
+subject, with and without the panel, each with and without a constant-velocity forecast; the three
 arbitration policies for ``cgt`` and ``mpc``; alpha 0.5 and 0.95; a constrained MPC; six
 random robots) is simulated twice with the same seed: with the default guard
 (:data:`~phri_intent.control.guard.DEFAULT_GUARD`) and with bounds of 1e12 N, which never
