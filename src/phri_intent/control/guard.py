@@ -125,8 +125,9 @@ class EffortGuard:
         self.steps = 0
         self.limited = 0
         self.replaced = 0
-        self.last_limited = np.zeros(0, dtype=bool)
-        self.last_replaced = np.zeros(0, dtype=bool)
+        self._clear = np.zeros(0, dtype=bool)  # (B,) all False, read-only, shared
+        self.last_limited = self._clear
+        self.last_replaced = self._clear
 
     def start_at_rest(self, batch: int, dof: int) -> None:
         """Take the previous effort as zero: the first step is rate-bounded from rest.
@@ -180,16 +181,19 @@ class EffortGuard:
             prev = None  # another batch: its previous efforts are unknown
         if rejected is None:
             # The fast path (every step of a normal run): a NaN fails both comparisons.
-            ok = bool(np.abs(u).max(initial=0.0) <= f_max)
+            if u.size == 0:
+                return u
+            ok = np.abs(u).max() <= f_max
             if ok and prev is not None:
-                ok = bool(np.abs(u - prev).max(initial=0.0) <= s_max)
+                ok = np.abs(u - prev).max() <= s_max
             if ok:
                 self._prev = u.copy()
-                self.steps += u.shape[0]
-                if self.last_limited.shape != (u.shape[0],) or self.last_limited.any():
-                    self.last_limited = np.zeros(u.shape[0], dtype=bool)
-                if self.last_replaced.shape != (u.shape[0],) or self.last_replaced.any():
-                    self.last_replaced = np.zeros(u.shape[0], dtype=bool)
+                b = u.shape[0]
+                self.steps += b
+                if self._clear.shape[0] != b:
+                    self._clear = np.zeros(b, dtype=bool)
+                    self._clear.setflags(write=False)
+                self.last_limited = self.last_replaced = self._clear
                 return u
             rejected = np.zeros(u.shape[0], dtype=bool)
         bad = rejected | ~np.isfinite(u).all(axis=1)
