@@ -290,18 +290,42 @@ def test_a_clock_restarted_far_back_is_followed_at_once(small_lstm, make_episode
     assert not err.value.restarts_history and online.n_samples == 1
 
 
+def test_a_clock_restarted_soon_after_its_start_is_followed_at_the_second_stamp(
+    small_lstm, make_episode
+):
+    ep = make_episode(60)
+    online = OnlinePredictor(small_lstm)
+    for i in range(30):
+        _at(online, ep, i, 0.5 + ep.t[i])  # 0.5 to 0.73 s
+    with pytest.raises(TimeOrderError) as err:  # 0.73 s back: within max_back_s
+        _at(online, ep, 30, ep.t[0])
+    assert not err.value.restarts_history
+    with pytest.raises(TimeOrderError, match="run forward on their own") as err:
+        _at(online, ep, 31, ep.t[1])
+    assert err.value.restarts_history
+    _at(online, ep, 32, ep.t[2])
+    assert online.n_samples == 1 and online.clock.resets == 1
+    # Two equal bad stamps in a row (a duplicate glitch) do not restart anything.
+    for i in range(3, 8):
+        _at(online, ep, i, ep.t[i])
+    for _ in range(2):
+        with pytest.raises(TimeOrderError) as err:
+            _at(online, ep, 8, ep.t[1])
+        assert not err.value.restarts_history
+
+
 def test_a_restarted_clock_is_followed_after_max_backwards(small_lstm, make_episode):
     ep = make_episode(60)
     policy = TimePolicy(max_backwards=5, max_back_s=50.0)
     online = OnlinePredictor(small_lstm, time_policy=policy)
     for i in range(30):
         _at(online, ep, i, 10.0 + ep.t[i])
-    for i in range(4):  # the client restarted its clock at 0 without a RESET
+    for i in range(4):  # a client stuck on one old stamp
         with pytest.raises(TimeOrderError, match="time went backwards"):
-            _at(online, ep, 30 + i, ep.t[i])
+            _at(online, ep, 30 + i, ep.t[0])
     assert online.n_samples == 30
-    with pytest.raises(TimeOrderError, match="the clock restarted"):
-        _at(online, ep, 34, ep.t[4])
+    with pytest.raises(TimeOrderError, match="5 such samples in a row: the clock restarted"):
+        _at(online, ep, 34, ep.t[0])
     _at(online, ep, 35, ep.t[5])
     assert online.n_samples == 1 and online.clock.resets == 1
     assert online.clock.rejections == 5

@@ -15,8 +15,11 @@ every sample's time before anything else. Each rejection raises a named :class:`
   restarted (a client restarted without a RESET): :class:`TimeOrderError`, and the
   history restarts with the next sample (counted in :attr:`SampleClock.resets`);
 - a time not after the previous sample's, within ``max_back_s``: :class:`TimeOrderError`,
-  the history is kept (a duplicated or late stamp); after ``max_backwards`` (default 25,
-  200 ms) such rejections in a row the clock is taken to have restarted too.
+  the history is kept (a duplicated or late stamp). The clock is taken to have restarted
+  too (the history restarts with the next sample) when the next rejected stamp comes
+  after this one (rejected stamps that run forward on their own: a clock restarted less
+  than ``max_back_s`` after its own start), or at ``max_backwards`` (default 25, 200 ms)
+  rejections in a row.
 
 No time value raises anything else (no OverflowError, no poisoned state).
 """
@@ -116,6 +119,7 @@ class SampleClock:
         """A new episode: no last time (the counters are kept)."""
         self.last: float | None = None
         self._backwards = 0  # time-order rejections in a row
+        self._rejected_t = math.nan  # the last of them
 
     def accept(self, t: float) -> None:
         """Record ``t`` as the last accepted sample's time."""
@@ -163,8 +167,11 @@ class SampleClock:
             why = ""
             if -jump > pol.max_back_s:
                 why = f"more than max_back_s={pol.max_back_s:g} s back"
+            elif self._backwards > 1 and tf > self._rejected_t:
+                why = "the rejected stamps run forward on their own"
             elif self._backwards >= pol.max_backwards:
                 why = f"{pol.max_backwards} such samples in a row"
+            self._rejected_t = tf
             if why:
                 self._restart()
             raise TimeOrderError(
