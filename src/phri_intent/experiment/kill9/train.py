@@ -5,10 +5,11 @@ A small simulated dataset (2 episodes, written once) is fitted with ``train --mo
 milliseconds). Every run writes ``models/model.pt``. Three calibration runs, not killed,
 measure the run length and the write window (from the moment the checkpoint's hidden
 ``.model.pt.tmp-<pid>-*`` appears until it is renamed away; the driver polls every
-0.5 ms). Odd runs are killed at a uniformly random moment of the whole run (start-up,
-loading, fitting, writing); even runs a random delay in [0, 1.25 x the write window] after
-their temporary appears (a run whose temporary the poller misses ends on its own and
-counts as not killed). After the kill: is ``model.pt`` missing (the first write never
+0.5 ms). Odd runs are killed at a uniformly random moment of [0, 0.95 x the run length]
+(start-up, loading, fitting, writing); even runs a random delay in [0, 1.25 x the write
+window] after their temporary appears (a run whose temporary the poller misses ends on its
+own and counts as not killed). Runs go on until ``runs`` of them were killed (at most
+``2 * runs`` runs). After the kill: is ``model.pt`` missing (the first write never
 completed), or a checkpoint that loads, byte-identical to the previous run's or complete
 from the killed one? Then the next start is a ``train`` into the same folder under
 another name (``next-<i>.pt``): it must succeed, and every temporary of the killed run
@@ -87,9 +88,10 @@ def run_train(runs: int, base: Path, rng: np.random.Generator) -> dict[str, Any]
     write_s = max(write_s, 0.002)
     previous = checkpoint_state(target)["sha256"]
     detail: list[dict[str, Any]] = []
-    for i in range(runs):
+    i = 0
+    while sum(not d["exit_before_kill"] for d in detail) < runs and i < 2 * runs:
         aimed = i % 2 == 0
-        delay = float(rng.uniform(0, 1.25 * write_s if aimed else 1.1 * run_s))
+        delay = float(rng.uniform(0, 1.25 * write_s if aimed else 0.95 * run_s))
         proc = subprocess.Popen(
             train_cmd(data, target), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
         )
@@ -135,6 +137,7 @@ def run_train(runs: int, base: Path, rng: np.random.Generator) -> dict[str, Any]
         nxt_out.unlink(missing_ok=True)
         if after_kill["loads"]:
             previous = after_kill["sha256"]
+        i += 1
     return {
         "calibration": {
             "runs": 3,
