@@ -127,10 +127,8 @@ FIELD_FLAGS: dict[str, tuple[str, str]] = {
     "min_iterations": ("--min-iterations", "min_iterations"),
     "max_iterations": ("--max-iterations", "max_iterations"),
     "tol_mm": ("--tol", "tol"),
-    "val_fraction": ("--val-fraction", "val_fraction"),
     "memory k": ("--k", "k"),
     "memory tau": ("--tau", "tau"),
-    "stride": ("--stride", "stride"),
 }
 
 
