@@ -62,6 +62,17 @@ def node_command(ckpt: Path, backend: str, input_depth: int) -> list[str]:
     ]  # fmt: skip
 
 
+def _die_with_parent() -> None:
+    """In the node's child process: SIGTERM when this process dies (Linux prctl).
+
+    So that a replay killed by a test's timeout leaves no node spinning behind it.
+    """
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+
+
 def replay_through_node(
     trial: Path,
     ckpt: Path,
@@ -103,6 +114,7 @@ def replay_through_node(
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
+        preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
     )
     sent: dict[tuple[int, int], float] = {}
     recv: dict[tuple[int, int], tuple[float, np.ndarray]] = {}
