@@ -9,6 +9,9 @@
 - ``impedance``: the robot's own model (eq. 1-2, K = 0) rolled forward with the current
   total force ``F = M a_T + C xd_T`` held constant: ``v(t) = F/C + (xd_T - F/C) e^{-t/tau}``
   with ``tau = M/C``, integrated for the positions. No learned parameter.
+- ``human-target``: the authors' own non-learned estimate of where the person wants the tip
+  (their ``human_traj_estimator``): ``x_T + K u_h,T`` with ``K = 1e-4 m/N``
+  (:data:`HUMAN_TARGET_GAIN`), held over the whole horizon.
 
 Every rollout here is linear in ``(xd_T, a_T)``: ``x_T + xd_T * g_j + a_T * c_j`` with
 coefficients from :func:`rollout_coefficients`, which the learned models' ``base`` shares
@@ -38,6 +41,7 @@ BASELINES: tuple[str, ...] = (
     "nominal",
     "constant-acceleration",
     "impedance",
+    "human-target",
 )
 
 #: Rollouts :func:`rollout_coefficients` knows (the physical bases of a residual model).
@@ -223,6 +227,41 @@ class NominalReference:
         return x_t[:, None, :] + future - ref_t[:, None, :]
 
 
+#: K of the authors' human target estimate ``x + K F`` (m/N), their ``human_traj_estimator``.
+HUMAN_TARGET_GAIN = 1e-4
+
+
+class HumanTargetEstimate:
+    """The authors' non-learned target of the person: ``x_T + K u_h,T``, held over the horizon.
+
+    The measured force read as a spring's stretch (eq. 12 with a stiffness of 1 / K), the
+    estimate their package ``human_traj_estimator`` hands the controller.
+
+    Args:
+        layout: Feature layout.
+        gain: K (m/N), > 0 and finite; the authors' 1e-4 by default.
+    """
+
+    def __init__(self, layout: FeatureLayout, gain: float = HUMAN_TARGET_GAIN) -> None:
+        if (
+            isinstance(gain, bool)
+            or not isinstance(gain, int | float)
+            or not (np.isfinite(gain) and gain > 0)
+        ):
+            raise ValueError(f"human-target: gain must be a positive number of m/N, got {gain!r}")
+        self.name = "human-target"
+        self.layout = layout
+        self.gain = float(gain)
+
+    def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
+        """(B, k, 4*dof) windows -> (B, N, dof) positions, all ``x_T + K u_h,T`` (m)."""
+        features = check_features(self.name, self.layout, features)
+        x_t = features[:, -1, self.layout.group("x")]  # (B, d) m
+        u_t = features[:, -1, self.layout.group("u_h")]  # (B, d) N
+        target = x_t + self.gain * u_t
+        return np.repeat(target[:, None, :], self.layout.horizon, axis=1)
+
+
 class _SampleHistory:
     """The last ``L + 1`` samples of B streams: O(1) per step, for the rollouts' ``step``."""
 
@@ -353,8 +392,8 @@ def make_baseline(
     """A baseline by name (see :data:`BASELINES`).
 
     Args:
-        name: ``hold``, ``constant-velocity``, ``nominal``, ``constant-acceleration`` or
-            ``impedance``.
+        name: ``hold``, ``constant-velocity``, ``nominal``, ``constant-acceleration``,
+            ``impedance`` or ``human-target``.
         layout: Feature layout.
         robot: The ``impedance`` rollout's M and C (None: the paper's); an episode that
             stores its own robot overrides it in :func:`phri_intent.predict.evaluate.evaluate`.
@@ -368,6 +407,8 @@ def make_baseline(
         return NominalReference(layout)
     if name in ("constant-acceleration", "impedance"):
         return PhysicalRollout(name, layout, robot=robot, acc_samples=acc_samples)
+    if name == "human-target":
+        return HumanTargetEstimate(layout)
     raise ValueError(f"unknown baseline {name!r}; allowed: {list(BASELINES)}")
 
 

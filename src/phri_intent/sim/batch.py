@@ -16,6 +16,7 @@ import numpy as np
 from phri_intent import operator as operator_model
 from phri_intent.data.episode import Episode, EpisodeMeta
 from phri_intent.predict.base import Predictor
+from phri_intent.predict.guard import ForecastGuard
 from phri_intent.sim.config import SimConfig, check_predictor
 from phri_intent.sim.loop import closed_loop
 from phri_intent.tasks.draw import make_task
@@ -41,6 +42,7 @@ def simulate(
     *,
     progress: Callable[[int, int], None] | None = None,
     controller_log: list[dict[str, Any]] | None = None,
+    guard: ForecastGuard | None = None,
 ) -> list[Episode]:
     """Simulate ``config.episodes`` trials of the closed loop.
 
@@ -54,7 +56,9 @@ def simulate(
             ``episode_ids`` (its episodes in batch order), ``stats`` (the controller's
             counters: fallbacks, active constraints, alpha steps; empty for a controller that
             keeps none) and ``alpha`` ((T, B) per-step alpha of an arbitrated controller, or
-            None).
+            None), and ``guard`` (the guard's counters, when a guard ran).
+        guard: A forecast guard between the forecast and the controller
+            (:class:`phri_intent.predict.guard.ForecastGuard`), or None.
 
     Returns:
         One episode per trial in batch order, each trimmed to its own length: its task's, or
@@ -64,7 +68,7 @@ def simulate(
     Raises:
         ValueError: The predictor does not fit the configuration, or returns the wrong shape.
     """
-    return _run([config], predictor, progress, controller_log)
+    return _run([config], predictor, progress, controller_log, guard)
 
 
 def _loop_key(c: SimConfig) -> tuple[object, ...]:
@@ -89,6 +93,7 @@ def simulate_many(
     *,
     progress: Callable[[int, int], None] | None = None,
     controller_log: list[dict[str, Any]] | None = None,
+    guard: ForecastGuard | None = None,
 ) -> list[Episode]:
     """Simulate several configurations (e.g. one per trajectory or subject) at once.
 
@@ -101,6 +106,7 @@ def simulate_many(
         predictor: As in :func:`simulate`.
         progress: Called with (steps done, total steps) of the loop running.
         controller_log: As in :func:`simulate` (one entry per vectorised loop).
+        guard: As in :func:`simulate` (reset for each vectorised loop).
 
     Returns:
         All episodes, in the order of ``configs`` and, inside one, of its batch.
@@ -110,7 +116,7 @@ def simulate_many(
         groups.setdefault(_loop_key(c), []).append(n)
     by_config: dict[int, list[Episode]] = {}
     for members in groups.values():
-        eps = _run([configs[n] for n in members], predictor, progress, controller_log)
+        eps = _run([configs[n] for n in members], predictor, progress, controller_log, guard)
         pos = 0
         for n in members:
             by_config[n] = eps[pos : pos + configs[n].episodes]
@@ -123,6 +129,7 @@ def _run(
     predictor: Predictor | None,
     progress: Callable[[int, int], None] | None,
     controller_log: list[dict[str, Any]] | None = None,
+    guard: ForecastGuard | None = None,
 ) -> list[Episode]:
     """One vectorised loop over every episode of ``configs`` (which share :func:`_loop_key`)."""
     config = configs[0]
@@ -180,6 +187,7 @@ def _run(
         horizon=config.horizon,
         reference_index=config.reference_index,
         progress=progress,
+        guard=guard,
     )
     rec_x, rec_xd, rec_uh, rec_ur = trace.x, trace.xd, trace.u_h, trace.u_r
 
@@ -197,6 +205,8 @@ def _run(
                 "alpha": None if not alpha_log else np.stack(alpha_log),
             }
         )
+        if guard is not None:
+            controller_log[-1]["guard"] = dict(guard.stats)
     for m, ((c, b, _, _), n) in enumerate(zip(members, lengths, strict=True)):
         meta = EpisodeMeta(
             episode_id=f"{c.trajectory}-{c.subject_name}-{c.controller}-s{c.seed}-{b:03d}",

@@ -1,0 +1,229 @@
+"""The forecast guard: keeps a forecast and the controller from feeding each other (issue 26).
+
+At a high assistance level the controller follows the forecast closely, and a forecast that
+extrapolates the robot's own motion (the impedance rollout, whose acceleration term reads
+the motion the controller just caused) closes a positive feedback loop: at MPC alpha 0.99
+the rollout's trials run away into a 2-3 Hz oscillation of 10 cm and 150 N. A forecast
+that ignores the person (the nominal reference, a held target) is no better there: the
+robot then holds the person to it with nearly all its weight.
+
+One design: a watchdog between the forecast and the controller
+(:func:`phri_intent.sim.closed_loop` calls it every step; a runtime can call it the same
+way). It scores, every step, the forecast's own recent error: the point the controller reads
+(``check_index``, the 20th) of the forecast made ``check_index + 1`` steps ago against
+where the tip now is, smoothed over ``error_tau_s``, and the same error of the constant-
+velocity forecast beside it. A forecast whose smoothed error exceeds
+``max(error_on_m, error_ratio * cv_error)`` is replaced by the constant-velocity forecast
+(blended over ``ramp_s``, so the robot's force does not jump), and is handed back only when
+its error has stayed below ``error_off_m`` (or below the constant velocity's) for
+``hold_s``. A NaN forecast is a fallback too. Constant velocity is the fallback because it is
+the forecast that keeps the loop stable at every alpha measured (``docs/forecast-value.md``);
+for the constant-velocity forecast itself the guard is the identity.
+
+The guard is measured, not assumed: the forecast-value protocol runs every cell with and
+without it (:mod:`phri_intent.experiment.forecast_value`), and :attr:`ForecastGuard.stats`
+counts its fallbacks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from phri_intent.data.layout import FeatureLayout
+
+
+@dataclass(frozen=True)
+class GuardConfig:
+    """When the guard replaces a forecast by constant velocity.
+
+    Attributes:
+        check_index: The forecast point scored (0-based; 19, the paper's 20th, is the one the
+            CGT reads).
+        error_tau_s: Time constant of the smoothing of the error (s), > 0.
+        error_on_m: Smoothed error above which the forecast is replaced (m), > 0 ...
+        error_ratio: ... when it is also this many times constant velocity's (>= 1), and
+        force_on_n: ... the person's force, smoothed, exceeds this (N, >= 0): they strain
+            against the robot. (A forecast of the intention is far from where the tip goes
+            at a low alpha, and rightly so; the person's force then stays low.)
+        force_tau_s: Time constant of the smoothing of the force (s), > 0.
+        runaway_m: Smoothed error of the constant-velocity forecast above which any forecast
+            is replaced (m), > 0: the tip's own motion has stopped being smooth, the
+            signature of a loop that runs away (it drags every forecast's error up, so the
+            ratio test alone misses it).
+        error_off_m: Smoothed error below which a replaced forecast may come back (m),
+            in (0, error_on_m].
+        hold_s: How long the error must stay low before it comes back (s), >= 0; doubled at
+            each further trip of the same episode (a loop that ran away once is trusted
+            back more slowly).
+        ramp_s: Time over which the controller's reference moves between the forecast and
+            the fallback (s), > 0.
+    """
+
+    check_index: int = 19
+    error_tau_s: float = 0.05
+    error_on_m: float = 0.01
+    error_ratio: float = 3.0
+    runaway_m: float = 0.008
+    force_on_n: float = 9.0
+    force_tau_s: float = 0.2
+    error_off_m: float = 0.005
+    hold_s: float = 1.0
+    ramp_s: float = 0.1
+
+    def __post_init__(self) -> None:
+        if isinstance(self.check_index, bool) or not isinstance(self.check_index, int):
+            raise ValueError(
+                f"GuardConfig.check_index must be an integer, got {self.check_index!r}"
+            )
+        if self.check_index < 0:
+            raise ValueError(f"GuardConfig.check_index must be >= 0, got {self.check_index}")
+        for name, lo, strict in (
+            ("error_tau_s", 0.0, True),
+            ("error_on_m", 0.0, True),
+            ("error_ratio", 1.0, False),
+            ("runaway_m", 0.0, True),
+            ("force_on_n", 0.0, False),
+            ("force_tau_s", 0.0, True),
+            ("error_off_m", 0.0, True),
+            ("hold_s", 0.0, False),
+            ("ramp_s", 0.0, True),
+        ):
+            v = getattr(self, name)
+            ok = isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v)
+            if not ok or v < lo or (strict and v == lo):
+                rel = ">" if strict else ">="
+                raise ValueError(
+                    f"GuardConfig.{name} must be a finite number {rel} {lo}, got {v!r}"
+                )
+            object.__setattr__(self, name, float(v))
+        if self.error_off_m > self.error_on_m:
+            raise ValueError(
+                f"GuardConfig.error_off_m ({self.error_off_m} m) must not exceed error_on_m "
+                f"({self.error_on_m} m): the forecast would come back while still tripping"
+            )
+
+
+class ForecastGuard:
+    """The watchdog of the module docstring, stepped once per control period for B episodes.
+
+    Args:
+        config: Its thresholds.
+        layout: The loop's layout (horizon N, dof, dt); ``config.check_index`` must be < N.
+
+    Attributes:
+        stats: Counters since :meth:`reset`: ``steps`` (episode-steps seen), ``fallback_steps``
+            (episode-steps whose reference was, wholly or partly, the fallback), ``trips``
+            (times a forecast was replaced), ``nan`` (episode-steps with a non-finite
+            forecast), ``episodes_tripped`` (episodes replaced at least once) and
+            ``max_error_m`` (the largest smoothed error scored).
+    """
+
+    def __init__(self, config: GuardConfig, layout: FeatureLayout) -> None:
+        if config.check_index >= layout.horizon:
+            raise ValueError(
+                f"GuardConfig.check_index {config.check_index} is outside the forecast of "
+                f"{layout.horizon} points"
+            )
+        self.config = config
+        self.layout = layout
+        self.name = "guard"
+        self.reset(1)
+
+    def reset(self, batch: int) -> None:
+        """Start ``batch`` new episodes: forget the forecasts and zero the counters."""
+        if batch < 1:
+            raise ValueError(f"batch must be >= 1, got {batch}")
+        d, lag = self.layout.dof, self.config.check_index + 1
+        self._b = batch
+        self._past = np.full((lag, batch, 2, d), np.nan)  # (lag, B, {raw, cv}, d) ring
+        self._pos = 0
+        self._err = np.zeros((batch, 2))  # smoothed error of (raw, cv), m
+        self._force = np.zeros(batch)  # smoothed |u_h|, N
+        self._tripped = np.zeros(batch, dtype=bool)
+        self._calm_s = np.zeros(batch)  # how long the error has been low while tripped
+        self._w = np.zeros(batch)  # weight of the fallback in the reference, 0..1
+        self._ever = np.zeros(batch, dtype=bool)
+        self._n_trips = np.zeros(batch)
+        self.stats: dict[str, float] = {
+            k: 0 for k in ("steps", "fallback_steps", "trips", "nan", "episodes_tripped")
+        }
+        self.stats["max_error_m"] = 0.0
+        self.stats["max_cv_error_m"] = 0.0
+
+    @property
+    def weight(self) -> np.ndarray:
+        """(B,) weight of the fallback in the last reference handed on (0: the forecast)."""
+        return self._w.copy()
+
+    def __call__(
+        self, forecast: np.ndarray, x: np.ndarray, xd: np.ndarray, u_h: np.ndarray
+    ) -> np.ndarray:
+        """The reference to hand the controller this step.
+
+        Args:
+            forecast: (B, N, d) the forecast of T+1..T+N (m).
+            x: (B, d) tip position now (m).
+            xd: (B, d) tip velocity now (m/s).
+            u_h: (B, d) the person's force the sensor measures now (N).
+
+        Returns:
+            (B, N, d) the forecast, or constant velocity blended in where it fell back.
+        """
+        cfg, lay = self.config, self.layout
+        b, n, d = self._b, lay.horizon, lay.dof
+        forecast = np.asarray(forecast, dtype=np.float64)
+        for nm, a, shape in (
+            ("forecast", forecast, (b, n, d)),
+            ("x", x, (b, d)),
+            ("xd", xd, (b, d)),
+            ("u_h", u_h, (b, d)),
+        ):
+            if np.shape(a) != shape:
+                raise ValueError(
+                    f"guard: {nm} must have shape {shape} after reset({b}), got {np.shape(a)}"
+                )
+        dt = lay.dt
+        t = np.arange(1, n + 1)[None, :, None] * dt  # (1, N, 1) s
+        cv = x[:, None, :] + xd[:, None, :] * t  # (B, N, d) the fallback
+        bad = ~np.all(np.isfinite(forecast), axis=(1, 2))
+        # Score the forecasts made check_index + 1 steps ago at the point meant for now.
+        old = self._past[self._pos]  # (B, 2, d)
+        e = np.linalg.norm(old - x[:, None, :], axis=2)  # (B, 2) m
+        have = np.isfinite(e)
+        a = dt / (cfg.error_tau_s + dt)
+        a_f = dt / (cfg.force_tau_s + dt)
+        self._err = np.where(have, self._err + a * (np.nan_to_num(e) - self._err), self._err)
+        j = cfg.check_index
+        self._past[self._pos, :, 0] = np.where(bad[:, None], np.nan, forecast[:, j])
+        self._past[self._pos, :, 1] = cv[:, j]
+        self._pos = (self._pos + 1) % (j + 1)
+        e_raw, e_cv = self._err[:, 0], self._err[:, 1]
+        self.stats["max_error_m"] = max(self.stats["max_error_m"], float(e_raw.max()))
+        self.stats["max_cv_error_m"] = max(self.stats["max_cv_error_m"], float(e_cv.max()))
+        self._force += a_f * (np.linalg.norm(u_h, axis=1) - self._force)
+        worse = (
+            (e_raw > cfg.error_on_m)
+            & (e_raw > cfg.error_ratio * e_cv)
+            & (self._force > cfg.force_on_n)
+        )
+        trip = bad | worse | (e_cv > cfg.runaway_m)
+        calm = ~bad & ((e_raw < cfg.error_off_m) | (e_raw <= e_cv))
+        self._calm_s = np.where(self._tripped & calm, self._calm_s + dt, 0.0)
+        new = trip & ~self._tripped
+        self._n_trips += new
+        hold = cfg.hold_s * 2.0 ** np.maximum(self._n_trips - 1, 0)
+        self._tripped = (self._tripped | trip) & ~(self._calm_s >= hold)
+        self._calm_s = np.where(self._tripped, self._calm_s, 0.0)
+        step = dt / cfg.ramp_s
+        self._w = np.clip(self._w + np.where(self._tripped, step, -step), 0.0, 1.0)
+        self._w[bad] = 1.0  # a NaN forecast is never blended in
+        self._ever |= new
+        self.stats["steps"] += b
+        self.stats["fallback_steps"] += int(np.sum(self._w > 0))
+        self.stats["trips"] += int(new.sum())
+        self.stats["nan"] += int(bad.sum())
+        self.stats["episodes_tripped"] = int(self._ever.sum())
+        w = self._w[:, None, None]
+        return np.where(w > 0, (1.0 - w) * np.nan_to_num(forecast) + w * cv, forecast)
