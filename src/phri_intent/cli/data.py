@@ -42,6 +42,42 @@ def _arbitration(policy: str | None) -> Any:
         raise CLIError(f"--alpha-policy: {exc}") from None
 
 
+def _fixed_alpha(a: argparse.Namespace) -> Any:
+    """The controller config of --alpha (None: the controller's default alpha)."""
+    if a.alpha is None:
+        return None
+    if a.alpha_policy is not None:
+        raise CLIError("--alpha fixes the assistance level and --alpha-policy moves it; give one")
+    if not 0 < a.alpha < 1:
+        raise CLIError(f"--alpha must be in the open interval (0, 1), got {a.alpha!r}")
+    from phri_intent.experiment.forecast_value import controller_config
+
+    try:
+        return controller_config(a.controller, a.alpha)
+    except ValueError:
+        raise CLIError(
+            f"--alpha sets a fixed alpha for --controller cgt or mpc, got {a.controller!r}"
+        ) from None
+
+
+def _forecast(a: argparse.Namespace) -> Any:
+    """The predictor of --forecast or --model (None: the nominal reference)."""
+    if a.forecast is not None and a.model:
+        raise CLIError("--forecast and --model both name the forecast in the loop; give one")
+    if a.forecast is None:
+        if not a.model:
+            return None
+        from phri_intent.predict.load import load_predictor
+
+        return load_predictor(a.model)
+    from phri_intent.experiment.forecast_value import ForecastError, make_forecast
+
+    try:
+        return make_forecast(a.forecast)
+    except ForecastError as exc:
+        raise CLIError(f"--forecast: {exc}") from None
+
+
 def cmd_simulate(a: argparse.Namespace) -> None:
     """Simulate episodes and write them as a dataset."""
     from phri_intent.data.storage import save_dataset
@@ -62,12 +98,14 @@ def cmd_simulate(a: argparse.Namespace) -> None:
         obstacle_size=_obstacle_size(a.obstacle_size),
         round_trip=a.round_trip,
         arbitration=_arbitration(a.alpha_policy),
+        controller_config=_fixed_alpha(a),
     )
-    predictor = None
-    if a.model:
-        from phri_intent.predict.load import load_predictor
+    predictor = _forecast(a)
+    guard = None
+    if a.guard:
+        from phri_intent.predict.guard import ForecastGuard, GuardConfig
 
-        predictor = load_predictor(a.model)
+        guard = ForecastGuard(GuardConfig(), cfg.layout)
     out = Path(a.out)
     if out.exists() and not out.is_dir():
         raise CLIError(f"--out {out} is an existing file; expected a dataset folder")
@@ -78,6 +116,8 @@ def cmd_simulate(a: argparse.Namespace) -> None:
     if a.random_robots:
         from phri_intent.sim.robots import random_robots, simulate_on_robots
 
+        if guard is not None:
+            raise CLIError("--guard runs on the configured robot; leave out --random-robots")
         if a.controller != "cgt":
             raise CLIError(
                 "--random-robots draws each episode's controller (CGT or MG) itself; "
@@ -90,7 +130,7 @@ def cmd_simulate(a: argparse.Namespace) -> None:
     t0 = time.perf_counter()
     try:
         if robots is None:
-            episodes = simulate(cfg, predictor, progress=update)
+            episodes = simulate(cfg, predictor, progress=update, guard=guard)
         else:
             episodes = simulate_on_robots(cfg, robots, predictor, progress=update)
     finally:
@@ -161,6 +201,28 @@ def add_simulate_parser(sub: Any) -> None:
     s.add_argument("--episodes", type=int, default=10)
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--model", default=None, help="predictor checkpoint in the loop (CGT)")
+    s.add_argument(
+        "--alpha",
+        type=float,
+        default=None,
+        help="fixed assistance level in (0, 1) for --controller cgt or mpc (default: 0.8, "
+        "the paper's)",
+    )
+    s.add_argument(
+        "--forecast",
+        default=None,
+        metavar="NAME|CHECKPOINT|oracle",
+        help="forecast in the loop: none, a baseline (hold, constant-velocity, nominal, "
+        "constant-acceleration, impedance, human-target), a predictor checkpoint, or oracle "
+        "(the simulated person's hidden intention ahead); default: --model, else none (the "
+        "nominal reference)",
+    )
+    s.add_argument(
+        "--guard",
+        action="store_true",
+        help="put the forecast guard (phri_intent.predict.guard) between the forecast and "
+        "the controller (default: off)",
+    )
     s.add_argument("--out", required=True, help="dataset folder to write")
     s.add_argument("--force", action="store_true", help="replace an existing dataset")
     s.add_argument(

@@ -1,0 +1,91 @@
+"""What each forecast is worth to the person: the closed-loop forecast-value grid (issue 26).
+
+CGT and MPC at fixed alphas with every forecast (no forecast, constant velocity, the
+impedance rollout, the authors' held target x + K F, learned checkpoints, the intention
+oracle), guard off and on, on the same trials (phri_intent.experiment.forecast_value).
+
+    python bench/forecast_value.py --path-lstm RUN/stages/case_II/TL_cautious.pt \
+        --json bench/results/forecast_value.json
+    python bench/forecast_value.py --subjects base,cautious,firm,gentle,hasty,laggard \
+        --trials 2 --path-lstm ... --intention ... --json ...
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+import torch
+
+from phri_intent.experiment.forecast_value import (
+    ALPHAS,
+    BASELINE_FORECASTS,
+    ForecastValueConfig,
+    make_forecast,
+    run_forecast_value,
+)
+from phri_intent.experiment.forecast_value_stats import summarize
+from phri_intent.predict.base import Predictor
+from phri_intent.records import write_record
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the grid, print one line per cell, write the JSON record."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--subjects", default="cautious", help="comma-separated (default cautious)")
+    p.add_argument("--trials", type=int, default=6, help="per trajectory and subject (default 6)")
+    p.add_argument("--seed", type=int, default=90, help="reproduce's controller seed (default 90)")
+    p.add_argument("--alphas", default=",".join(f"{a:g}" for a in ALPHAS))
+    p.add_argument("--controllers", default="cgt,mpc")
+    p.add_argument("--forecasts", default=",".join(BASELINE_FORECASTS), help="baselines to run")
+    p.add_argument("--path-lstm", default=None, help="checkpoint of the fine-tuned path model")
+    p.add_argument("--intention", default=None, help="checkpoint of the intention model")
+    p.add_argument("--json", default=None, help="record to write")
+    a = p.parse_args(argv)
+    torch.set_num_threads(1)
+    learned: dict[str, Predictor] = {}
+    models: dict[str, str] = {}
+    for name, path in (("path-lstm", a.path_lstm), ("intention", a.intention)):
+        if path:
+            pred = make_forecast(path)
+            assert pred is not None
+            learned[name] = pred
+            models[name] = path
+    cfg = ForecastValueConfig(
+        subjects=tuple(a.subjects.split(",")),
+        trials=a.trials,
+        seed=a.seed,
+        alphas=tuple(float(v) for v in a.alphas.split(",")),
+        controllers=tuple(a.controllers.split(",")),
+    )
+    t0 = time.perf_counter()
+
+    def show(c: dict) -> None:
+        print(
+            f"[{time.perf_counter() - t0:6.0f} s] {c['controller']} {c['alpha']:g} "
+            f"{c['forecast']:<18} {c['subject']:<9} guard {'on ' if c['guard'] else 'off'} "
+            f"f_RMS {np.mean(c['f_rms_n']):6.2f} N  intent {np.mean(c['intent_rms_mm']):6.2f} mm"
+            f"  divergent {c['divergent']}",
+            flush=True,
+        )
+
+    rec = run_forecast_value(cfg, learned, forecasts=tuple(a.forecasts.split(",")), on_cell=show)
+    rec["models"] = models
+    rec["summary"] = summarize(rec["cells"])
+    rec["wall_s"] = time.perf_counter() - t0
+    s = rec["summary"]
+    print(
+        f"divergent trials: {s['divergent_without_guard']} without the guard, "
+        f"{s['divergent_with_guard']} with it; worst guard cost where none diverged: "
+        f"{s['max_guard_cost_where_none_diverged']}"
+    )
+    if a.json:
+        write_record(a.json, rec, ["python", "bench/forecast_value.py", *sys.argv[1:]])
+        print(f"wrote {a.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
