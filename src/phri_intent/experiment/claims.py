@@ -209,4 +209,8 @@ def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
             all(last["e_rms_mm"][h] < rollout[h] for h in rollout),
             f"{last['model']}: {_fmt(last['e_rms_mm'])}; impedance rollout: {_fmt(rollout)}",
         )
+    if "forecast_value" in results:
+        from phri_intent.experiment.forecast_value_claims import forecast_value_claims
+
+        claims += forecast_value_claims(results["forecast_value"])
     return claims

@@ -233,10 +233,10 @@ def run_forecast_value(
         ``divergent`` and, guarded, the guard's counters ``fallbacks``.
     """
     names = [CV, *[f for f in forecasts if f != CV]]
-    for f in names:
-        if f not in BASELINE_FORECASTS:
-            raise ForecastError(f"unknown baseline forecast {f!r}; expected {BASELINE_FORECASTS}")
-    preds: dict[str, Predictor | None] = {f: make_forecast(f) for f in names}
+    for nm in names:
+        if nm not in BASELINE_FORECASTS:
+            raise ForecastError(f"unknown baseline forecast {nm!r}; expected {BASELINE_FORECASTS}")
+    preds: dict[str, Predictor | None] = {nm: make_forecast(nm) for nm in names}
     preds.update(dict(learned or {}))
     guards: list[GuardConfig | None] = ([None] if config.unguarded else []) + (
         [config.guard] if config.guard is not None else []

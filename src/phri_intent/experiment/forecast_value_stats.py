@@ -34,7 +34,7 @@ def find_cell(
     return None
 
 
-def _paired_p(a: Sequence[float], b: Sequence[float]) -> float | None:
+def paired_p(a: Sequence[float], b: Sequence[float]) -> float | None:
     """Two-sided paired t-test p-value; None where it is undefined (identical trials)."""
     d = np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)
     if len(d) < 2 or not np.any(d != 0):
@@ -64,7 +64,7 @@ def paired_tests(cells: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                 continue
             row[f"vs_{ref}"] = {
                 "diff_n": float(np.mean(c["f_rms_n"]) - np.mean(r["f_rms_n"])),
-                "p": _paired_p(c["f_rms_n"], r["f_rms_n"]),
+                "p": paired_p(c["f_rms_n"], r["f_rms_n"]),
             }
         out.append(row)
     return out
@@ -146,9 +146,64 @@ def summarize(cells: Sequence[dict[str, Any]]) -> dict[str, Any]:
     costs = guard_cost(cells)
     calm = [c["cost"] for c in costs if c["diverged_off"] == 0 and c["diverged_on"] == 0]
     return {
+        "tables": tables(cells),
         "tests": paired_tests(cells),
         "guard_cost": costs,
         "max_guard_cost_where_none_diverged": max(calm) if calm else None,
         "divergent_with_guard": int(sum(c["divergent"] for c in cells if c["guard"])),
         "divergent_without_guard": int(sum(c["divergent"] for c in cells if not c["guard"])),
+    }
+
+
+def table(
+    cells: Sequence[dict[str, Any]], subjects: Sequence[str], guard: bool
+) -> list[dict[str, Any]]:
+    """One row per (controller, alpha, forecast): means over ``subjects`` (per-subject means).
+
+    Returns:
+        Rows with ``controller``, ``alpha``, ``forecast``, ``guard``, ``f_rms_n`` and
+        ``intent_rms_mm`` (means), ``divergent`` and ``trials`` (sums), ``gap_closed``
+        (:func:`gap_closed`), and with one subject the paired p-values ``p_vs_cv`` /
+        ``p_vs_rollout`` (None where undefined or absent).
+    """
+    rows: list[dict[str, Any]] = []
+    seen: set[tuple[str, float, str]] = set()
+    for c in cells:
+        k = (c["controller"], float(c["alpha"]), c["forecast"])
+        if c["guard"] != guard or k in seen:
+            continue
+        found = [find_cell(cells, *k, s, guard) for s in subjects]
+        if any(f is None for f in found):
+            continue
+        seen.add(k)
+        got = [f for f in found if f is not None]
+        row: dict[str, Any] = {
+            "controller": k[0],
+            "alpha": k[1],
+            "forecast": k[2],
+            "guard": guard,
+            "f_rms_n": float(np.mean([np.mean(f["f_rms_n"]) for f in got])),
+            "intent_rms_mm": float(np.mean([np.mean(f["intent_rms_mm"]) for f in got])),
+            "divergent": int(sum(f["divergent"] for f in got)),
+            "trials": int(sum(len(f["f_rms_n"]) for f in got)),
+            "gap_closed": gap_closed(cells, k[0], k[1], k[2], subjects, guard),
+        }
+        if len(got) == 1:
+            for ref, name in ((CV, "p_vs_cv"), (ROLLOUT, "p_vs_rollout")):
+                r = find_cell(cells, k[0], k[1], ref, subjects[0], guard)
+                ok = r is not None and ref != k[2]
+                row[name] = paired_p(got[0]["f_rms_n"], r["f_rms_n"]) if ok and r else None
+        rows.append(row)
+    return rows
+
+
+def tables(cells: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """:func:`table` per subject and over all subjects (``"mean"``), guard off and on."""
+    subjects = list(dict.fromkeys(c["subject"] for c in cells))
+    groups: dict[str, list[str]] = {s: [s] for s in subjects}
+    if len(subjects) > 1:
+        groups["mean"] = subjects
+    return {
+        name: {"off": table(cells, subs, False), "on": table(cells, subs, True)}
+        for name, subs in groups.items()
     }

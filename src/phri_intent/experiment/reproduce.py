@@ -8,6 +8,7 @@ interrupted run resumes and two runs' stages never mix):
 3. ``case_II``: transfer to five new subjects (Fig. 8a).
 4. ``case_III``: transfer to the co-carried panel (Fig. 7, Fig. 8b).
 5. ``controllers``: MG vs IMP vs CGT + M_TL, force RMS and t-tests (Fig. 9).
+6. ``forecast_value``: what each forecast is worth to the person (issue 26).
 
 The result is one JSON-able dict (``results.json``); the report is drawn from it alone.
 """
@@ -21,6 +22,7 @@ from typing import Any
 import torch
 
 from phri_intent.experiment.config import EVAL_TRAJECTORY, ExperimentConfig
+from phri_intent.experiment.forecast_value_stage import run_forecast_value_stage
 from phri_intent.experiment.iterate import StageCallback, _noop, run_iterations
 from phri_intent.experiment.mpc_comparison import compare_mpc
 from phri_intent.experiment.results import assemble_results, score_summary, transfer_dict
@@ -157,6 +159,17 @@ def run_reproduce(
         }
         done = finish_stage(out, "controllers", config, done)
     stage_results["controllers"] = done
+
+    # 6. Forecast value (issue 26): the controller stage's trials with each forecast.
+    done = stage_done(out, "forecast_value", config)
+    if done is None:
+        begin_stage(out, "forecast_value")
+        tl_path = stage_dir(out, "case_II") / f"TL_{config.transfer_subjects[0]}.pt"
+        fv = run_forecast_value_stage(
+            out, config, {"path-lstm": tl_path}, seed=config.seed * 100 + 90, on_stage=on_stage
+        )
+        done = finish_stage(out, "forecast_value", config, fv)
+    stage_results["forecast_value"] = done
 
     results = assemble_results(stage_results, config)
     # Wall time of the whole computation, also when earlier runs did some of the stages.

@@ -136,6 +136,9 @@ def assemble_results(stages: dict[str, dict[str, Any]], config: ExperimentConfig
             "table_III_min": PAPER_TABLE_III_MIN,
         },
     }
+    if "forecast_value" in stages:
+        fv = stages["forecast_value"]
+        results["forecast_value"] = {k: fv[k] for k in ("cells", "models", "summary")}
     if stages["case_I"].get("absolute_runs"):
         results["transfer"]["case_I_absolute"] = _case({"runs": stages["case_I"]["absolute_runs"]})
     results["claims"] = check_claims(results)

@@ -14,7 +14,14 @@ from typing import Any
 
 from phri_intent.experiment.config import ExperimentConfig
 
-STAGES: tuple[str, ...] = ("iterations", "case_I", "case_II", "case_III", "controllers")
+STAGES: tuple[str, ...] = (
+    "iterations",
+    "case_I",
+    "case_II",
+    "case_III",
+    "controllers",
+    "forecast_value",
+)
 RESULT_FILES: tuple[str, ...] = ("results.json", "report.md", "report.html")
 
 

@@ -192,9 +192,9 @@ class ForecastGuard:
         old = self._past[self._pos]  # (B, 2, d)
         e = np.linalg.norm(old - x[:, None, :], axis=2)  # (B, 2) m
         have = np.isfinite(e)
-        a = dt / (cfg.error_tau_s + dt)
-        a_f = dt / (cfg.force_tau_s + dt)
-        self._err = np.where(have, self._err + a * (np.nan_to_num(e) - self._err), self._err)
+        k_e = dt / (cfg.error_tau_s + dt)  # first-order smoothing gains per step
+        k_f = dt / (cfg.force_tau_s + dt)
+        self._err = np.where(have, self._err + k_e * (np.nan_to_num(e) - self._err), self._err)
         j = cfg.check_index
         self._past[self._pos, :, 0] = np.where(bad[:, None], np.nan, forecast[:, j])
         self._past[self._pos, :, 1] = cv[:, j]
@@ -202,7 +202,7 @@ class ForecastGuard:
         e_raw, e_cv = self._err[:, 0], self._err[:, 1]
         self.stats["max_error_m"] = max(self.stats["max_error_m"], float(e_raw.max()))
         self.stats["max_cv_error_m"] = max(self.stats["max_cv_error_m"], float(e_cv.max()))
-        self._force += a_f * (np.linalg.norm(u_h, axis=1) - self._force)
+        self._force += k_f * (np.linalg.norm(u_h, axis=1) - self._force)
         worse = (
             (e_raw > cfg.error_on_m)
             & (e_raw > cfg.error_ratio * e_cv)
