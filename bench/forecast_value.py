@@ -8,13 +8,17 @@ oracle), guard off and on, on the same trials (phri_intent.experiment.forecast_v
         --json bench/results/forecast_value.json
     python bench/forecast_value.py --subjects base,cautious,firm,gentle,hasty,laggard \
         --trials 2 --path-lstm ... --intention ... --json ...
+    python bench/forecast_value.py --render bench/results/forecast_value.json \
+        --page docs/forecast-value.md      # the docs page from the committed record alone
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -29,6 +33,7 @@ from phri_intent.experiment.forecast_value import (
 from phri_intent.experiment.forecast_value_stats import summarize
 from phri_intent.predict.base import Predictor
 from phri_intent.records import write_record
+from phri_intent.report.forecast_value import render_page
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -43,7 +48,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--path-lstm", default=None, help="checkpoint of the fine-tuned path model")
     p.add_argument("--intention", default=None, help="checkpoint of the intention model")
     p.add_argument("--json", default=None, help="record to write")
+    p.add_argument("--render", default=None, help="render --page from this record; run nothing")
+    p.add_argument("--page", default=None, help="markdown page to write (docs/forecast-value.md)")
     a = p.parse_args(argv)
+    if a.render:
+        if not a.page:
+            p.error("--render needs --page")
+        record = json.loads(Path(a.render).read_text())
+        Path(a.page).write_text(render_page(record))
+        print(f"wrote {a.page}")
+        return 0
     torch.set_num_threads(1)
     learned: dict[str, Predictor] = {}
     models: dict[str, str] = {}
@@ -82,8 +96,11 @@ def main(argv: list[str] | None = None) -> int:
         f"{s['max_guard_cost_where_none_diverged']}"
     )
     if a.json:
-        write_record(a.json, rec, ["python", "bench/forecast_value.py", *sys.argv[1:]])
+        written = write_record(a.json, rec, ["python", "bench/forecast_value.py", *sys.argv[1:]])
         print(f"wrote {a.json}")
+        if a.page:
+            Path(a.page).write_text(render_page(written))
+            print(f"wrote {a.page}")
     return 0
 
 

@@ -72,6 +72,20 @@ def build_figures(results: dict[str, Any], out: Path) -> list[tuple[str, str, Fi
                 figures.fig_controllers(results),
             )
         )
+    if results.get("forecast_value", {}).get("summary"):
+        from phri_intent.report.forecast_value import fig_forecast_value
+
+        fv = results["forecast_value"]
+        group = next(iter(fv["summary"]["tables"]))
+        figs.append(
+            (
+                "fig_forecast_value",
+                "What each forecast is worth to the person: mean f_RMS per forecast and fixed "
+                "alpha, guard on (solid) and off (faint); the gap down to the intention oracle "
+                "(dashed) is the headroom a forecast of the intention could take.",
+                fig_forecast_value(fv, group),
+            )
+        )
     return figs
 
 

@@ -1,0 +1,194 @@
+"""The forecast-value table, figure and docs page, from a record's summary alone (issue 26).
+
+The record is ``bench/forecast_value.py``'s (or ``results.json``'s ``forecast_value``): its
+``summary.tables`` hold per group (a subject, or ``mean`` over subjects) and guard setting
+one row per controller, alpha and forecast; nothing here computes a metric.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+#: Column order and labels of the forecasts.
+FORECAST_LABELS: tuple[tuple[str, str], ...] = (
+    ("none", "no forecast (nominal)"),
+    ("constant-velocity", "constant velocity"),
+    ("impedance", "impedance rollout"),
+    ("human-target", "held target x + K F"),
+    ("path-lstm", "fine-tuned path LSTM"),
+    ("intention", "intention model"),
+    ("oracle", "intention oracle"),
+)
+
+
+def _rows(record: dict[str, Any], group: str, guard: str) -> list[dict[str, Any]]:
+    return list(record["summary"]["tables"].get(group, {}).get(guard, []))
+
+
+def _present(rows: list[dict[str, Any]]) -> list[tuple[str, str]]:
+    have = {r["forecast"] for r in rows}
+    return [(k, lab) for k, lab in FORECAST_LABELS if k in have]
+
+
+def _fmt_p(p: float | None) -> str:
+    return "" if p is None else (f"p={p:.3f}" if p >= 0.001 else "p<0.001")
+
+
+def table_markdown(
+    record: dict[str, Any], group: str, guard: str = "off", *, pvalues: bool = False
+) -> list[str]:
+    """A markdown table: rows controller and alpha, columns forecasts, cells ``f / d``.
+
+    ``f`` is the mean f_RMS (N), ``d`` the mean RMS distance from the intention (mm); a cell
+    with divergent trials says how many, in bold.
+    """
+    rows = _rows(record, group, guard)
+    cols = _present(rows)
+    if not rows:
+        return []
+    keys = list(dict.fromkeys((r["controller"], r["alpha"]) for r in rows))
+    by = {(r["controller"], r["alpha"], r["forecast"]): r for r in rows}
+    out = [
+        "| controller, alpha | " + " | ".join(lab for _, lab in cols) + " |",
+        "| --- |" + " --- |" * len(cols),
+    ]
+    for c, a in keys:
+        cells = []
+        for k, _ in cols:
+            r = by.get((c, a, k))
+            if r is None:
+                cells.append("")
+                continue
+            txt = f"{r['f_rms_n']:.2f} / {r['intent_rms_mm']:.2f}"
+            if r["divergent"]:
+                txt = f"**{txt} ({r['divergent']}/{r['trials']} diverge)**"
+            if pvalues and k not in ("constant-velocity",):
+                ps = [
+                    f"{lab} {_fmt_p(r.get(name))}"
+                    for name, lab in (("p_vs_cv", "vs CV"), ("p_vs_rollout", "vs rollout"))
+                    if r.get(name) is not None
+                ]
+                if ps:
+                    txt += "<br><sub>" + ", ".join(ps) + "</sub>"
+            cells.append(txt)
+        out.append(f"| {c.upper()}, {a:g} | " + " | ".join(cells) + " |")
+    return out
+
+
+def fig_forecast_value(record: dict[str, Any], group: str) -> Figure:
+    """Mean f_RMS per forecast against alpha, one panel per controller, guard on (solid).
+
+    The unguarded runs are drawn faint where they differ; a red cross marks an unguarded
+    cell with divergent trials. The gap between constant velocity and the oracle is the
+    headroom a forecast of the intention could take.
+    """
+    on, off = _rows(record, group, "on"), _rows(record, group, "off")
+    base = on or off
+    controllers = list(dict.fromkeys(r["controller"] for r in base))
+    fig, axes = plt.subplots(1, len(controllers), figsize=(5.2 * len(controllers), 3.8))
+    axes_list = list(axes) if len(controllers) > 1 else [axes]
+    for ax, ctrl in zip(axes_list, controllers, strict=True):
+        for i, (k, lab) in enumerate(_present(base)):
+            color = f"C{i}"
+            style = "--" if k == "oracle" else "-"
+            for rows, alpha_, lw, label in ((on, 1.0, 1.8, lab), (off, 0.35, 1.0, None)):
+                pts = sorted(
+                    (r["alpha"], r["f_rms_n"], r["divergent"])
+                    for r in rows
+                    if r["controller"] == ctrl and r["forecast"] == k
+                )
+                if not pts:
+                    continue
+                xs, ys = [p[0] for p in pts], [p[1] for p in pts]
+                ax.plot(
+                    xs, ys, style, marker="o", ms=3, color=color, lw=lw, alpha=alpha_, label=label
+                )
+                for x, y, d in pts:
+                    if d and rows is off:
+                        ax.plot([x], [y], "x", color="red", ms=8)
+        ax.set_yscale("log")
+        ax.set_xlabel("alpha (fixed)")
+        ax.set_ylabel("mean f_RMS (N)")
+        ax.set_title(f"{ctrl.upper()} (solid: guard on; faint: off; red x: diverges)")
+        ax.grid(True, which="both", alpha=0.3)
+    axes_list[0].legend(fontsize=7)
+    fig.suptitle(f"What each forecast is worth to the person ({group})")
+    fig.tight_layout()
+    return fig
+
+
+def guard_lines(record: dict[str, Any]) -> list[str]:
+    """The guard's fallbacks and cost per cell run both ways, as a markdown table."""
+    rows = record["summary"]["guard_cost"]
+    out = [
+        "| controller, alpha | forecast | subject | f_RMS off / on (N) | cost | divergent off / on "
+        "| trips | steps on fallback |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in rows:
+        out.append(
+            f"| {r['controller'].upper()}, {r['alpha']:g} | {r['forecast']} | {r['subject']} | "
+            f"{r['f_off_n']:.2f} / {r['f_on_n']:.2f} | {100 * r['cost']:+.1f} % | "
+            f"{r['diverged_off']} / {r['diverged_on']} | {r['trips']} | "
+            f"{100 * r['fallback_share']:.1f} % |"
+        )
+    return out
+
+
+def render_page(record: dict[str, Any], headline: str = "cautious") -> str:
+    """docs/forecast-value.md from the bench record alone."""
+    s = record["summary"]
+    cfg = record["config"]
+    groups = list(s["tables"])
+    prov = {k: record.get("provenance", {}).get(k) for k in ("commit", "date", "command")}
+    lines = [
+        "# What a forecast is worth to the person (issue 26)",
+        "",
+        "<!-- rendered by phri_intent.report.forecast_value from "
+        "bench/results/forecast_value.json; do not edit by hand -->",
+        "",
+        f"Record: commit `{prov['commit']}`, {prov['date']}; command `{prov['command']}`.",
+        f"Subjects {', '.join(cfg['subjects'])}; trajectories {', '.join(cfg['trajectories'])}, "
+        f"{cfg['trials_per_trajectory']} trials each per subject, seed {cfg['seed']} (the "
+        "trials of `reproduce --preset quick`'s controller stage), the same trials for every "
+        "forecast. Learned forecasts: "
+        + (", ".join(f"{k} `{v}`" for k, v in record.get("models", {}).items()) or "none")
+        + ".",
+        "",
+        "Each cell: mean f_RMS (eq. 15, N) / mean RMS distance of the tip from the person's "
+        "hidden intention (mm). A trial diverges where its tip is ever more than "
+        f"{cfg['divergence_m']} m from the intention or its f_RMS exceeds "
+        f"{cfg['divergence_ratio']:g}x constant velocity's on the same trial.",
+        "",
+    ]
+    order = [headline] + [g for g in groups if g != headline]
+    for g in order:
+        if g not in s["tables"]:
+            continue
+        for guard, title in (("off", "guard off"), ("on", "guard on")):
+            lines += [f"## {g}: {title}", ""]
+            lines += table_markdown(record, g, guard, pvalues=(g != "mean"))
+            lines.append("")
+    lines += [
+        "## The guard",
+        "",
+        f"Divergent trials: {s['divergent_without_guard']} without the guard, "
+        f"{s['divergent_with_guard']} with it. Largest change of mean f_RMS where neither run "
+        "diverged: "
+        + (
+            "n/a"
+            if s["max_guard_cost_where_none_diverged"] is None
+            else f"{100 * s['max_guard_cost_where_none_diverged']:+.2f} %"
+        )
+        + f". Guard settings: `{cfg['guard']}`.",
+        "",
+        *guard_lines(record),
+        "",
+    ]
+    return "\n".join(lines)
