@@ -7,8 +7,9 @@ oracle), guard off and on, on the same trials (phri_intent.experiment.forecast_v
     python bench/forecast_value.py --path-lstm RUN/stages/case_II/TL_cautious.pt \
         --json bench/results/forecast_value.json
     python bench/forecast_value.py --subjects base,cautious,firm,gentle,hasty,laggard \
-        --trials 2 --path-lstm ... --intention ... --json ...
+        --trials 2 --json bench/results/forecast_value_subjects.json
     python bench/forecast_value.py --render bench/results/forecast_value.json \
+        --render bench/results/forecast_value_subjects.json \
         --page docs/forecast-value.md      # the docs page from the committed record alone
 """
 
@@ -48,14 +49,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--path-lstm", default=None, help="checkpoint of the fine-tuned path model")
     p.add_argument("--intention", default=None, help="checkpoint of the intention model")
     p.add_argument("--json", default=None, help="record to write")
-    p.add_argument("--render", default=None, help="render --page from this record; run nothing")
+    p.add_argument(
+        "--render",
+        action="append",
+        default=None,
+        help="render --page from this record (repeat: further records add their subject "
+        "means); run nothing",
+    )
     p.add_argument("--page", default=None, help="markdown page to write (docs/forecast-value.md)")
     a = p.parse_args(argv)
     if a.render:
         if not a.page:
             p.error("--render needs --page")
-        record = json.loads(Path(a.render).read_text())
-        Path(a.page).write_text(render_page(record))
+        first, *more = (json.loads(Path(r).read_text()) for r in a.render)
+        Path(a.page).write_text(render_page(first, more=more))
         print(f"wrote {a.page}")
         return 0
     torch.set_num_threads(1)

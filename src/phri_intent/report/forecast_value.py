@@ -141,8 +141,34 @@ def guard_lines(record: dict[str, Any]) -> list[str]:
     return out
 
 
-def render_page(record: dict[str, Any], headline: str = "cautious") -> str:
-    """docs/forecast-value.md from the bench record alone."""
+def subjects_section(record: dict[str, Any]) -> list[str]:
+    """A further record's mean-over-subjects tables (guard off and on) and its guard line."""
+    s, cfg = record["summary"], record["config"]
+    prov = record.get("provenance", {})
+    lines = [
+        f"## Mean over subjects {', '.join(cfg['subjects'])}",
+        "",
+        f"{cfg['trials_per_trajectory']} trials per trajectory and subject; record: commit "
+        f"`{prov.get('commit')}`, command `{prov.get('command')}`. Divergent trials: "
+        f"{s['divergent_without_guard']} without the guard, {s['divergent_with_guard']} with "
+        "it; largest guard cost where nothing diverged: "
+        + (
+            "n/a"
+            if s["max_guard_cost_where_none_diverged"] is None
+            else f"{100 * s['max_guard_cost_where_none_diverged']:+.2f} %"
+        )
+        + " (per subject: the record's `summary.guard_cost`).",
+        "",
+    ]
+    for guard in ("off", "on"):
+        lines += [f"### guard {guard}", "", *table_markdown(record, "mean", guard), ""]
+    return lines
+
+
+def render_page(
+    record: dict[str, Any], headline: str = "cautious", more: list[dict[str, Any]] | None = None
+) -> str:
+    """docs/forecast-value.md from the bench record alone (and ``more`` records' sections)."""
     s = record["summary"]
     cfg = record["config"]
     groups = list(s["tables"])
@@ -165,6 +191,27 @@ def render_page(record: dict[str, Any], headline: str = "cautious") -> str:
         "hidden intention (mm). A trial diverges where its tip is ever more than "
         f"{cfg['divergence_m']} m from the intention or its f_RMS exceeds "
         f"{cfg['divergence_ratio']:g}x constant velocity's on the same trial.",
+        "",
+    ]
+    lines += [
+        "Forecasts: *no forecast* hands the controller the nominal reference (how the paper "
+        "records D_0); *constant velocity* and the *impedance rollout* extrapolate the tip; "
+        "the *held target* is the authors' `human_traj_estimator`, x + K F with K = 1e-4 m/N, "
+        "held over the horizon; the *path LSTM* is `reproduce`'s fine-tuned M_TL; the "
+        "*intention oracle* is the simulator's hidden x_ref_h ahead (a perfect forecast of "
+        "the intention, `phri_intent.sim.loop.IntentionOracle`). One cell alone: "
+        "`phri-intent simulate --controller mpc --alpha 0.99 --forecast impedance [--guard]`.",
+        "",
+        "The guard (`phri_intent.predict.guard`) sits between the forecast and the "
+        "controller. Each step it scores the forecast's 20th point made 20 steps ago against "
+        "where the tip is now (smoothed over 50 ms), and the same error of constant velocity. "
+        "It hands the controller constant velocity instead (blended in over 0.1 s) when the "
+        "constant-velocity error itself grows past 8 mm (the tip's motion is no longer "
+        "smooth: the loop runs away, which drags every forecast's error up), or when the "
+        "forecast's error is over 10 mm and 3x constant velocity's while the person pushes "
+        "with more than 9 N (smoothed over 0.2 s). The forecast comes back after its error "
+        "has stayed low for 1 s, doubled at each further trip of the episode. Its thresholds "
+        "were set on `cautious` (the headline), then run unchanged on the other subjects.",
         "",
     ]
     order = [headline] + [g for g in groups if g != headline]
@@ -191,4 +238,6 @@ def render_page(record: dict[str, Any], headline: str = "cautious") -> str:
         *guard_lines(record),
         "",
     ]
+    for extra in more or []:
+        lines += subjects_section(extra)
     return "\n".join(lines)
