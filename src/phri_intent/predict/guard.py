@@ -12,8 +12,10 @@ One design: a watchdog between the forecast and the controller
 way). It scores, every step, the forecast's own recent error: the point the controller reads
 (``check_index``, the 20th) of the forecast made ``check_index + 1`` steps ago against
 where the tip now is, smoothed over ``error_tau_s``, and the same error of the constant-
-velocity forecast beside it. A forecast whose smoothed error exceeds
-``max(error_on_m, error_ratio * cv_error)`` is replaced by the constant-velocity forecast
+velocity forecast beside it. A forecast whose smoothed error exceeds ``error_on_m`` and
+``error_ratio`` times constant velocity's while the person pushes harder than ``force_on_n``,
+or whose error and constant velocity's both exceed ``runaway_m`` (the loop runs away), is
+replaced by the constant-velocity forecast
 (blended over ``ramp_s``, so the robot's force does not jump), and is handed back only when
 its error has stayed below ``error_off_m`` (or below the constant velocity's) for
 ``hold_s``. A NaN forecast is a fallback too. Constant velocity is the fallback because it is
@@ -48,10 +50,10 @@ class GuardConfig:
             against the robot. (A forecast of the intention is far from where the tip goes
             at a low alpha, and rightly so; the person's force then stays low.)
         force_tau_s: Time constant of the smoothing of the force (s), > 0.
-        runaway_m: Smoothed error of the constant-velocity forecast above which any forecast
-            is replaced (m), > 0: the tip's own motion has stopped being smooth, the
-            signature of a loop that runs away (it drags every forecast's error up, so the
-            ratio test alone misses it).
+        runaway_m: Smoothed error above which a forecast is replaced when constant
+            velocity's is above it too (m), > 0: the tip's own motion has stopped being
+            smooth, the signature of a loop that runs away (it drags every forecast's error
+            up, so the ratio test alone misses it).
         error_off_m: Smoothed error below which a replaced forecast may come back (m),
             in (0, error_on_m].
         hold_s: How long the error must stay low before it comes back (s), >= 0; doubled at
@@ -208,7 +210,10 @@ class ForecastGuard:
             & (e_raw > cfg.error_ratio * e_cv)
             & (self._force > cfg.force_on_n)
         )
-        trip = bad | worse | (e_cv > cfg.runaway_m)
+        # A loop that runs away drags every forecast's error up: constant velocity's and
+        # the forecast's own (a jerky person alone raises only constant velocity's).
+        runaway = (e_cv > cfg.runaway_m) & (e_raw > cfg.runaway_m)
+        trip = bad | worse | runaway
         calm = ~bad & ((e_raw < cfg.error_off_m) | (e_raw <= e_cv))
         self._calm_s = np.where(self._tripped & calm, self._calm_s + dt, 0.0)
         new = trip & ~self._tripped
