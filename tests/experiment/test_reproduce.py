@@ -49,6 +49,10 @@ def test_results_json_schema(tiny_run: tuple[Path, dict]) -> None:
     ids = {c["id"] for c in on_disk["claims"]}
     assert {"iterations_reduce_error", "transfer_case_I", "cgt_needs_less_force"} <= ids
     assert (out / "report.html").exists() and (out / "report.md").exists()
+    fv = on_disk["forecast_value"]  # issue 26: every cell pairs the controller stage's trials
+    assert all(len(c["f_rms_n"]) == 2 * 2 for c in fv["cells"])
+    assert (out / fv["models"]["path-lstm"]).is_file()
+    assert "forecast_guard_no_divergence" in ids
 
 
 @pytest.mark.slow
