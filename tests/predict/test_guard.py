@@ -72,3 +72,6 @@ def test_guard_catches_the_rollouts_divergence_at_alpha_099() -> None:
     assert f_on < 0.3 * f_off
     assert guard.stats["trips"] >= 2 and guard.stats["episodes_tripped"] == 2
     assert all(np.all(np.isfinite(e.u_r)) for e in on)
+    again = simulate(cfg, rollout, guard=ForecastGuard(GuardConfig(), LAY))
+    for a, b in zip(on, again, strict=True):  # no hidden state survives a fresh guard
+        np.testing.assert_array_equal(a.x, b.x)
