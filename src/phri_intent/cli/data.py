@@ -56,6 +56,40 @@ def _arbitration(policy: str | None) -> Any:
         raise CLIError(flag_message(str(exc))) from None
 
 
+def _fixed_alpha(a: argparse.Namespace) -> Any:
+    """The controller config of --alpha (None: the controller's default alpha)."""
+    if a.alpha is None:
+        return None
+    if a.alpha_policy is not None:
+        raise CLIError("--alpha fixes the assistance level and --alpha-policy moves it; give one")
+    if not 0 < a.alpha < 1:
+        raise CLIError(f"--alpha must be in the open interval (0, 1), got {a.alpha!r}")
+    from phri_intent.experiment.forecast_value import controller_config
+
+    try:
+        return controller_config(a.controller, a.alpha)
+    except ValueError:
+        raise CLIError(
+            f"--alpha sets a fixed alpha for --controller cgt or mpc, got {a.controller!r}"
+        ) from None
+
+
+def _forecast(a: argparse.Namespace) -> Any:
+    """The predictor of --forecast or --model (None: the nominal reference)."""
+    if a.forecast is not None and a.model:
+        raise CLIError("--forecast and --model both name the forecast in the loop; give one")
+    if a.forecast is None:
+        if not a.model:
+            return None
+        return load_model("--model", a.model)
+    from phri_intent.experiment.forecast_value import ForecastError, make_forecast
+
+    try:
+        return make_forecast(a.forecast)
+    except ForecastError as exc:
+        raise CLIError(f"--forecast: {exc}") from None
+
+
 def cmd_simulate(a: argparse.Namespace) -> None:
     """Simulate episodes and write them as a dataset."""
     from phri_intent.data.storage import save_dataset
@@ -82,15 +116,21 @@ def cmd_simulate(a: argparse.Namespace) -> None:
         obstacle_size=_obstacle_size(a.obstacle_size),
         round_trip=a.round_trip,
         arbitration=_arbitration(a.alpha_policy),
+        controller_config=_fixed_alpha(a),
     )
-    predictor = None
-    if a.model:
-        predictor = load_model("--model", a.model)
+    predictor = _forecast(a)
+    guard = None
+    if a.guard:
+        from phri_intent.predict.guard import ForecastGuard, GuardConfig
+
+        guard = ForecastGuard(GuardConfig(), cfg.layout)
     extra: dict[str, Any] = {"simulate": {k: v for k, v in vars(a).items() if k != "func"}}
     robots = None
     if a.random_robots:
         from phri_intent.sim.robots import random_robots, simulate_on_robots
 
+        if guard is not None:
+            raise CLIError("--guard runs on the configured robot; leave out --random-robots")
         if a.controller != "cgt":
             raise CLIError(
                 "--random-robots draws each episode's controller (CGT or MG) itself; "
@@ -105,7 +145,7 @@ def cmd_simulate(a: argparse.Namespace) -> None:
     t0 = time.perf_counter()
     try:
         if robots is None:
-            episodes = simulate(cfg, predictor, progress=update, controller_log=log)
+            episodes = simulate(cfg, predictor, progress=update, controller_log=log, guard=guard)
         else:
             episodes = simulate_on_robots(cfg, robots, predictor, progress=update)
     finally:
@@ -115,8 +155,11 @@ def cmd_simulate(a: argparse.Namespace) -> None:
     if view is not None:
         from phri_intent.predict.evaluate import predict_episodes
         from phri_intent.runtime.view import controller_alpha, episode_alphas
+        from phri_intent.sim.loop import IntentionOracle
 
-        fcs = [None] * len(episodes) if predictor is None else predict_episodes(predictor, episodes)
+        # The oracle's forecast is the intention itself, which the view draws anyway.
+        offline = predictor is not None and not isinstance(predictor, IntentionOracle)
+        fcs = predict_episodes(predictor, episodes) if offline else [None] * len(episodes)
         fixed = None if robots else controller_alpha(cfg.make_controller())
         for ep, fc, al in zip(episodes, fcs, episode_alphas(episodes, fixed, log), strict=True):
             view.log_episode(ep, fc, alpha=al)
@@ -199,6 +242,28 @@ def add_simulate_parser(sub: Any) -> None:
         "--model",
         default=None,
         help="predictor checkpoint (.pt) in the loop of cgt (default: none, the true intention)",
+    )
+    s.add_argument(
+        "--alpha",
+        type=float,
+        default=None,
+        help="fixed assistance level in (0, 1) for --controller cgt or mpc (default: 0.8, "
+        "the paper's)",
+    )
+    s.add_argument(
+        "--forecast",
+        default=None,
+        metavar="NAME|CHECKPOINT|oracle",
+        help="forecast in the loop: none, a baseline (hold, constant-velocity, nominal, "
+        "constant-acceleration, impedance, human-target), a predictor checkpoint, or oracle "
+        "(the simulated person's hidden intention ahead); default: --model, else none (the "
+        "nominal reference)",
+    )
+    s.add_argument(
+        "--guard",
+        action="store_true",
+        help="put the forecast guard (phri_intent.predict.guard) between the forecast and "
+        "the controller (default: off)",
     )
     s.add_argument("--out", required=True, help="dataset folder to write (required)")
     s.add_argument("--force", action="store_true", help="replace an existing dataset")
