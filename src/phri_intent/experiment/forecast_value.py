@@ -34,25 +34,31 @@ from phri_intent.operator import SUBJECTS
 from phri_intent.predict.base import Predictor
 from phri_intent.predict.baselines import BASELINES, make_baseline
 from phri_intent.predict.guard import ForecastGuard, GuardConfig
+from phri_intent.predict.intention import IntentionBaseline
 from phri_intent.sim import SimConfig, simulate_many
 from phri_intent.sim.loop import IntentionOracle
 
+#: The intention's physical baseline as a forecast name.
+INTENTION_BASELINE = "intention-baseline"
 #: The fixed assistance levels of the grid.
 ALPHAS: tuple[float, ...] = (0.6, 0.8, 0.95, 0.99)
 #: The controllers of the grid.
 CONTROLLERS: tuple[str, ...] = ("cgt", "mpc")
 #: Forecasts that need no checkpoint: no forecast (the nominal reference, the paper's
 #: recording of D_0), constant velocity, the impedance rollout, the authors' held target
-#: ``x + K F`` and the intention oracle.
+#: ``x + K F``, the intention's physical baseline (eq. 12 inverted,
+#: :class:`~phri_intent.predict.intention.IntentionBaseline` at its default K_h) and the
+#: intention oracle.
 BASELINE_FORECASTS: tuple[str, ...] = (
     "none",
     "constant-velocity",
     "impedance",
     "human-target",
+    INTENTION_BASELINE,
     "oracle",
 )
 #: Every name :func:`make_forecast` takes (a checkpoint path is taken too).
-FORECAST_NAMES: tuple[str, ...] = ("none", *BASELINES, "oracle")
+FORECAST_NAMES: tuple[str, ...] = ("none", *BASELINES, INTENTION_BASELINE, "oracle")
 #: The reference forecasts of the paired tests and of the divergence ratio.
 CV, ROLLOUT = "constant-velocity", "impedance"
 
@@ -78,6 +84,8 @@ def make_forecast(name: str, layout: FeatureLayout | None = None) -> Predictor |
         return IntentionOracle(lay)
     if name in BASELINES:
         return make_baseline(name, lay)
+    if name == INTENTION_BASELINE:
+        return IntentionBaseline(lay, name=INTENTION_BASELINE)
     path = Path(name)
     if not path.is_file():
         raise ForecastError(

@@ -20,6 +20,8 @@ INTENTION_TARGETS: tuple[tuple[str, float, float], ...] = (
     ("mpc", 0.95, 0.5),
     ("mpc", 0.99, 0.75),
 )
+#: Intention forecasts the claim reads, the first one the run holds.
+INTENTION_FORECASTS: tuple[str, ...] = ("intention", "intention-baseline")
 #: The guard's largest allowed cost in f_RMS where nothing diverges.
 GUARD_COST_BOUND = 0.02
 
@@ -68,15 +70,20 @@ def forecast_value_claims(fv: dict[str, Any]) -> list[dict[str, Any]]:
             "oracle vs constant velocity, mean f_RMS: "
             + ", ".join(f"{c} {a:g} -{100 * g:.0f} %" for c, a, g in gaps),
         )
-    if any(c["forecast"] == "intention" for c in cells):
-        ok, ev = True, []
+    # The learned intention model where the run holds one, else the physical baseline.
+    held = {c["forecast"] for c in cells}
+    intention = next((n for n in INTENTION_FORECASTS if n in held), None)
+    if intention is not None:
+        ok, ev = True, [f"forecast {intention!r}"]
         for controller, alpha, share in INTENTION_TARGETS:
-            g = gap_closed(cells, controller, alpha, "intention", subjects, guard=True)
+            g = gap_closed(cells, controller, alpha, intention, subjects, guard=True)
             beats = True
             for s in subjects:
-                mine = find_cell(cells, controller, alpha, "intention", s, True)
+                mine = find_cell(cells, controller, alpha, intention, s, True)
                 for ref in (CV, ROLLOUT, "path-lstm"):
                     r = find_cell(cells, controller, alpha, ref, s, True)
+                    if r is None and ref == "path-lstm" and "path-lstm" not in held:
+                        continue  # a run without a path model has nothing to beat there
                     if mine is None or r is None:
                         beats = False
                         continue

@@ -3,8 +3,8 @@
 The full grid (every alpha, forecast and subject) is the bench's
 (``bench/forecast_value.py``); ``reproduce`` runs only what its claims read, on the
 controller stage's subject, trials and seeds: CGT at 0.8 and the MPC at 0.95 and 0.99, with
-constant velocity, the impedance rollout, the fine-tuned path model and the oracle (and an
-intention model where the run holds one), guard off and on.
+constant velocity, the impedance rollout, the intention's physical baseline, the fine-tuned
+path model and the oracle (and an intention model where the run holds one), guard off and on.
 """
 
 from __future__ import annotations
@@ -13,7 +13,11 @@ from pathlib import Path
 from typing import Any
 
 from phri_intent.experiment.config import ExperimentConfig
-from phri_intent.experiment.forecast_value import ForecastValueConfig, run_forecast_value
+from phri_intent.experiment.forecast_value import (
+    INTENTION_BASELINE,
+    ForecastValueConfig,
+    run_forecast_value,
+)
 from phri_intent.experiment.forecast_value_stats import summarize
 from phri_intent.experiment.iterate import StageCallback, _noop
 from phri_intent.predict.base import Predictor
@@ -22,7 +26,7 @@ from phri_intent.predict.load import load_predictor
 #: (controller, alphas) the stage runs: the claims' cells.
 STAGE_GRID: tuple[tuple[str, tuple[float, ...]], ...] = (("cgt", (0.8,)), ("mpc", (0.95, 0.99)))
 #: Baseline forecasts the stage runs.
-STAGE_FORECASTS: tuple[str, ...] = ("constant-velocity", "impedance", "oracle")
+STAGE_FORECASTS: tuple[str, ...] = ("constant-velocity", "impedance", INTENTION_BASELINE, "oracle")
 
 
 def run_forecast_value_stage(

@@ -22,6 +22,7 @@ FORECAST_LABELS: tuple[tuple[str, str], ...] = (
     ("impedance", "impedance rollout"),
     ("human-target", "held target x + K F"),
     ("path-lstm", "fine-tuned path LSTM"),
+    ("intention-baseline", "intention, eq. 12 inverted"),
     ("intention", "intention model"),
     ("oracle", "intention oracle"),
 )
