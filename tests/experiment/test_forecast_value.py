@@ -14,6 +14,7 @@ from phri_intent.experiment.forecast_value import (
 )
 from phri_intent.experiment.forecast_value_stats import gap_closed, guard_cost, summarize
 from phri_intent.predict.baselines import HumanTargetEstimate
+from phri_intent.predict.intention import IntentionBaseline
 from phri_intent.sim.loop import IntentionOracle
 
 
@@ -21,6 +22,8 @@ def test_forecast_names_resolve_and_unknown_ones_are_named(tmp_path) -> None:
     assert make_forecast("none") is None
     assert isinstance(make_forecast("oracle"), IntentionOracle)
     assert isinstance(make_forecast("human-target"), HumanTargetEstimate)
+    ib = make_forecast("intention-baseline")
+    assert isinstance(ib, IntentionBaseline) and ib.name == "intention-baseline"
     with pytest.raises(ForecastError, match="unknown forecast 'lstm'.*checkpoint"):
         make_forecast("lstm")
     with pytest.raises(ForecastError, match="unknown forecast"):
@@ -72,3 +75,19 @@ def test_a_small_grid_pairs_trials_and_the_oracle_helps() -> None:
     assert {r["forecast"] for r in guard_cost(cells)} == {"constant-velocity", "oracle"}
     t = [r for r in s["tests"] if r["forecast"] == "oracle" and not r["guard"]][0]
     assert t["vs_constant-velocity"]["diff_n"] < 0
+
+
+def test_the_intention_claim_reads_the_baseline_where_no_model_was_learned() -> None:
+    from phri_intent.experiment.forecast_value_claims import forecast_value_claims
+
+    cfg = ForecastValueConfig(
+        trajectories=("linear",), trials=2, alphas=(0.8,), controllers=("cgt",)
+    )
+    rec = run_forecast_value(
+        cfg, forecasts=("constant-velocity", "impedance", "intention-baseline", "oracle")
+    )
+    claims = {
+        c["id"]: c for c in forecast_value_claims({**rec, "summary": summarize(rec["cells"])})
+    }
+    ev = claims["intention_forecast_closes_gap"]["evidence"]
+    assert ev.startswith("forecast 'intention-baseline'") and "cgt 0.8: closes" in ev
