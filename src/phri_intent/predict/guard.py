@@ -61,6 +61,13 @@ class GuardConfig:
             back more slowly).
         ramp_s: Time over which the controller's reference moves between the forecast and
             the fallback (s), > 0.
+        agree_cos: The forecast agrees with the person (and the error test above does not
+            replace it) where its point lies within this cosine of the direction they pull
+            in, in (-1, 1) ...
+        agree_stiffness: ... and at least ``|u_h| / agree_stiffness`` ahead of the tip along
+            it (N/m, > 0): as far as the stiffest plausible arm of eq. 12 would put the
+            intention (the built-in subjects' K_h are 500-1400 N/m). The authors' held
+            target x + K F, K = 1e-4 m/N, is ten times closer and does not agree.
     """
 
     check_index: int = 19
@@ -73,6 +80,8 @@ class GuardConfig:
     error_off_m: float = 0.005
     hold_s: float = 1.0
     ramp_s: float = 0.1
+    agree_cos: float = 0.5
+    agree_stiffness: float = 4000.0
 
     def __post_init__(self) -> None:
         if isinstance(self.check_index, bool) or not isinstance(self.check_index, int):
@@ -91,6 +100,7 @@ class GuardConfig:
             ("error_off_m", 0.0, True),
             ("hold_s", 0.0, False),
             ("ramp_s", 0.0, True),
+            ("agree_stiffness", 0.0, True),
         ):
             v = getattr(self, name)
             ok = isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v)
@@ -100,6 +110,10 @@ class GuardConfig:
                     f"GuardConfig.{name} must be a finite number {rel} {lo}, got {v!r}"
                 )
             object.__setattr__(self, name, float(v))
+        c = self.agree_cos
+        if isinstance(c, bool) or not isinstance(c, int | float) or not -1.0 < c < 1.0:
+            raise ValueError(f"GuardConfig.agree_cos must be a number in (-1, 1), got {c!r}")
+        object.__setattr__(self, "agree_cos", float(c))
         if self.error_off_m > self.error_on_m:
             raise ValueError(
                 f"GuardConfig.error_off_m ({self.error_off_m} m) must not exceed error_on_m "
@@ -205,10 +219,20 @@ class ForecastGuard:
         self.stats["max_error_m"] = max(self.stats["max_error_m"], float(e_raw.max()))
         self.stats["max_cv_error_m"] = max(self.stats["max_cv_error_m"], float(e_cv.max()))
         self._force += k_f * (np.linalg.norm(u_h, axis=1) - self._force)
+        # The person pulls towards their intention (eq. 12: x_ref_h - x = u_h / K_h): a
+        # forecast whose point lies where they pull, at least as far ahead as the stiffest
+        # arm would put it, is one they agree with, however far the tip lags behind it.
+        lead = np.nan_to_num(forecast[:, j] - x)
+        f_norm = np.linalg.norm(u_h, axis=1)
+        along = np.einsum("bd,bd->b", lead, u_h) / np.maximum(f_norm, 1e-9)  # m
+        agree = (along > cfg.agree_cos * np.linalg.norm(lead, axis=1)) & (
+            along > f_norm / cfg.agree_stiffness
+        )
         worse = (
             (e_raw > cfg.error_on_m)
             & (e_raw > cfg.error_ratio * e_cv)
             & (self._force > cfg.force_on_n)
+            & ~agree
         )
         # A loop that runs away drags every forecast's error up: constant velocity's and
         # the forecast's own (a jerky person alone raises only constant velocity's).
