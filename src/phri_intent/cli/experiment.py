@@ -8,21 +8,27 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
+import os
 import time
 from pathlib import Path
 from typing import Any
 
 from phri_intent.cli.common import CLIError, add_threads, check_out_file, set_threads
+from phri_intent.cli.progress import Reporter
 
-
-def _stage_printer(stage: str, message: str) -> None:
-    print(f"[{time.strftime('%H:%M:%S')}] {stage:<11} {message}", file=sys.stderr, flush=True)
+# OpenMP's threads spin while they wait for work; on a machine whose cores other processes
+# also use, two torch threads then ran 10-50x slower than one (training, the predictor in
+# the loop). Sleeping threads keep two threads worth having. Read once, when torch loads:
+# this module is imported before any command loads torch.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
 def _experiment_config(a: argparse.Namespace) -> Any:
     from phri_intent.experiment.config import configure
 
+    processes = getattr(a, "processes", None)
+    if processes is not None and processes < 1:
+        raise CLIError(f"--processes must be >= 1, got {processes}")
     return configure(
         a.preset,
         seed=a.seed,
@@ -30,6 +36,7 @@ def _experiment_config(a: argparse.Namespace) -> Any:
         max_iterations=getattr(a, "max_iterations", None),
         min_iterations=getattr(a, "min_iterations", None),
         tol_mm=getattr(a, "tol", None),
+        processes=getattr(a, "processes", None),
     )
 
 
@@ -51,17 +58,22 @@ def cmd_sim_base(a: argparse.Namespace) -> None:
         changes["wide_fraction"] = a.wide_fraction
     config = SimToRealConfig.from_dict(changes)  # flat keys, as in the run records
     t0 = time.perf_counter()
-    episodes = simulate_base(config)
-    robot_min = sum(e.duration for e in episodes) / 60
-    print(
-        f"simulated {len(episodes)} episodes ({robot_min:.0f} min of robot time) in "
-        f"{time.perf_counter() - t0:.0f} s",
-        file=sys.stderr,
-        flush=True,
-    )
-    if a.save_data:
-        save_dataset(episodes, a.save_data, overwrite=a.force)
-    result = pretrain(episodes, config, progress=True)
+    with Reporter() as rep:
+        h = rep.hooks()
+        rep.on_stage("sim-base", "simulating the base dataset (no model in the loop)")
+        with h.part("simulate", "simulating", 1, "step") as tick:
+            episodes = simulate_base(config, progress=tick)
+        robot_min = sum(e.duration for e in episodes) / 60
+        rep.on_stage(
+            "sim-base",
+            f"simulated {len(episodes)} episodes ({robot_min:.0f} min of robot time) in "
+            f"{time.perf_counter() - t0:.0f} s",
+        )
+        if a.save_data:
+            save_dataset(episodes, a.save_data, overwrite=a.force)
+        rep.on_stage("sim-base", f"pre-training for {config.pretrain.epochs} epochs")
+        with h.part("train", "pre-training", config.pretrain.epochs, "epoch") as tick:
+            result = pretrain(episodes, config, on_epoch=lambda st: tick(st.epoch))
     path = save_checkpoint(out, result.predictor)
     best = result.history[result.best_epoch]
     print(
@@ -87,7 +99,8 @@ def cmd_iterate(a: argparse.Namespace) -> None:
         raise CLIError(f"{out} exists and is not empty; pass --force to write into it")
     out.mkdir(parents=True, exist_ok=True)
     set_threads(cfg.threads)
-    records = run_iterations(cfg, on_stage=_stage_printer)
+    with Reporter() as rep:
+        records = run_iterations(cfg, hooks=rep.hooks())
     summary = []
     for r in records:
         save_checkpoint(out / f"{r.model}.pt", r.predictor)
@@ -101,18 +114,26 @@ def cmd_iterate(a: argparse.Namespace) -> None:
 
 def cmd_reproduce(a: argparse.Namespace) -> None:
     """Run the paper's experiments end to end and write the report."""
-    from phri_intent.experiment.reproduce import run_reproduce
+    from phri_intent.experiment.reproduce import record_report_time, run_reproduce
     from phri_intent.report.render import write_report
 
     cfg = _experiment_config(a)
     out = Path(a.out)
-    results = run_reproduce(out, cfg, force=a.force, on_stage=_stage_printer)
-    md, html = write_report(results, out)
+    with Reporter() as rep:
+        results = run_reproduce(out, cfg, force=a.force, hooks=rep.hooks())
+        rep.on_stage("report", "drawing the figures and writing the report")
+        w0, c0 = time.perf_counter(), time.process_time()
+        md, html = write_report(results, out)
+        record_report_time(out, results, time.perf_counter() - w0, time.process_time() - c0)
     n_hold = sum(c["holds"] for c in results["claims"])
     print(f"{n_hold} of {len(results['claims'])} claims hold:")
     for c in results["claims"]:
         print(f"  [{'x' if c['holds'] else ' '}] {c['text']}  ({c['evidence']})")
-    print(f"wrote {out / 'results.json'}, {md} and {html} in {results['wall_s'] / 60:.1f} min")
+    prof = results["profile"]
+    print(
+        f"wrote {out / 'results.json'}, {md} and {html} in {results['wall_s'] / 60:.1f} min "
+        f"(+{prof['report']['wall_s']:.0f} s for the report)"
+    )
 
 
 def add_sim_base_parser(sub: Any) -> None:
@@ -157,9 +178,21 @@ def add_iterate_parser(sub: Any) -> None:
 def add_reproduce_parser(sub: Any) -> None:
     """Register ``reproduce``."""
     r = sub.add_parser("reproduce", help="the paper's experiments end to end, with a report")
-    r.add_argument("--preset", default="quick", help="quick (~15 min here) or paper")
+    r.add_argument(
+        "--preset",
+        default="quick",
+        help="smoke (every stage in ~1 min; not the paper's figures), quick (a few minutes "
+        "here), paper, or an experiment TOML file",
+    )
     r.add_argument("--out", default="runs/reproduce")
     r.add_argument("--seed", type=int, default=None)
     r.add_argument("--force", action="store_true", help="replace an earlier run in --out")
+    r.add_argument(
+        "--processes",
+        type=int,
+        default=None,
+        help="processes the independent stages run in (default: the preset's; 1: one "
+        "after the other); no result depends on it",
+    )
     add_threads(r)
     r.set_defaults(func=cmd_reproduce)

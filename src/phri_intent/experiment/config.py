@@ -47,7 +47,11 @@ class ExperimentConfig:
         epochs: Training epochs per iteration (None: the predictor preset's).
         window_stride: Stride between training windows (samples).
         seed: Master seed; every stage derives its own from it.
-        threads: torch threads for training and inference.
+        threads: torch threads for training and evaluation (the predictor in the
+            simulated loop always runs on one: its batch is too small for two to pay).
+        processes: Processes the independent stages run in (1: one after the other; 2:
+            Case I beside the other transfer stages). The results do not depend on it, so
+            it is not part of :meth:`fingerprint`.
     """
 
     name: str = "quick"
@@ -70,6 +74,7 @@ class ExperimentConfig:
     seed: int = 0
     threads: int = 2
     trajectories: tuple[str, ...] = field(default=TRAIN_TRAJECTORIES)
+    processes: int = 1
 
     def __post_init__(self) -> None:
         positive = (
@@ -84,6 +89,7 @@ class ExperimentConfig:
             "window_stride",
             "threads",
             "min_iterations",
+            "processes",
         )
         for name in positive:
             v = getattr(self, name)
@@ -108,13 +114,18 @@ class ExperimentConfig:
         return asdict(self)
 
     def fingerprint(self) -> str:
-        """Short hash identifying this configuration (stages of two runs never mix)."""
-        blob = json.dumps(self.to_dict(), sort_keys=True).encode()
+        """Short hash identifying this configuration (stages of two runs never mix).
+
+        ``processes`` is left out: how many processes ran the stages changes no result.
+        """
+        d = self.to_dict()
+        del d["processes"]
+        blob = json.dumps(d, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
 
 #: Built-in experiment presets (``presets/<name>.toml`` inside this package).
-PRESETS: tuple[str, ...] = ("quick", "paper")
+PRESETS: tuple[str, ...] = ("smoke", "quick", "paper")
 
 _TUPLE_FIELDS = ("transfer_subjects", "trajectories")
 _FLOAT_FIELDS = ("tol_mm",)
@@ -154,7 +165,8 @@ def config_from_toml(text: str, where: str) -> ExperimentConfig:
 def experiment_preset(name_or_path: str | Path) -> ExperimentConfig:
     """A built-in experiment preset, or an experiment TOML file.
 
-    Built-in: ``quick`` (about 15 min on 2 cores) and ``paper`` (the paper's sizes).
+    Built-in: ``smoke`` (every stage and the report in about a minute; its figures are not
+    the paper's), ``quick`` (a few minutes on 2 cores) and ``paper`` (the paper's sizes).
 
     Raises:
         ValueError: ``name_or_path`` is neither a known preset nor an existing file, or the
@@ -203,6 +215,7 @@ def configure(
     max_iterations: int | None = None,
     min_iterations: int | None = None,
     tol_mm: float | None = None,
+    processes: int | None = None,
 ) -> ExperimentConfig:
     """The preset (a name or a TOML file) with the settings that are given (not None).
 
@@ -218,6 +231,7 @@ def configure(
         "max_iterations": max_iterations,
         "min_iterations": min_iterations,
         "tol_mm": tol_mm,
+        "processes": processes,
     }
     cfg = experiment_preset(preset)
     changes = {k: v for k, v in given.items() if v is not None}

@@ -10,20 +10,33 @@ interrupted run resumes and two runs' stages never mix):
 5. ``controllers``: MG vs IMP vs CGT + M_TL, force RMS and t-tests (Fig. 9).
 
 The result is one JSON-able dict (``results.json``); the report is drawn from it alone.
+Every stage records its time profile (wall and CPU time per part: simulation with the
+model in the loop, training, evaluation, controller runs) and ``results.json`` gathers them
+under ``profile``. With ``config.processes = 2`` Case I (the heaviest transfer stage: it
+also trains the paper-form M_K) runs in a second process beside Cases II, III and the
+controllers; the stages' seeds do not depend on it, so neither do their results.
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import time
+from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from phri_intent.experiment.config import EVAL_TRAJECTORY, ExperimentConfig
-from phri_intent.experiment.iterate import StageCallback, _noop, run_iterations
+from phri_intent.experiment.iterate import run_iterations
 from phri_intent.experiment.mpc_comparison import compare_mpc
-from phri_intent.experiment.results import assemble_results, score_summary, transfer_dict
+from phri_intent.experiment.progress import Hooks, PartTimer, StageCallback, _noop, hooks_from
+from phri_intent.experiment.results import (
+    assemble_results,
+    profile_summary,
+    score_summary,
+    transfer_dict,
+)
 from phri_intent.experiment.stages import (
     begin_stage,
     finish_stage,
@@ -41,6 +54,19 @@ from phri_intent.experiment.transfer_cases import (
 )
 from phri_intent.predict.checkpoint import save_checkpoint
 from phri_intent.predict.load import load_lstm
+from phri_intent.predict.window import LSTMPredictor
+
+#: A transfer run: (label, subject, trajectories, object).
+Run = tuple[str, str, tuple[str, ...], str | None]
+
+
+def transfer_runs(config: ExperimentConfig) -> dict[str, list[Run]]:
+    """The runs of each transfer case (Case I, II, III), in stage order."""
+    return {
+        "case_I": [(EVAL_TRAJECTORY, config.base_subject, (EVAL_TRAJECTORY,), None)],
+        "case_II": [(s, s, config.trajectories, None) for s in config.transfer_subjects],
+        "case_III": [("panel", config.base_subject, config.trajectories, "panel")],
+    }
 
 
 def run_reproduce(
@@ -49,11 +75,20 @@ def run_reproduce(
     *,
     force: bool = False,
     on_stage: StageCallback = _noop,
+    hooks: Hooks | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) every stage into ``out`` and return ``results.json``'s dict.
 
     The report itself is written by :mod:`phri_intent.report` from this dict.
+
+    Args:
+        out: The run's folder.
+        config: The experiment.
+        force: Replace an earlier run in ``out``.
+        on_stage: Progress lines (used when ``hooks`` is not given).
+        hooks: Progress lines, bars and the time per part (its timer is replaced per stage).
     """
+    h = hooks_from(on_stage, hooks)
     torch.set_num_threads(config.threads)
     prepare_out_dir(out, config, force=force)
     t_start = time.perf_counter()
@@ -63,7 +98,8 @@ def run_reproduce(
     done = stage_done(out, "iterations", config)
     if done is None:
         d = begin_stage(out, "iterations")
-        records = run_iterations(config, on_stage=on_stage)
+        h.timer = PartTimer()
+        records = run_iterations(config, hooks=h)
         iters = []
         for rec in records:
             save_checkpoint(d / f"{rec.model}.pt", rec.predictor)
@@ -79,88 +115,151 @@ def run_reproduce(
                 }
             )
         done = {"iterations": iters, "final_model": records[-1].model}
-        done = finish_stage(out, "iterations", config, done)
+        done = finish_stage(out, "iterations", config, done, parts=h.timer.to_dict())
     stage_results["iterations"] = done
-    m_k = load_lstm(stage_dir(out, "iterations") / f"{done['final_model']}.pt")
+    m_k_path = stage_dir(out, "iterations") / f"{done['final_model']}.pt"
+    m_k = load_lstm(m_k_path)
 
-    # 2-4. Transfer cases.
-    cases: dict[str, list[tuple[str, str, tuple[str, ...], str | None]]] = {
-        "case_I": [(EVAL_TRAJECTORY, config.base_subject, (EVAL_TRAJECTORY,), None)],
-        "case_II": [(s, s, config.trajectories, None) for s in config.transfer_subjects],
-        "case_III": [("panel", config.base_subject, config.trajectories, "panel")],
-    }
-    for ci, (case, runs) in enumerate(cases.items()):
-        done = stage_done(out, case, config)
+    # 2-4. Transfer cases; Case I in a second process if there is one.
+    cases = transfer_runs(config)
+    pending: Future[dict[str, Any]] | None = None
+    pool: ProcessPoolExecutor | None = None
+    if config.processes > 1 and stage_done(out, "case_I", config) is None:
+        h.on_stage("case_I", "runs in a second process beside Cases II, III and the controllers")
+        pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+        pending = pool.submit(_case_in_process, out, config, m_k_path, "case_I")
+        torch.set_num_threads(1)  # the two processes share the cores
+    try:
+        for case in cases:
+            if case == "case_I" and pending is not None:
+                continue
+            done = stage_done(out, case, config)
+            if done is None:
+                done = transfer_stage(out, config, m_k, case, h)
+            stage_results[case] = done
+
+        # 5. Controllers: the first Case II subject with their own fine-tuned model.
+        done = stage_done(out, "controllers", config)
         if done is None:
-            d = begin_stage(out, case)
-            recs = []
-            on_stage(case, f"recording D_TL with M_K in the loop ({len(runs)} run(s))")
-            subjects = [subject for _, subject, _, _ in runs]
-            _, _, trajs, obj = runs[0]
-            data = record_transfer_data(
-                m_k,
-                config,
-                subjects=subjects,
-                trajectories=trajs,
-                obj=obj,
-                seed=config.seed * 100 + 50 + ci * 10,
-            )
-            for ri, (label, subject, _, _) in enumerate(runs):
-                tl = transfer(m_k, data[subject], config, case=case, label=label, on_stage=on_stage)
-                save_checkpoint(d / f"TL_{label}.pt", tl.predictor)
-                if ri == 0:
-                    save_trace(d / "trace_before.npz", horizon_trace(m_k, tl.test[0]))
-                    save_trace(d / "trace_after.npz", horizon_trace(tl.predictor, tl.test[0]))
-                recs.append(transfer_dict(tl))
-            done = {"runs": recs}
-            if case == "case_I":
-                # The paper's own form too: a model whose absolute output a new path shape
-                # does surprise (the default residual model is not surprised by it).
-                m_abs = absolute_model(m_k, config, seed=config.seed * 100 + 45, on_stage=on_stage)
-                label, subject = runs[0][0], runs[0][1]
-                tl = transfer(
-                    m_abs,
-                    data[subject],
-                    config,
-                    case=case,
-                    label=f"{label}-absolute",
-                    on_stage=on_stage,
-                )
-                done["absolute_runs"] = [transfer_dict(tl)]
-            done = finish_stage(out, case, config, done)
-        stage_results[case] = done
+            done = controllers_stage(out, config, h)
+        stage_results["controllers"] = done
 
-    # 5. Controllers: the first Case II subject with their own fine-tuned model.
-    done = stage_done(out, "controllers", config)
-    if done is None:
-        begin_stage(out, "controllers")
-        subject = config.transfer_subjects[0]
-        m_tl = load_lstm(stage_dir(out, "case_II") / f"TL_{subject}.pt")
-        cmp = compare_controllers(
-            m_tl, config, subject=subject, seed=config.seed * 100 + 90, on_stage=on_stage
-        )
-        # Issue 14: the MPC over the whole forecast, and with an online alpha.
+        if pending is not None:
+            h.on_stage("case_I", "waiting for the second process")
+            bar = h.bar("case_I (second process)", 1, "stage")
+            try:
+                stage_results["case_I"] = pending.result()
+                bar.update(1)
+            finally:
+                bar.close()
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+        torch.set_num_threads(config.threads)
+    stage_results = {s: stage_results[s] for s in ("iterations", *cases, "controllers")}
+
+    results = assemble_results(stage_results, config)
+    results["profile"] = profile_summary(stage_results)
+    # Wall time of the whole computation, also when earlier runs did some of the stages
+    # (the union of the stages' spans: stages run in parallel count once).
+    results["wall_s"] = results["profile"]["wall_s"]
+    results["wall_s_this_call"] = time.perf_counter() - t_start
+    write_json(out / "results.json", results)
+    return results
+
+
+def _case_in_process(out: Path, config: ExperimentConfig, m_k_path: Path, case: str) -> dict:
+    """A transfer stage in a worker process (one torch thread; no progress shown)."""
+    torch.set_num_threads(1)
+    return transfer_stage(out, config, load_lstm(m_k_path), case, Hooks())
+
+
+def transfer_stage(
+    out: Path, config: ExperimentConfig, m_k: LSTMPredictor, case: str, hooks: Hooks
+) -> dict[str, Any]:
+    """Run one transfer case (``case_I``, ``case_II``, ``case_III``) and cache its result."""
+    h = hooks
+    runs = transfer_runs(config)[case]
+    ci = list(transfer_runs(config)).index(case)
+    d = begin_stage(out, case)
+    h.timer = PartTimer()
+    recs = []
+    h.on_stage(case, f"recording D_TL with M_K in the loop ({len(runs)} run(s))")
+    subjects = [subject for _, subject, _, _ in runs]
+    _, _, trajs, obj = runs[0]
+    data = record_transfer_data(
+        m_k,
+        config,
+        subjects=subjects,
+        trajectories=trajs,
+        obj=obj,
+        seed=config.seed * 100 + 50 + ci * 10,
+        hooks=h,
+    )
+    for ri, (label, subject, _, _) in enumerate(runs):
+        tl = transfer(m_k, data[subject], config, case=case, label=label, hooks=h)
+        save_checkpoint(d / f"TL_{label}.pt", tl.predictor)
+        if ri == 0:
+            save_trace(d / "trace_before.npz", horizon_trace(m_k, tl.test[0]))
+            save_trace(d / "trace_after.npz", horizon_trace(tl.predictor, tl.test[0]))
+        recs.append(transfer_dict(tl))
+    done: dict[str, Any] = {"runs": recs}
+    if case == "case_I":
+        # The paper's own form too: a model whose absolute output a new path shape
+        # does surprise (the default residual model is not surprised by it).
+        m_abs = absolute_model(m_k, config, seed=config.seed * 100 + 45, hooks=h)
+        label, subject = runs[0][0], runs[0][1]
+        tl = transfer(m_abs, data[subject], config, case=case, label=f"{label}-absolute", hooks=h)
+        done["absolute_runs"] = [transfer_dict(tl)]
+    return finish_stage(out, case, config, done, parts=h.timer.to_dict())
+
+
+def controllers_stage(out: Path, config: ExperimentConfig, hooks: Hooks) -> dict[str, Any]:
+    """MG, IMP, CGT+M_TL and the MPC rows on the first Case II subject; cached."""
+    h = hooks
+    begin_stage(out, "controllers")
+    h.timer = PartTimer()
+    subject = config.transfer_subjects[0]
+    m_tl = load_lstm(stage_dir(out, "case_II") / f"TL_{subject}.pt")
+    cmp = compare_controllers(m_tl, config, subject=subject, seed=config.seed * 100 + 90, hooks=h)
+    # Issue 14: the MPC over the whole forecast, and with an online alpha.
+    with h.part("controllers", "MPC rows", 3, "row") as tick:
+        rows = [0]
+
+        def mpc_stage(stage: str, message: str) -> None:
+            h.on_stage(stage, message)
+            if "trials/trajectory" in message:  # one line per MPC row, before it runs
+                tick(rows[0])
+                rows[0] += 1
+
         mpc = compare_mpc(
             m_tl,
             config,
             subject=subject,
             seed=config.seed * 100 + 90,
             runs=cmp.episodes,
-            on_stage=on_stage,
+            on_stage=mpc_stage,
         )
-        done = {
-            "subject": subject,
-            "f_rms_n": {**cmp.f_rms_n, **mpc["f_rms_n"]},
-            "p_values": {**cmp.p_values, **mpc["p_values"]},
-            "p_values_paired": {**cmp.p_values_paired, **mpc["p_values_paired"]},
-            **{k: v for k, v in mpc.items() if k not in ("f_rms_n", "p_values", "p_values_paired")},
-        }
-        done = finish_stage(out, "controllers", config, done)
-    stage_results["controllers"] = done
+        tick(3)
+    done = {
+        "subject": subject,
+        "f_rms_n": {**cmp.f_rms_n, **mpc["f_rms_n"]},
+        "p_values": {**cmp.p_values, **mpc["p_values"]},
+        "p_values_paired": {**cmp.p_values_paired, **mpc["p_values_paired"]},
+        **{k: v for k, v in mpc.items() if k not in ("f_rms_n", "p_values", "p_values_paired")},
+    }
+    return finish_stage(out, "controllers", config, done, parts=h.timer.to_dict())
 
-    results = assemble_results(stage_results, config)
-    # Wall time of the whole computation, also when earlier runs did some of the stages.
-    results["wall_s"] = float(sum(r.get("stage_wall_s", 0.0) for r in stage_results.values()))
-    results["wall_s_this_call"] = time.perf_counter() - t_start
+
+def record_report_time(out: Path, results: dict[str, Any], wall_s: float, cpu_s: float) -> None:
+    """Add the report's own time to ``results`` and ``results.json`` (``profile.report``).
+
+    The report is drawn from ``results``, so its time is only known after it is written.
+    """
+    prof = results.setdefault("profile", {})
+    prof["report"] = {
+        "wall_s": float(wall_s),
+        "cpu_s": float(cpu_s),
+        "cores": float(cpu_s / wall_s) if wall_s > 0 else 0.0,
+    }
     write_json(out / "results.json", results)
-    return results

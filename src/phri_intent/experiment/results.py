@@ -17,6 +17,7 @@ from phri_intent.experiment.paper_figures import (
     PAPER_TABLE_II,
     PAPER_TABLE_III_MIN,
 )
+from phri_intent.experiment.stages import union_wall_s
 from phri_intent.experiment.transfer_cases import TransferRecord
 
 
@@ -140,3 +141,53 @@ def assemble_results(stages: dict[str, dict[str, Any]], config: ExperimentConfig
         results["transfer"]["case_I_absolute"] = _case({"runs": stages["case_I"]["absolute_runs"]})
     results["claims"] = check_claims(results)
     return results
+
+
+def profile_summary(stages: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """``results.json``'s ``profile``: where the run's time went, per stage and per part.
+
+    Returns:
+        ``wall_s`` (the union of the stages' spans: stages run in parallel count once),
+        ``cpu_s`` (summed over stages and processes), ``stages`` (per stage: ``wall_s``,
+        ``cpu_s``, ``cores`` = CPU / wall, and its ``parts``) and ``parts`` (per part, summed
+        over stages: ``simulate`` with the model in the loop, ``train``, ``evaluate``,
+        ``controllers``; ``other`` is a stage's time outside its parts: checkpoints,
+        traces, forecasts drawn for the report). Stages of a run from before the profile
+        existed count with their wall time only.
+    """
+    per_stage: dict[str, Any] = {}
+    totals: dict[str, dict[str, float]] = {}
+    spans = []
+    for name, st in stages.items():
+        wall = float(st.get("stage_wall_s", 0.0))
+        cpu = float(st.get("stage_cpu_s", 0.0))
+        parts = {p: dict(v) for p, v in st.get("parts", {}).items()}
+        inside_w = sum(v["wall_s"] for v in parts.values())
+        inside_c = sum(v["cpu_s"] for v in parts.values())
+        if parts and wall > inside_w:
+            other_c = max(cpu - inside_c, 0.0)
+            other_w = wall - inside_w
+            parts["other"] = {"wall_s": other_w, "cpu_s": other_c, "cores": other_c / other_w}
+        per_stage[name] = {
+            "wall_s": wall,
+            "cpu_s": cpu,
+            "cores": cpu / wall if wall > 0 else 0.0,
+            "parts": parts,
+        }
+        for p, v in parts.items():
+            t = totals.setdefault(p, {"wall_s": 0.0, "cpu_s": 0.0})
+            t["wall_s"] += v["wall_s"]
+            t["cpu_s"] += v["cpu_s"]
+        spans.append(st.get("stage_span") or [0.0, wall])
+    for t in totals.values():
+        t["cores"] = t["cpu_s"] / t["wall_s"] if t["wall_s"] > 0 else 0.0
+    legacy = any("stage_span" not in st for st in stages.values())
+    wall_s = float(sum(v["wall_s"] for v in per_stage.values())) if legacy else union_wall_s(spans)
+    cpu_s = float(sum(v["cpu_s"] for v in per_stage.values()))
+    return {
+        "wall_s": wall_s,
+        "cpu_s": cpu_s,
+        "cores": cpu_s / wall_s if wall_s > 0 else 0.0,
+        "stages": per_stage,
+        "parts": totals,
+    }

@@ -73,25 +73,60 @@ def stage_done(out: Path, stage: str, config: ExperimentConfig) -> dict[str, Any
 
 
 def finish_stage(
-    out: Path, stage: str, config: ExperimentConfig, result: dict[str, Any]
+    out: Path,
+    stage: str,
+    config: ExperimentConfig,
+    result: dict[str, Any],
+    *,
+    parts: dict[str, dict[str, float]] | None = None,
 ) -> dict[str, Any]:
-    """Write a stage's result (with its fingerprint and wall time) and return it."""
+    """Write a stage's result (with its fingerprint and time profile) and return it.
+
+    The profile: ``stage_wall_s`` and ``stage_cpu_s`` (this process's CPU time, every
+    thread), ``stage_cores`` (their ratio), ``stage_span`` (start and end, Unix time s: the
+    run's wall time is the union of its stages' spans, also when stages ran in parallel or
+    in earlier calls) and ``parts`` (wall and CPU time per part, from a
+    :class:`~phri_intent.experiment.progress.PartTimer`).
+    """
     d = stage_dir(out, stage)
     d.mkdir(parents=True, exist_ok=True)
-    wall = time.perf_counter() - _STAGE_T0.pop(stage, time.perf_counter())
-    done = {"fingerprint": config.fingerprint(), "stage_wall_s": wall, **result}
+    w0, c0, t0 = _STAGE_T0.pop(stage, (time.perf_counter(), time.process_time(), time.time()))
+    wall = time.perf_counter() - w0
+    cpu = time.process_time() - c0
+    done = {
+        "fingerprint": config.fingerprint(),
+        "stage_wall_s": wall,
+        "stage_cpu_s": cpu,
+        "stage_cores": cpu / wall if wall > 0 else 0.0,
+        "stage_span": [t0, t0 + wall],
+        "parts": parts or {},
+        **result,
+    }
     write_json(d / "result.json", done)
     return done
 
 
-_STAGE_T0: dict[str, float] = {}
+_STAGE_T0: dict[str, tuple[float, float, float]] = {}
 
 
 def begin_stage(out: Path, stage: str) -> Path:
-    """Start a stage's clock and give it an empty folder."""
-    _STAGE_T0[stage] = time.perf_counter()
+    """Start a stage's clocks (wall, CPU) and give it an empty folder."""
+    _STAGE_T0[stage] = (time.perf_counter(), time.process_time(), time.time())
     d = stage_dir(out, stage)
     if d.exists():
         shutil.rmtree(d)  # a half-finished stage is redone from scratch
     d.mkdir(parents=True)
     return d
+
+
+def union_wall_s(spans: list[list[float]]) -> float:
+    """Length (s) of the union of ``[start, end]`` spans: stages in parallel count once."""
+    total, end = 0.0, float("-inf")
+    for a, b in sorted((float(a), float(b)) for a, b in spans):
+        if a > end:
+            total += b - a
+            end = b
+        elif b > end:
+            total += b - end
+            end = b
+    return total

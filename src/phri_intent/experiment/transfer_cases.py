@@ -10,7 +10,7 @@ same held-out repetitions (recorded with M_K in the loop), so the comparison is 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -20,13 +20,8 @@ from scipy import stats
 from phri_intent.data.episode import Episode
 from phri_intent.experiment.collect import Collection, collect, split_by_subject
 from phri_intent.experiment.config import ExperimentConfig
-from phri_intent.experiment.iterate import (
-    StageCallback,
-    _noop,
-    collect_training,
-    score,
-    score_baselines,
-)
+from phri_intent.experiment.iterate import collect_training, score, scored, trained
+from phri_intent.experiment.progress import Hooks, StageCallback, _noop, hooks_from
 from phri_intent.metrics import f_rms
 from phri_intent.predict.base import Predictor
 from phri_intent.predict.window import LSTMPredictor
@@ -75,12 +70,29 @@ def record_transfer_data(
     trajectories: Sequence[str],
     obj: str | None,
     seed: int,
+    hooks: Hooks | None = None,
 ) -> dict[str, Collection]:
     """Record D_TL (train, validation, held-out test) with ``base`` in the loop.
 
     Several subjects are recorded in one vectorised loop and returned apart.
     """
-    pooled = collect(
+    h = hooks_from(None, hooks)
+    with h.part("simulate", f"D_TL, {len(subjects)} subject(s)", 1, "step") as tick:
+        pooled = _collect_tl(base, config, subjects, trajectories, obj, seed, tick)
+    return split_by_subject(pooled, subjects)
+
+
+def _collect_tl(
+    base: Predictor,
+    config: ExperimentConfig,
+    subjects: Sequence[str],
+    trajectories: Sequence[str],
+    obj: str | None,
+    seed: int,
+    tick: Callable[[int, int], None],
+) -> Collection:
+    return collect(
+        progress=tick,
         trajectories=trajectories,
         subject=list(subjects),
         controller="cgt",
@@ -91,7 +103,6 @@ def record_transfer_data(
         predictor=base,
         obj=obj,
     )
-    return split_by_subject(pooled, subjects)
 
 
 def transfer(
@@ -102,20 +113,33 @@ def transfer(
     case: str,
     label: str,
     on_stage: StageCallback = _noop,
+    hooks: Hooks | None = None,
 ) -> TransferRecord:
     """Fine-tune the FC layers of ``base`` on ``data`` (D_TL), score before and after."""
+    h = hooks_from(on_stage, hooks)
     _, train_config = load_preset(config.preset)
     train_config = replace(train_config, epochs=config.transfer_epochs, stride=config.window_stride)
-    on_stage(case, f"{label}: fine-tuning the FC layers ({len(data.train)} episodes)")
+    h.on_stage(case, f"{label}: fine-tuning the FC layers ({len(data.train)} episodes)")
     t0 = time.perf_counter()
-    result = finetune(base, data.train, data.val, train_config=train_config)
+    result = trained(
+        h,
+        f"fine-tuning {label}",
+        train_config,
+        finetune,
+        predictor=base,
+        train_episodes=data.train,
+        val_episodes=data.val,
+    )
     wall = time.perf_counter() - t0
+    before, baselines = scored(h, f"scoring M_K on {label}", base, data.test, base.layout)
+    with h.part("evaluate", f"scoring M_TL on {label}", 1, "model"):
+        after = score(result.predictor, data.test)
     rec = TransferRecord(
         case=case,
         label=label,
-        before=score(base, data.test),
-        after=score(result.predictor, data.test),
-        baselines=score_baselines(data.test, base.layout),
+        before=before,
+        after=after,
+        baselines=baselines,
         collect_robot_s=data.robot_time_s,
         train_wall_s=wall,
         predictor=result.predictor,
@@ -123,7 +147,7 @@ def transfer(
         best_epoch=result.best_epoch,
         epochs=len(result.history) - 1,
     )
-    on_stage(
+    h.on_stage(
         case,
         f"{label}: e_RMS H50 {rec.before['horizons']['50']['e_rms_mm']:.2f} -> "
         f"{rec.after['horizons']['50']['e_rms_mm']:.2f} mm",
@@ -142,6 +166,7 @@ def absolute_model(
     *,
     seed: int,
     on_stage: StageCallback = _noop,
+    hooks: Hooks | None = None,
 ) -> LSTMPredictor:
     """M_K in the paper's own form: absolute inputs and outputs (II-B), for Case I.
 
@@ -152,18 +177,23 @@ def absolute_model(
     M_K in the loop on the training trajectories (what D_{K+1} would be), for
     :data:`ABSOLUTE_EPOCH_FACTOR` times an iteration's epochs.
     """
-    on_stage("case_I", "recording training data for the paper-form (absolute) M_K")
-    data = collect_training(config, seed=seed, predictor=m_k)
+    h = hooks_from(on_stage, hooks)
+    h.on_stage("case_I", "recording training data for the paper-form (absolute) M_K")
+    with h.part("simulate", "D for the absolute M_K", 1, "step") as tick:
+        data = collect_training(config, seed=seed, predictor=m_k, progress=tick)
     _, train_config = load_preset(config.preset)
     epochs = (config.epochs or train_config.epochs) * ABSOLUTE_EPOCH_FACTOR
     train_config = replace(train_config, epochs=epochs, stride=config.window_stride)
     model_config = replace(m_k.config, output="absolute", inputs="absolute")
-    on_stage("case_I", f"training the absolute M_K ({len(data.train)} episodes, {epochs} epochs)")
-    result = train_model(
-        data.train,
-        data.val,
+    h.on_stage("case_I", f"training the absolute M_K ({len(data.train)} episodes, {epochs} epochs)")
+    result = trained(
+        h,
+        "training the absolute M_K",
+        train_config,
+        train_model,
+        train_episodes=data.train,
+        val_episodes=data.val,
         model_config=model_config,
-        train_config=train_config,
         layout=m_k.layout,
     )
     model = result.predictor
@@ -198,27 +228,31 @@ def compare_controllers(
     subject: str,
     seed: int,
     on_stage: StageCallback = _noop,
+    hooks: Hooks | None = None,
 ) -> ControllerComparison:
     """Run MG, IMP and CGT (+M_TL) on the same subject, trajectories and seeds."""
+    h = hooks_from(on_stage, hooks)
     runs: dict[str, list[Episode]] = {}
     for key, controller, predictor in (
         ("mg", "mg", None),
         ("imp", "imp", None),
         ("cgt_tl", "cgt", predictor_tl),
     ):
-        on_stage(
+        h.on_stage(
             "controllers", f"{key}: {config.controller_trials_per_trajectory} trials per trajectory"
         )
-        data = collect(
-            trajectories=config.trajectories,
-            subject=subject,
-            controller=controller,
-            n_train=config.controller_trials_per_trajectory,
-            n_val=0,
-            n_test=0,
-            seed=seed,  # the same seed for every controller: same obstacles and noise
-            predictor=predictor,
-        )
+        with h.part("controllers", f"{key} trials", 1, "step") as tick:
+            data = collect(
+                trajectories=config.trajectories,
+                subject=subject,
+                controller=controller,
+                n_train=config.controller_trials_per_trajectory,
+                n_val=0,
+                n_test=0,
+                seed=seed,  # the same seed for every controller: same obstacles and noise
+                predictor=predictor,
+                progress=tick,
+            )
         runs[key] = data.train
     f = {k: [float(f_rms(ep.u_h, ep.t)) for ep in eps] for k, eps in runs.items()}
     pairs = (("cgt_tl", "mg"), ("cgt_tl", "imp"), ("mg", "imp"))
@@ -226,7 +260,7 @@ def compare_controllers(
         f"{a}_vs_{b}": float(stats.ttest_ind(f[a], f[b], equal_var=False).pvalue) for a, b in pairs
     }
     pp = {f"{a}_vs_{b}": float(stats.ttest_rel(f[a], f[b]).pvalue) for a, b in pairs}
-    on_stage(
+    h.on_stage(
         "controllers",
         "f_RMS mean: " + ", ".join(f"{k} {np.mean(v):.2f} N" for k, v in f.items()),
     )

@@ -93,15 +93,64 @@ def _html_table(t: Table) -> str:
     return f"<h3>{html.escape(t.title)}</h3><table><tr>{head}</tr>{body}</table>{note}"
 
 
+#: Presets whose figures are too small to stand for the paper's (the report says so).
+NOT_THE_PAPERS: tuple[str, ...] = ("smoke",)
+
+#: The profile's parts in the order the report lists them.
+_PARTS = ("simulate", "train", "evaluate", "controllers", "other")
+
+
 def _intro(results: dict[str, Any]) -> str:
     cfg = results["config"]
     n_hold = sum(c["holds"] for c in results["claims"])
-    return (
+    text = (
         f"Preset `{cfg['name']}` (predictor `{cfg['preset']}`), seed {cfg['seed']}, "
         f"{cfg['episodes_per_trajectory']} repetitions per training trajectory per iteration, "
         "simulated operators. "
         f"{n_hold} of {len(results['claims'])} claims hold on these figures. "
         f"Run time {results.get('wall_s', float('nan')) / 60:.1f} min."
+    )
+    if cfg["name"] in NOT_THE_PAPERS:
+        text += (
+            f" **These figures are not the paper's**: the `{cfg['name']}` preset runs every "
+            "stage on one repetition per trajectory and one training epoch, to show the "
+            "pipeline working end to end; for the reproduction use `--preset quick` or "
+            "`--preset paper`."
+        )
+    return text
+
+
+def profile_table(results: dict[str, Any]) -> Table | None:
+    """Where the run's time went: wall time per stage and part, and the cores it used.
+
+    None for results from before the profile existed.
+    """
+    prof = results.get("profile")
+    if not prof or not prof.get("stages"):
+        return None
+
+    def cell(v: dict[str, float] | None) -> str:
+        return "" if not v else f"{v['wall_s']:.0f} s ({v.get('cores', 0.0):.1f})"
+
+    rows = []
+    for stage, st in prof["stages"].items():
+        parts = st.get("parts", {})
+        rows.append([stage, cell(st), *(cell(parts.get(p)) for p in _PARTS)])
+    totals = prof.get("parts", {})
+    rows.append(["all stages", cell(prof), *(cell(totals.get(p)) for p in _PARTS)])
+    note = (
+        "Wall time, and in brackets the cores used (process CPU time / wall time; a stage "
+        "run in a second process beside others counts its own process). `simulate`: the "
+        "closed loop with the model in it; `controllers`: the MG / IMP / CGT / MPC trials; "
+        "`other`: checkpoints, traces. 'all stages' is the run's wall time (stages run in "
+        "parallel count once) and the CPU time of every process; the report's own time "
+        "is in results.json (`profile.report`)."
+    )
+    return Table(
+        "Time profile per stage and part",
+        ["stage", "total", *_PARTS],
+        rows,
+        note,
     )
 
 
@@ -112,6 +161,9 @@ def write_report(results: dict[str, Any], out: Path) -> tuple[Path, Path]:
         The paths of report.md and report.html.
     """
     tables = all_tables(results)
+    prof = profile_table(results)
+    if prof is not None:
+        tables = [*tables, prof]
     figs = build_figures(results, out)
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)

@@ -8,7 +8,9 @@ recorded :class:`~phri_intent.data.episode.Episode` of every trial.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -20,6 +22,32 @@ from phri_intent.sim.config import SimConfig, check_predictor
 from phri_intent.sim.loop import closed_loop
 from phri_intent.tasks.draw import make_task
 from phri_intent.tasks.instance import pad_task
+
+#: torch threads the predictor in the loop runs on. Its batch (one window per episode, tens
+#: of episodes) is too small for a second thread to pay: on this 2-core machine two threads
+#: took 1.5x the CPU time of one for the same wall time, and 20-50x the wall time when
+#: other processes held the cores (OpenMP's threads spin while they wait); the second
+#: core is better used by another process.
+LOOP_THREADS = 1
+
+
+@contextmanager
+def loop_inference() -> Iterator[None]:
+    """Run torch at :data:`LOOP_THREADS` threads, in inference mode, if torch is loaded.
+
+    A predictor that runs on torch has loaded it; without torch this does nothing.
+    """
+    torch = sys.modules.get("torch")
+    if torch is None:
+        yield
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(LOOP_THREADS)
+    try:
+        with torch.inference_mode():
+            yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def episode_rngs(seed: int, episodes: int) -> list[tuple[np.random.Generator, np.random.Generator]]:
@@ -99,7 +127,9 @@ def simulate_many(
     Args:
         configs: The batches to simulate.
         predictor: As in :func:`simulate`.
-        progress: Called with (steps done, total steps) of the loop running.
+        progress: Called with (steps done, total steps) summed over the vectorised loops;
+            the total counts the loops not yet started as long as the one running (an
+            estimate until the last loop starts).
         controller_log: As in :func:`simulate` (one entry per vectorised loop).
 
     Returns:
@@ -109,8 +139,17 @@ def simulate_many(
     for n, c in enumerate(configs):
         groups.setdefault(_loop_key(c), []).append(n)
     by_config: dict[int, list[Episode]] = {}
-    for members in groups.values():
-        eps = _run([configs[n] for n in members], predictor, progress, controller_log)
+    finished = 0  # steps of the loops already run
+    for g, members in enumerate(groups.values()):
+        step_progress = None
+        if progress is not None:
+            left, before = len(groups) - g - 1, finished
+
+            def step_progress(done: int, total: int, left: int = left, b: int = before) -> None:
+                progress(b + done, b + total * (1 + left))
+
+        eps = _run([configs[n] for n in members], predictor, step_progress, controller_log)
+        finished += max(len(ep) for ep in eps)
         pos = 0
         for n in members:
             by_config[n] = eps[pos : pos + configs[n].episodes]
@@ -171,16 +210,17 @@ def _run(
         subjects, padded, [r_op for _, _, _, r_op in members], obj
     )
 
-    trace = closed_loop(
-        ctrl,
-        ops,
-        padded,
-        predictor=predictor,
-        window=config.window,
-        horizon=config.horizon,
-        reference_index=config.reference_index,
-        progress=progress,
-    )
+    with loop_inference():
+        trace = closed_loop(
+            ctrl,
+            ops,
+            padded,
+            predictor=predictor,
+            window=config.window,
+            horizon=config.horizon,
+            reference_index=config.reference_index,
+            progress=progress,
+        )
     rec_x, rec_xd, rec_uh, rec_ur = trace.x, trace.xd, trace.u_h, trace.u_r
 
     x_ref_h = np.asarray(ops.x_ref_h)

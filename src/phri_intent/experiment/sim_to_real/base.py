@@ -9,7 +9,7 @@ their own; :func:`pretrain` fits the window LSTM+FC on it.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -25,14 +25,18 @@ from phri_intent.sim.batch import simulate_many
 from phri_intent.sim.config import SimConfig
 from phri_intent.sim.robots import SimRobot
 from phri_intent.tasks import OBSTACLE_SIZE
+from phri_intent.training.loop import EpochStats
 from phri_intent.training.window import TrainResult, train_model
 
 
-def simulate_base(config: SimToRealConfig) -> list[Episode]:
+def simulate_base(
+    config: SimToRealConfig, *, progress: Callable[[int, int], None] | None = None
+) -> list[Episode]:
     """The simulated base dataset: every (robot, trajectory, subject), no model in the loop.
 
     Each (robot, trajectory, subject) batch has its own seed (``config.seed`` + its index),
     so episode ids are unique and the dataset does not depend on the order of the loops.
+    ``progress(done, total)`` gets the simulated steps (summed over the vectorised loops).
 
     Returns:
         ``episodes * len(robots) * len(trajectories) * len(subjects) * len(scales)``
@@ -79,7 +83,8 @@ def simulate_base(config: SimToRealConfig) -> list[Episode]:
                 )
                 logs.extend([robot] * c.episodes)
                 n += 1
-    logged = [robot.log(ep) for robot, ep in zip(logs, simulate_many(sims), strict=True)]
+    simulated = simulate_many(sims, progress=progress)
+    logged = [robot.log(ep) for robot, ep in zip(logs, simulated, strict=True)]
     return [scale_episode(ep, s) for s in c.scales for ep in logged]
 
 
@@ -125,8 +130,11 @@ def pretrain(
     config: SimToRealConfig,
     *,
     progress: bool = False,
+    on_epoch: Callable[[EpochStats], None] | None = None,
 ) -> TrainResult:
     """Pre-train the window LSTM+FC on simulated episodes (validation: held-out episodes).
+
+    ``progress`` shows training's own tqdm bar; ``on_epoch`` gets each epoch's stats.
 
     Returns:
         The training result; its predictor is named ``sim``.
@@ -144,6 +152,7 @@ def pretrain(
         model_config=model_config,
         train_config=train_config,
         progress=progress,
+        on_epoch=on_epoch,
     )
     result.predictor.name = "sim"
     return result
