@@ -29,8 +29,12 @@ def test_unknown_preset() -> None:
 def test_toml_presets_equal_the_former_constructors() -> None:
     # The fingerprints of the if-chain presets before they became TOML files: a stage
     # cached by an earlier run of the same preset is still recognised.
-    assert experiment_preset("quick") == ExperimentConfig()
-    assert experiment_preset("quick").fingerprint() == "ca5336b016b084c5"
+    # Issue 23: quick trains on every 8th window (was 4) and runs Case I in a second
+    # process (which is not part of the fingerprint: no result depends on it).
+    quick = experiment_preset("quick")
+    assert quick == replace(ExperimentConfig(), window_stride=8, processes=2)
+    assert quick.fingerprint() == "8983aa16b90e31b7"
+    assert replace(quick, window_stride=4).fingerprint() == "ca5336b016b084c5"
     paper = experiment_preset("paper")
     assert paper.fingerprint() == "faeaf9a6b78bcedc"
     assert paper == ExperimentConfig(
@@ -47,6 +51,7 @@ def test_toml_presets_equal_the_former_constructors() -> None:
         epochs=None,
         window_stride=1,
         threads=4,
+        processes=2,
     )
     tiny = experiment_preset(TINY)
     assert tiny.fingerprint() == "eda72d7c0f6de5af"
@@ -88,3 +93,14 @@ def test_configure_applies_what_is_given_and_caps_min_iterations() -> None:
     assert one.threads == quick.threads and one.tol_mm == quick.tol_mm
     with pytest.raises(ValueError, match="min_iterations"):
         configure("quick", max_iterations=1, min_iterations=3)
+
+
+def test_smoke_preset_is_small_and_processes_change_no_fingerprint() -> None:
+    smoke = experiment_preset("smoke")
+    quick = experiment_preset("quick")
+    assert smoke.name == "smoke" and smoke.max_iterations == 2 and smoke.epochs == 1
+    assert smoke.episodes_per_trajectory < quick.episodes_per_trajectory
+    assert replace(smoke, processes=1).fingerprint() == smoke.fingerprint()
+    assert replace(smoke, threads=1).fingerprint() != smoke.fingerprint()
+    with pytest.raises(ValueError, match="processes"):
+        replace(smoke, processes=0)

@@ -9,7 +9,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from phri_intent.experiment.config import experiment_preset  # noqa: E402
+from phri_intent.experiment.config import experiment_preset, with_overrides  # noqa: E402
 from phri_intent.experiment.reproduce import run_reproduce  # noqa: E402
 from phri_intent.report.render import write_report  # noqa: E402
 
@@ -21,7 +21,8 @@ TINY = Path(__file__).with_name("tiny.toml")
 def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     torch.set_num_threads(1)
     out = tmp_path_factory.mktemp("reproduce")
-    results = run_reproduce(out, experiment_preset(TINY))
+    # Two processes: Case I runs in a worker beside the other stages.
+    results = run_reproduce(out, with_overrides(experiment_preset(TINY), processes=2))
     write_report(results, out)
     return out, results
 
@@ -49,6 +50,22 @@ def test_results_json_schema(tiny_run: tuple[Path, dict]) -> None:
     ids = {c["id"] for c in on_disk["claims"]}
     assert {"iterations_reduce_error", "transfer_case_I", "cgt_needs_less_force"} <= ids
     assert (out / "report.html").exists() and (out / "report.md").exists()
+
+
+@pytest.mark.slow
+def test_profile_per_stage_and_part(tiny_run: tuple[Path, dict]) -> None:
+    out, results = tiny_run
+    prof = json.loads((out / "results.json").read_text())["profile"]
+    assert list(prof["stages"]) == ["iterations", "case_I", "case_II", "case_III", "controllers"]
+    it = prof["stages"]["iterations"]
+    assert {"simulate", "train", "evaluate"} <= set(it["parts"])
+    assert sum(p["wall_s"] for p in it["parts"].values()) == pytest.approx(it["wall_s"], rel=1e-6)
+    assert {"controllers"} <= set(prof["stages"]["controllers"]["parts"])
+    # Case I ran in the second process, beside the others: the run's wall time counts it once.
+    assert prof["wall_s"] < sum(s["wall_s"] for s in prof["stages"].values())
+    assert prof["wall_s"] == results["wall_s"]
+    assert all(s["cpu_s"] > 0 and s["cores"] > 0 for s in prof["stages"].values())
+    assert "Time profile per stage and part" in (out / "report.md").read_text()
 
 
 @pytest.mark.slow
