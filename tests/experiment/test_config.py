@@ -29,12 +29,11 @@ def test_unknown_preset() -> None:
 def test_toml_presets_equal_the_former_constructors() -> None:
     # The fingerprints of the if-chain presets before they became TOML files: a stage
     # cached by an earlier run of the same preset is still recognised.
-    # Issue 23: quick trains on every 8th window (was 4) and runs Case I in a second
-    # process (which is not part of the fingerprint: no result depends on it).
+    # Issue 23: quick runs Case I in a second process, which is not part of the
+    # fingerprint (no result depends on it).
     quick = experiment_preset("quick")
-    assert quick == replace(ExperimentConfig(), window_stride=8, processes=2)
-    assert quick.fingerprint() == "8983aa16b90e31b7"
-    assert replace(quick, window_stride=4).fingerprint() == "ca5336b016b084c5"
+    assert quick == replace(ExperimentConfig(), processes=2)
+    assert quick.fingerprint() == "ca5336b016b084c5"
     paper = experiment_preset("paper")
     assert paper.fingerprint() == "faeaf9a6b78bcedc"
     assert paper == ExperimentConfig(
