@@ -156,7 +156,10 @@ def run_reproduce(
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
         torch.set_num_threads(config.threads)
-    stage_results = {s: stage_results[s] for s in ("iterations", *cases, "controllers")}
+    # Stage order (Case I may have finished last); a stage added later keeps its place after.
+    order = ["iterations", *cases, "controllers"]
+    order += [s for s in stage_results if s not in order]
+    stage_results = {s: stage_results[s] for s in order}
 
     results = assemble_results(stage_results, config)
     results["profile"] = profile_summary(stage_results)
