@@ -75,3 +75,41 @@ def test_guard_catches_the_rollouts_divergence_at_alpha_099() -> None:
     again = simulate(cfg, rollout, guard=ForecastGuard(GuardConfig(), LAY))
     for a, b in zip(on, again, strict=True):  # no hidden state survives a fresh guard
         np.testing.assert_array_equal(a.x, b.x)
+
+
+def _steady(g: ForecastGuard, lead: np.ndarray, u_h: np.ndarray, v: float, steps: int) -> None:
+    """Feed ``steps`` steps of a tip moving at ``v`` m/s along x with a forecast ``lead`` ahead."""
+    n = LAY.horizon
+    for i in range(steps):
+        x = np.array([[v * i * LAY.dt, 0.0]])
+        xd = np.array([[v, 0.0]])
+        fc = np.broadcast_to(x + lead, (1, n, 2)).copy()
+        g(fc, x, xd, u_h)
+
+
+@pytest.mark.parametrize(
+    ("lead", "v", "trips"),
+    [
+        # The intention 15 N / 750 N/m ahead of a tip at rest, where the person pulls: agreed.
+        ([0.02, 0.0], 0.0, False),
+        # The same lead against the person's pull: the error test replaces it.
+        ([-0.02, 0.0], 0.0, True),
+        # The authors' held target x + K F (1.5 mm for 15 N) while the tip moves 0.1 m/s:
+        # along the pull but ten times too close for any arm: replaced.
+        ([0.0015, 0.0], 0.1, True),
+    ],
+)
+def test_a_forecast_the_person_pulls_towards_is_not_replaced(
+    lead: list[float], v: float, trips: bool
+) -> None:
+    g = ForecastGuard(GuardConfig(), LAY)
+    g.reset(1)
+    _steady(g, np.array([lead]), np.array([[15.0, 0.0]]), v, 200)
+    assert (g.stats["trips"] > 0) is trips
+
+
+def test_agreement_bounds_are_checked() -> None:
+    with pytest.raises(ValueError, match="agree_cos must be a number in"):
+        GuardConfig(agree_cos=1.0)
+    with pytest.raises(ValueError, match="agree_stiffness must be a finite number > 0"):
+        GuardConfig(agree_stiffness=0.0)

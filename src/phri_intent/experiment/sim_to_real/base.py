@@ -9,7 +9,7 @@ their own; :func:`pretrain` fits the window LSTM+FC on it.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -25,15 +25,19 @@ from phri_intent.sim.batch import simulate_many
 from phri_intent.sim.config import SimConfig
 from phri_intent.sim.robots import SimRobot
 from phri_intent.tasks import OBSTACLE_SIZE
+from phri_intent.training.loop import EpochStats
 from phri_intent.training.target import with_target
 from phri_intent.training.window import TrainResult, train_model
 
 
-def simulate_base(config: SimToRealConfig) -> list[Episode]:
+def simulate_base(
+    config: SimToRealConfig, *, progress: Callable[[int, int], None] | None = None
+) -> list[Episode]:
     """The simulated base dataset: every (robot, trajectory, subject), no model in the loop.
 
     Each (robot, trajectory, subject) batch has its own seed (``config.seed`` + its index),
     so episode ids are unique and the dataset does not depend on the order of the loops.
+    ``progress(done, total)`` gets the simulated steps (summed over the vectorised loops).
 
     Returns:
         ``episodes * len(robots) * len(trajectories) * len(subjects) * len(scales)``
@@ -80,7 +84,8 @@ def simulate_base(config: SimToRealConfig) -> list[Episode]:
                 )
                 logs.extend([robot] * c.episodes)
                 n += 1
-    logged = [robot.log(ep) for robot, ep in zip(logs, simulate_many(sims), strict=True)]
+    simulated = simulate_many(sims, progress=progress)
+    logged = [robot.log(ep) for robot, ep in zip(logs, simulated, strict=True)]
     return [scale_episode(ep, s) for s in c.scales for ep in logged]
 
 
@@ -127,6 +132,7 @@ def pretrain(
     *,
     target: str = "path",
     progress: bool = False,
+    on_epoch: Callable[[EpochStats], None] | None = None,
 ) -> TrainResult:
     """Pre-train the window LSTM+FC on simulated episodes (validation: held-out episodes).
 
@@ -137,6 +143,7 @@ def pretrain(
             hidden x_ref_h, over eq. 12 inverted with K_h fitted on the training people:
             :func:`phri_intent.training.target.with_target`).
         progress: tqdm progress bar on stderr.
+        on_epoch: Called with each epoch's stats (progress reporting).
 
     Returns:
         The training result; its predictor is named ``sim`` (``sim-intention`` for the
@@ -159,6 +166,7 @@ def pretrain(
         model_config=with_target(model_config, target, train_eps),
         train_config=train_config,
         progress=progress,
+        on_epoch=on_epoch,
     )
     result.predictor.name = "sim" if target == "path" else f"sim-{target}"
     return result
