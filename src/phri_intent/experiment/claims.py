@@ -212,5 +212,5 @@ def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
     if "forecast_value" in results:
         from phri_intent.experiment.forecast_value_claims import forecast_value_claims
 
-        claims += forecast_value_claims(results["forecast_value"])
+        claims += forecast_value_claims(results["forecast_value"], results.get("controllers"))
     return claims

@@ -22,12 +22,23 @@ INTENTION_TARGETS: tuple[tuple[str, float, float], ...] = (
 )
 #: Intention forecasts the claim reads, the first one the run holds.
 INTENTION_FORECASTS: tuple[str, ...] = ("intention", "intention-baseline")
+#: How far the online alpha may be above the best fixed alpha's f_RMS.
+ONLINE_ALPHA_BOUND = 0.05
 #: The guard's largest allowed cost in f_RMS where nothing diverges.
 GUARD_COST_BOUND = 0.02
 
 
-def forecast_value_claims(fv: dict[str, Any]) -> list[dict[str, Any]]:
-    """The stage's claims: the guard, the oracle's headroom, and the intention forecast's."""
+def forecast_value_claims(
+    fv: dict[str, Any], controllers: dict[str, Any] | None = None
+) -> list[dict[str, Any]]:
+    """The stage's claims: the guard, the oracle's headroom, and the intention forecast's.
+
+    Args:
+        fv: ``results["forecast_value"]``.
+        controllers: ``results["controllers"]``, whose ``mpc_intention_alpha`` row (the
+            online alpha on the intention forecast, the same trials) is held against the
+            best fixed alpha of the stage's MPC cells; None: that claim is left out.
+    """
     cells = fv["cells"]
     summary = fv["summary"]
     subjects = list(dict.fromkeys(c["subject"] for c in cells))
@@ -103,5 +114,23 @@ def forecast_value_claims(fv: dict[str, Any]) -> list[dict[str, Any]]:
             "better than constant velocity, the rollout and the path LSTM (paired p < 0.05).",
             ok,
             "; ".join(ev),
+        )
+    online = (controllers or {}).get("f_rms_n", {}).get("mpc_intention_alpha")
+    fixed = [
+        (c["alpha"], float(sum(c["f_rms_n"]) / len(c["f_rms_n"])))
+        for c in cells
+        if c["controller"] == "mpc" and c["forecast"] == "intention-baseline" and not c["guard"]
+    ]
+    if online and fixed:
+        f_on = float(sum(online) / len(online))
+        best_alpha, best = min(fixed, key=lambda af: af[1])
+        add(
+            "online_alpha_near_best_fixed_on_intention",
+            f"(Issue 26) The online alpha re-tuned on the intention forecast is within "
+            f"{ONLINE_ALPHA_BOUND:.0%} of the best fixed alpha in f_RMS.",
+            f_on <= (1.0 + ONLINE_ALPHA_BOUND) * best,
+            f"MPC with the intention's baseline: online alpha {f_on:.2f} N, best fixed alpha "
+            f"{best_alpha:g} {best:.2f} N ({100 * (f_on / best - 1):+.1f} %); fixed: "
+            + ", ".join(f"{a:g} {f:.2f} N" for a, f in sorted(fixed)),
         )
     return out

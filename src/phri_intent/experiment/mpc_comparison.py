@@ -28,11 +28,13 @@ import numpy as np
 from scipy import stats
 
 from phri_intent.control import ArbitrationConfig, CGTConfig, MPCConfig
+from phri_intent.control.arbitration import INTENTION_ARBITRATION
 from phri_intent.data.episode import Episode
 from phri_intent.experiment.config import ExperimentConfig
 from phri_intent.experiment.iterate import StageCallback, _noop
 from phri_intent.metrics import f_rms
 from phri_intent.predict.base import Predictor
+from phri_intent.predict.intention import IntentionBaseline
 from phri_intent.sim import SimConfig, simulate_many
 
 #: The MPC of the comparison.
@@ -188,21 +190,23 @@ def compare_mpc(
     all_runs = dict(runs)
     mpc_stats: dict[str, Any] = {}
     at_max = COMPARISON_MPC.with_alpha(COMPARISON_ARBITRATION.alpha_max)
-    rows = (
-        ("mpc_tl", None, COMPARISON_MPC),
-        ("mpc_tl_alpha", COMPARISON_ARBITRATION, COMPARISON_MPC),
-        ("mpc_tl_alpha_max", None, at_max),
+    # The online alpha re-tuned on the intention forecast (issue 26): the intention's
+    # physical baseline in the loop, alpha from 0.8 up to 0.99 where it agrees with the force.
+    intention = IntentionBaseline(predictor_tl.layout)
+    rows: tuple[tuple[str, Predictor, ArbitrationConfig | None, MPCConfig], ...] = (
+        ("mpc_tl", predictor_tl, None, COMPARISON_MPC),
+        ("mpc_tl_alpha", predictor_tl, COMPARISON_ARBITRATION, COMPARISON_MPC),
+        ("mpc_tl_alpha_max", predictor_tl, None, at_max),
+        ("mpc_intention_alpha", intention, INTENTION_ARBITRATION, COMPARISON_MPC),
     )
-    for key, arb, mpc in rows:
+    for key, pred, arb, mpc in rows:
         on_stage(
             "controllers", f"{key}: {config.controller_trials_per_trajectory} trials/trajectory"
         )
-        eps, st = run_mpc(
-            predictor_tl, config, subject=subject, seed=seed, arbitration=arb, mpc=mpc
-        )
+        eps, st = run_mpc(pred, config, subject=subject, seed=seed, arbitration=arb, mpc=mpc)
         all_runs[key] = eps
         mpc_stats[key] = st
-    keys = [k for k, _, _ in rows]
+    keys = [k for k, _, _, _ in rows]
     f = {k: [float(f_rms(ep.u_h, ep.t)) for ep in all_runs[k]] for k in keys}
     intent = {k: [intent_rms_mm(ep) for ep in all_runs[k]] for k in ("cgt_tl", *keys)}
     f_cgt = [float(f_rms(ep.u_h, ep.t)) for ep in all_runs["cgt_tl"]]
@@ -234,6 +238,7 @@ def compare_mpc(
         "alpha_force_step_bound_n": COMPARISON_ARBITRATION.max_force_step_n,
         "constraint_violations": {k: _violations(all_runs[k], COMPARISON_MPC) for k in keys},
         "alpha": mpc_stats["mpc_tl_alpha"].get("alpha", {}),
+        "alpha_intention": mpc_stats["mpc_intention_alpha"].get("alpha", {}),
         "mpc_stats": mpc_stats,
         "mpc_config": {
             "horizon": COMPARISON_MPC.horizon,

@@ -123,6 +123,7 @@ CONTROLLER_LABELS = (
     ("mpc_tl", "MPC+TL"),
     ("mpc_tl_alpha", "MPC+TL\n+alpha"),
     ("mpc_tl_alpha_max", "MPC+TL\nalpha_max"),
+    ("mpc_intention_alpha", "MPC+intention\n+alpha"),
 )
 
 

@@ -222,6 +222,7 @@ def table_controllers(results: dict[str, Any]) -> Table:
         ("mpc_tl", "MPC + M_TL"),
         ("mpc_tl_alpha", "MPC + M_TL, online alpha"),
         ("mpc_tl_alpha_max", "MPC + M_TL, alpha fixed at the policy's upper bound"),
+        ("mpc_intention_alpha", "MPC + the intention's baseline, online alpha (0.8-0.99)"),
     ):
         if k in c["f_rms_n"]:
             keys.append((k, lab))
