@@ -54,13 +54,22 @@ def test_results_json_schema(tiny_run: tuple[Path, dict]) -> None:
     assert all(len(c["f_rms_n"]) == 2 * 2 for c in fv["cells"])
     assert (out / fv["models"]["path-lstm"]).is_file()
     assert "forecast_guard_no_divergence" in ids
+    assert "online_alpha_near_best_fixed_on_intention" in ids
+    assert "mpc_intention_alpha" in results["controllers"]["f_rms_n"]
 
 
 @pytest.mark.slow
 def test_profile_per_stage_and_part(tiny_run: tuple[Path, dict]) -> None:
     out, results = tiny_run
     prof = json.loads((out / "results.json").read_text())["profile"]
-    assert list(prof["stages"]) == ["iterations", "case_I", "case_II", "case_III", "controllers"]
+    assert list(prof["stages"]) == [
+        "iterations",
+        "case_I",
+        "case_II",
+        "case_III",
+        "controllers",
+        "forecast_value",
+    ]
     it = prof["stages"]["iterations"]
     assert {"simulate", "train", "evaluate"} <= set(it["parts"])
     assert sum(p["wall_s"] for p in it["parts"].values()) == pytest.approx(it["wall_s"], rel=1e-6)
