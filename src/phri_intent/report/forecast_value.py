@@ -210,7 +210,10 @@ def render_page(
         "the forecast's and constant velocity's errors grow past 8 mm (the tip's motion is "
         "no longer smooth: the loop runs away, which drags every forecast's error up), or when the "
         "forecast's error is over 10 mm and 3x constant velocity's while the person pushes "
-        "with more than 9 N (smoothed over 0.2 s). The forecast comes back after its error "
+        "with more than 9 N (smoothed over 0.2 s) and pulls elsewhere: a forecast whose point "
+        "lies where they pull (within 60 degrees), at least |u_h| / 4000 N/m ahead (eq. 12 "
+        "for the stiffest plausible arm), is one they agree with and is kept, however far "
+        "the tip lags it. The forecast comes back after its error "
         "has stayed low for 1 s, doubled at each further trip of the episode. Its thresholds "
         "were set on `cautious` (the headline), then run unchanged on the other subjects.",
         "",
