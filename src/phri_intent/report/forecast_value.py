@@ -199,6 +199,9 @@ def render_page(
         "records D_0); *constant velocity* and the *impedance rollout* extrapolate the tip; "
         "the *held target* is the authors' `human_traj_estimator`, x + K F with K = 1e-4 m/N, "
         "held over the horizon; the *path LSTM* is `reproduce`'s fine-tuned M_TL; the "
+        "*intention, eq. 12 inverted* is x + u_h / K_h moved along the tip's velocity "
+        "(`phri_intent.predict.intention`, K_h = 750 N/m), the *intention model* an LSTM "
+        "trained on the simulated people's intention (`train --target intention`); the "
         "*intention oracle* is the simulator's hidden x_ref_h ahead (a perfect forecast of "
         "the intention, `phri_intent.sim.loop.IntentionOracle`). One cell alone: "
         "`phri-intent simulate --controller mpc --alpha 0.99 --forecast impedance [--guard]`.",
