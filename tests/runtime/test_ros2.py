@@ -148,3 +148,16 @@ def test_core_step_times_cover_every_model_step(tmp_path, small_lstm) -> None:
     ms = core_step_times(trial, ckpt, backend="torch")
     k = small_lstm.layout.window
     assert ms.shape == (1983 - (k - 1),) and np.all(ms > 0) and np.all(np.isfinite(ms))
+
+
+def test_ros2_view_without_rclpy_records_nothing(tmp_path, capsys) -> None:
+    import importlib.util
+
+    if importlib.util.find_spec("rclpy") is not None:
+        pytest.skip("rclpy is importable here")
+    from phri_intent.cli import main
+
+    rrd = tmp_path / "run.rrd"
+    assert main(["ros2", "--model", "m.pt", "--view", str(rrd)]) == 2
+    assert "rclpy" in capsys.readouterr().err
+    assert not rrd.exists() and list(tmp_path.iterdir()) == []

@@ -129,14 +129,22 @@ def cmd_ros(a: argparse.Namespace) -> None:
 
 def cmd_ros2(a: argparse.Namespace) -> None:
     """Run the ROS 2 node until Ctrl-C, then print its counters."""
-    from phri_intent.runtime.ros2 import Ros2UnavailableError, run
+    from phri_intent.runtime.ros2 import Ros2UnavailableError, import_ros2, run
 
     overrides = {"model": a.model, "config": a.config, "backend": a.backend, "alpha": a.alpha}
     ros_args = ["--ros-args", *a.ros_args] if a.ros_args else []
     try:
-        core = run(overrides, ros_args, node_name=a.name)
+        import_ros2()  # before the view opens: a missing rclpy leaves no recording behind
     except Ros2UnavailableError as e:
         raise ValueError(str(e)) from e
+    view = view_of(a, f"ros2 {a.name}")
+    try:
+        core = run(overrides, ros_args, node_name=a.name, view=view)
+    except Ros2UnavailableError as e:
+        raise ValueError(str(e)) from e
+    finally:
+        if view is not None:
+            view.close()
     print(f"phri-intent ros2: stopped; {core.stats.as_dict()}")
 
 
@@ -260,6 +268,7 @@ def add_ros_parser(sub: Any) -> None:
     )
     r2.add_argument("--alpha", type=float, default=None, help="assistance level to publish")
     r2.add_argument("--name", default="phri_intent", help="ROS 2 node name")
+    add_view(r2)
     r2.add_argument(
         "--ros-args",
         dest="ros_args",

@@ -52,6 +52,7 @@ from phri_intent.runtime import ros2_cdr as cdr
 from phri_intent.runtime.ros_config import NodeConfig
 from phri_intent.runtime.ros_core import NodeCore, build_core
 from phri_intent.runtime.ros_output import NodeOutput, output_poses
+from phri_intent.runtime.view import ForecastView
 
 #: The pip wheels the CI tests with (``.ci/ros2.sh``); on a robot, ROS 2 itself provides them.
 WHEELS = "ros-rclpy ros-std-msgs ros-geometry-msgs ros-diagnostic-msgs ros-rmw-fastrtps-cpp"
@@ -295,6 +296,7 @@ def run(
     ros_args: Sequence[str] = (),
     *,
     node_name: str = "phri_intent",
+    view: ForecastView | None = None,
 ) -> NodeCore:
     """Start the node and spin until shutdown (Ctrl-C); the ``phri-intent ros2`` command.
 
@@ -302,6 +304,8 @@ def run(
         overrides: Parameters from the command line, over the ROS 2 parameters.
         ros_args: ROS 2 arguments (``--ros-args -p name:=value -r from:=to ...``).
         node_name: ROS 2 node name.
+        view: A live view the core gives every forecast (``--view``), or None; the caller
+            closes it.
 
     Returns:
         The core, for its final statistics.
@@ -322,7 +326,7 @@ def run(
             automatically_declare_parameters_from_overrides=True,
         )
         config = config_from_node(node, overrides)
-        core = build_core(config)
+        core = build_core(config, view)
         adapter = Ros2Node(core, ros, node)
         node.get_logger().info(
             f"phri-intent: {config.model} ({config.backend}) on "
