@@ -366,3 +366,23 @@ def test_build_core_names_a_model_that_does_not_load(tmp_path, small_lstm) -> No
         build_core(NodeConfig(model=str(ckpt), reference_index=30))
     core = build_core(NodeConfig(model=str(ckpt)))
     assert core.online.gap_factor == 2.5 and core.mode == "waiting"
+
+
+def test_publish_at_stamps_sends_every_message_in_order_on_its_channel() -> None:
+    from phri_intent.runtime.ros_replay import ReplayMessage, publish_at_stamps
+
+    msgs = [
+        ReplayMessage(ch, (0, 8_000_000 * i), 0.0, "", {})
+        for i, ch in enumerate(("x", "u_h", "xd", "x"))
+    ]
+    sent: list[tuple[str, int]] = []
+    seen: list[float] = []
+    n = publish_at_stamps(
+        [(m, i) for i, m in enumerate(msgs)],
+        lambda channel, msg: sent.append((channel, msg)),
+        rate_scale=100.0,
+        on_publish=lambda m, t: seen.append(t),
+    )
+    assert n == 4 and sent == [("x", 0), ("u_h", 1), ("xd", 2), ("x", 3)]
+    assert seen == sorted(seen) and len(seen) == 4
+    assert publish_at_stamps([], lambda c, m: None) == 0

@@ -49,7 +49,7 @@ import numpy as np
 from phri_intent.runtime.ros_config import NodeConfig
 from phri_intent.runtime.ros_core import NodeCore, build_core
 from phri_intent.runtime.ros_output import NodeOutput, output_poses
-from phri_intent.runtime.ros_replay import ReplayMessage
+from phri_intent.runtime.ros_replay import ReplayMessage, publish_at_stamps
 from phri_intent.runtime.view import ForecastView
 
 
@@ -375,15 +375,12 @@ def publish_trial(
     # handshake completes; messages sent in between are lost. Let them settle.
     time.sleep(settle_s)
     built = [(m, replay_message(ros, m)) for m in messages]
-    t0 = float(messages[0].stamp[0]) + 1e-9 * messages[0].stamp[1]
-    start = time.perf_counter() + 0.05
-    for m, msg in built:
-        due = start + (float(m.stamp[0]) + 1e-9 * m.stamp[1] - t0) / rate_scale
-        while (wait := due - time.perf_counter()) > 0:
-            time.sleep(min(wait, 0.002) if wait > 0.0005 else 0)
-        pubs[m.channel].publish(msg)
-        if on_publish is not None:
-            on_publish(m, time.perf_counter())
+    publish_at_stamps(
+        built,
+        lambda channel, msg: pubs[channel].publish(msg),
+        rate_scale=rate_scale,
+        on_publish=on_publish,
+    )
     return len(built)
 
 

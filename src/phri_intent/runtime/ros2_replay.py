@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from phri_intent.runtime.ros2 import TYPES, Ros2
-from phri_intent.runtime.ros_replay import ReplayMessage
+from phri_intent.runtime.ros_replay import ReplayMessage, publish_at_stamps
 
 
 def _set(msg: Any, dotted: str, value: float) -> None:
@@ -87,15 +87,12 @@ def publish_trial(
         time.sleep(0.05)
     time.sleep(settle_s)  # let discovery finish on both sides before the first message
     built = [(m, replay_message(ros, m)) for m in messages]
-    t0 = float(messages[0].stamp[0]) + 1e-9 * messages[0].stamp[1]
-    start = time.perf_counter() + 0.05
-    for m, msg in built:
-        due = start + (float(m.stamp[0]) + 1e-9 * m.stamp[1] - t0) / rate_scale
-        while (wait := due - time.perf_counter()) > 0:
-            time.sleep(min(wait, 0.002) if wait > 0.0005 else 0)
-        pubs[m.channel].publish(msg)
-        if on_publish is not None:
-            on_publish(m, time.perf_counter())
+    publish_at_stamps(
+        built,
+        lambda channel, msg: pubs[channel].publish(msg),
+        rate_scale=rate_scale,
+        on_publish=on_publish,
+    )
     for p in pubs.values():
         node.destroy_publisher(p)
     return len(built)

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -81,3 +84,36 @@ def trial_messages(folder: str | Path, mapping: TopicMapping | None = None) -> l
             )
     out.sort(key=lambda r: (r[0], r[1], r[2]))
     return [r[3] for r in out]
+
+
+def publish_at_stamps(
+    built: Sequence[tuple[ReplayMessage, Any]],
+    publish: Callable[[str, Any], None],
+    *,
+    rate_scale: float = 1.0,
+    on_publish: Callable[[ReplayMessage, float], None] | None = None,
+) -> int:
+    """Publish a replay's messages spaced as their header stamps (both ROS nodes' replays).
+
+    Args:
+        built: (message, the ROS message built from it) pairs, in stamp order.
+        publish: Sends one ROS message on a channel (``x``, ``xd``, ``u_h``, ``x_ref_r``).
+        rate_scale: Faster (> 1) or slower (< 1) than recorded.
+        on_publish: Called with each message and its ``time.perf_counter()`` once sent.
+
+    Returns:
+        Messages published.
+    """
+    if not built:
+        return 0
+    first = built[0][0]
+    t0 = float(first.stamp[0]) + 1e-9 * first.stamp[1]
+    start = time.perf_counter() + 0.05
+    for m, msg in built:
+        due = start + (float(m.stamp[0]) + 1e-9 * m.stamp[1] - t0) / rate_scale
+        while (wait := due - time.perf_counter()) > 0:
+            time.sleep(min(wait, 0.002) if wait > 0.0005 else 0)
+        publish(m.channel, msg)
+        if on_publish is not None:
+            on_publish(m, time.perf_counter())
+    return len(built)
