@@ -8,6 +8,8 @@ oracle), guard off and on, on the same trials (phri_intent.experiment.forecast_v
         --json bench/results/forecast_value.json
     python bench/forecast_value.py --subjects base,cautious,firm,gentle,hasty,laggard \
         --trials 2 --json bench/results/forecast_value_subjects.json
+    python bench/forecast_value.py --subjects none --aside 6 --aside-seed 1 --trials 2 \
+        --intention intention.pt --json bench/results/forecast_value_aside.json
     python bench/forecast_value.py --render bench/results/forecast_value.json \
         --render bench/results/forecast_value_subjects.json \
         --page docs/forecast-value.md      # the docs page from the committed record alone
@@ -32,6 +34,7 @@ from phri_intent.experiment.forecast_value import (
     run_forecast_value,
 )
 from phri_intent.experiment.forecast_value_stats import summarize
+from phri_intent.operator.population import draw_people
 from phri_intent.predict.base import Predictor
 from phri_intent.records import write_record
 from phri_intent.report.forecast_value import render_page
@@ -40,7 +43,18 @@ from phri_intent.report.forecast_value import render_page
 def main(argv: list[str] | None = None) -> int:
     """Run the grid, print one line per cell, write the JSON record."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--subjects", default="cautious", help="comma-separated (default cautious)")
+    p.add_argument(
+        "--subjects",
+        default="cautious",
+        help="comma-separated (default cautious; none: --aside only)",
+    )
+    p.add_argument(
+        "--aside",
+        type=int,
+        default=0,
+        help="add this many people drawn from the built-in subjects' box (default 0)",
+    )
+    p.add_argument("--aside-seed", type=int, default=1, help="seed of the drawn people (default 1)")
     p.add_argument("--trials", type=int, default=6, help="per trajectory and subject (default 6)")
     p.add_argument("--seed", type=int, default=90, help="reproduce's controller seed (default 90)")
     p.add_argument("--alphas", default=",".join(f"{a:g}" for a in ALPHAS))
@@ -74,8 +88,13 @@ def main(argv: list[str] | None = None) -> int:
             assert pred is not None
             learned[name] = pred
             models[name] = path
+    subjects = [] if a.subjects == "none" else a.subjects.split(",")
+    if a.aside:
+        subjects += [person.name for person in draw_people(a.aside, a.aside_seed)]
+    if not subjects:
+        p.error("no subjects: give --subjects or --aside")
     cfg = ForecastValueConfig(
-        subjects=tuple(a.subjects.split(",")),
+        subjects=tuple(subjects),
         trials=a.trials,
         seed=a.seed,
         alphas=tuple(float(v) for v in a.alphas.split(",")),

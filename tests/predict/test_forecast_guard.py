@@ -113,3 +113,71 @@ def test_agreement_bounds_are_checked() -> None:
         GuardConfig(agree_cos=1.0)
     with pytest.raises(ValueError, match="agree_stiffness must be a finite number > 0"):
         GuardConfig(agree_stiffness=0.0)
+
+
+def _shaking(g: ForecastGuard, forecast_of, force_gain: float, steps: int = 400) -> None:
+    """A tip shaking at 2.5 Hz, 2 cm (constant velocity's error is far past ``runaway_m``),
+    the person's force ``force_gain`` times its velocity (N s/m), ``forecast_of(t)`` (N, 2)."""
+    w, amp = 2 * np.pi * 2.5, 0.02
+    for i in range(steps):
+        t = i * LAY.dt
+        x = np.array([[amp * np.sin(w * t), 0.0]])
+        xd = np.array([[amp * w * np.cos(w * t), 0.0]])
+        g(forecast_of(t, x)[None], x, xd, force_gain * xd)
+
+
+def _offset(t: float, x: np.ndarray) -> np.ndarray:
+    """A forecast 2 cm to the side of the tip: never right, never where the person pulls."""
+    return np.broadcast_to(x + np.array([0.0, 0.02]), (LAY.horizon, 2)).copy()
+
+
+def _better(t: float, x: np.ndarray) -> np.ndarray:
+    """40 % of the way from constant velocity's forecast to the tip's true future: its error
+    is 0.6 times constant velocity's at every step, often past ``runaway_m`` too."""
+    w, amp = 2 * np.pi * 2.5, 0.02
+    tk = np.arange(1, LAY.horizon + 1) * LAY.dt
+    exact = amp * np.sin(w * (t + tk))
+    cv = x[0, 0] + amp * w * np.cos(w * t) * tk
+    return np.stack([cv + 0.4 * (exact - cv), np.zeros_like(tk)], axis=1)
+
+
+@pytest.mark.parametrize(
+    ("forecast_of", "force_gain", "trips"),
+    [
+        # The robot shakes the person (they do no work): a wrong forecast is replaced.
+        (_offset, 0.0, True),
+        # The person drives the motion (positive work, about 2 W): the same forecast is kept
+        # by the runaway test (the error test needs them to strain: 9 N, not reached here).
+        (_offset, 20.0, False),
+        # A forecast clearly better than constant velocity is never swapped for it.
+        (_better, 0.0, False),
+    ],
+)
+def test_the_runaway_test_needs_a_passive_person_and_a_forecast_no_better_than_cv(
+    forecast_of, force_gain: float, trips: bool
+) -> None:
+    g = ForecastGuard(GuardConfig(), LAY)
+    g.reset(1)
+    _shaking(g, forecast_of, force_gain)
+    assert g.stats["max_cv_error_m"] > 2 * GuardConfig().runaway_m  # the tip is not smooth
+    assert (g.stats["trips"] > 0) is trips
+
+
+def test_a_forecast_ahead_of_a_moving_tip_where_the_person_pulls_is_kept() -> None:
+    """The intention moves on: its point lies ahead of constant velocity's along the pull,
+    not of the tip's (here 26 mm ahead of the tip at 67 degrees from the pull, which the
+    plain test misses at 60 degrees), while the person strains with 18 N."""
+    g = ForecastGuard(GuardConfig(agree_cos=0.5), LAY)
+    g.reset(1)
+    v = 0.1  # m/s along y; the pull is along x
+    n = LAY.horizon
+    steps = np.arange(1, n + 1)[:, None] * LAY.dt
+    for i in range(300):
+        x = np.array([[0.0, v * i * LAY.dt]])
+        xd = np.array([[0.0, v]])
+        cv = x + xd * steps
+        fc = cv + np.array([0.01, 0.0])  # 1 cm ahead of cv along the pull
+        fc[:, 1] += 0.5 * v * steps[:, 0]  # and faster than the tip: far from where it goes
+        g(fc[None], x, xd, np.array([[18.0, 0.0]]))
+    assert g.stats["max_error_m"] > GuardConfig().error_on_m
+    assert g.stats["trips"] == 0

@@ -31,6 +31,7 @@ from phri_intent.data.layout import FeatureLayout
 from phri_intent.experiment.mpc_comparison import COMPARISON_MPC, intent_rms_mm
 from phri_intent.metrics import f_rms
 from phri_intent.operator import SUBJECTS
+from phri_intent.operator.population import is_drawn, person
 from phri_intent.predict.base import Predictor
 from phri_intent.predict.baselines import BASELINES, make_baseline
 from phri_intent.predict.guard import ForecastGuard, GuardConfig
@@ -113,7 +114,9 @@ class ForecastValueConfig:
     """The grid: controllers x alphas x forecasts x subjects, guard off and on.
 
     Attributes:
-        subjects: Simulated subjects (names in :data:`phri_intent.operator.SUBJECTS`).
+        subjects: Simulated subjects: names in :data:`phri_intent.operator.SUBJECTS`, or
+            people kept aside, ``aside-<seed>-<index>``
+            (:func:`phri_intent.operator.population.draw_people`).
         trajectories: Nominal trajectories, ``trials`` episodes each.
         trials: Episodes per trajectory and subject, >= 2 (the t-tests pair them).
         seed: Seed of the trials, as ``reproduce``'s controller stage gives it (90 for
@@ -145,10 +148,10 @@ class ForecastValueConfig:
                 raise ValueError(f"ForecastValueConfig.{name} must not be empty")
             object.__setattr__(self, name, v)
         for s in self.subjects:
-            if s not in SUBJECTS:
+            if s not in SUBJECTS and not is_drawn(s):
                 raise ValueError(
                     f"ForecastValueConfig.subjects: unknown subject {s!r}; built-in: "
-                    f"{', '.join(SUBJECTS)}"
+                    f"{', '.join(SUBJECTS)}, or a drawn person aside-<seed>-<index>"
                 )
         for c in self.controllers:
             controller_config(c, 0.8)
@@ -185,7 +188,7 @@ def simulate_cell(
     configs = [
         SimConfig(
             trajectory=traj,
-            subject=s,
+            subject=person(s) if is_drawn(s) else s,
             controller=controller,
             episodes=config.trials,
             seed=config.seed * 1000 + j * 10,  # collect's train seeds, as reproduce's

@@ -13,8 +13,9 @@ way). It scores, every step, the forecast's own recent error: the point the cont
 (``check_index``, the 20th) of the forecast made ``check_index + 1`` steps ago against
 where the tip now is, smoothed over ``error_tau_s``, and the same error of the constant-
 velocity forecast beside it. A forecast whose smoothed error exceeds ``error_on_m`` and
-``error_ratio`` times constant velocity's while the person pushes harder than ``force_on_n``,
-or whose error and constant velocity's both exceed ``runaway_m`` (the loop runs away), is
+``error_ratio`` times constant velocity's while the person pushes harder than ``force_on_n``
+and pulls elsewhere, or whose error and constant velocity's both exceed ``runaway_m`` while
+the person does no work on the robot (the loop runs away: the robot moves the person), is
 replaced by the constant-velocity forecast
 (blended over ``ramp_s``, so the robot's force does not jump), and is handed back only when
 its error has stayed below ``error_off_m`` (or below the constant velocity's) for
@@ -53,7 +54,15 @@ class GuardConfig:
         runaway_m: Smoothed error above which a forecast is replaced when constant
             velocity's is above it too (m), > 0: the tip's own motion has stopped being
             smooth, the signature of a loop that runs away (it drags every forecast's error
-            up, so the ratio test alone misses it).
+            up, so the ratio test alone misses it) ...
+        runaway_ratio: ... the forecast's error is at least this share of constant
+            velocity's (> 0: a forecast clearly better than its fallback is not replaced
+            by it) ...
+        runaway_power_w: ... and the person's power into the robot, u_h . xd smoothed, is
+            below this (W): a person who leads does positive work; in a loop that runs
+            away the robot moves the person, whose arm only absorbs (the rollout's
+            runaways start at -0.05 to 0.35 W, a hasty person's lead is 0.8-1.3 W).
+        power_tau_s: Time constant of the smoothing of the power (s), > 0.
         error_off_m: Smoothed error below which a replaced forecast may come back (m),
             in (0, error_on_m].
         hold_s: How long the error must stay low before it comes back (s), >= 0; doubled at
@@ -67,7 +76,8 @@ class GuardConfig:
         agree_stiffness: ... and at least ``|u_h| / agree_stiffness`` ahead of the tip along
             it (N/m, > 0): as far as the stiffest plausible arm of eq. 12 would put the
             intention (the built-in subjects' K_h are 500-1400 N/m). The authors' held
-            target x + K F, K = 1e-4 m/N, is ten times closer and does not agree.
+            target x + K F, K = 1e-4 m/N, is 1.7 times closer and does not agree. Neither
+            the error test nor the runaway test replaces a forecast that agrees.
     """
 
     check_index: int = 19
@@ -80,8 +90,11 @@ class GuardConfig:
     error_off_m: float = 0.005
     hold_s: float = 1.0
     ramp_s: float = 0.1
-    agree_cos: float = 0.5
-    agree_stiffness: float = 4000.0
+    agree_cos: float = 0.25
+    agree_stiffness: float = 6000.0
+    runaway_power_w: float = 0.5
+    runaway_ratio: float = 0.75
+    power_tau_s: float = 0.3
 
     def __post_init__(self) -> None:
         if isinstance(self.check_index, bool) or not isinstance(self.check_index, int):
@@ -101,6 +114,8 @@ class GuardConfig:
             ("hold_s", 0.0, False),
             ("ramp_s", 0.0, True),
             ("agree_stiffness", 0.0, True),
+            ("power_tau_s", 0.0, True),
+            ("runaway_ratio", 0.0, True),
         ):
             v = getattr(self, name)
             ok = isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v)
@@ -110,6 +125,10 @@ class GuardConfig:
                     f"GuardConfig.{name} must be a finite number {rel} {lo}, got {v!r}"
                 )
             object.__setattr__(self, name, float(v))
+        p = self.runaway_power_w
+        if isinstance(p, bool) or not isinstance(p, int | float) or not np.isfinite(p):
+            raise ValueError(f"GuardConfig.runaway_power_w must be a finite number, got {p!r}")
+        object.__setattr__(self, "runaway_power_w", float(p))
         c = self.agree_cos
         if isinstance(c, bool) or not isinstance(c, int | float) or not -1.0 < c < 1.0:
             raise ValueError(f"GuardConfig.agree_cos must be a number in (-1, 1), got {c!r}")
@@ -157,6 +176,7 @@ class ForecastGuard:
         self._pos = 0
         self._err = np.zeros((batch, 2))  # smoothed error of (raw, cv), m
         self._force = np.zeros(batch)  # smoothed |u_h|, N
+        self._power = np.zeros(batch)  # smoothed u_h . xd, the person's power, W
         self._tripped = np.zeros(batch, dtype=bool)
         self._calm_s = np.zeros(batch)  # how long the error has been low while tripped
         self._w = np.zeros(batch)  # weight of the fallback in the reference, 0..1
@@ -219,24 +239,40 @@ class ForecastGuard:
         self.stats["max_error_m"] = max(self.stats["max_error_m"], float(e_raw.max()))
         self.stats["max_cv_error_m"] = max(self.stats["max_cv_error_m"], float(e_cv.max()))
         self._force += k_f * (np.linalg.norm(u_h, axis=1) - self._force)
+        k_p = dt / (cfg.power_tau_s + dt)
+        self._power += k_p * (np.einsum("bd,bd->b", u_h, xd) - self._power)
         # The person pulls towards their intention (eq. 12: x_ref_h - x = u_h / K_h): a
         # forecast whose point lies where they pull, at least as far ahead as the stiffest
         # arm would put it, is one they agree with, however far the tip lags behind it.
-        lead = np.nan_to_num(forecast[:, j] - x)
         f_norm = np.linalg.norm(u_h, axis=1)
-        along = np.einsum("bd,bd->b", lead, u_h) / np.maximum(f_norm, 1e-9)  # m
-        agree = (along > cfg.agree_cos * np.linalg.norm(lead, axis=1)) & (
-            along > f_norm / cfg.agree_stiffness
-        )
+
+        def agrees(lead: np.ndarray) -> np.ndarray:
+            along = np.einsum("bd,bd->b", lead, u_h) / np.maximum(f_norm, 1e-9)  # m
+            return (along > cfg.agree_cos * np.linalg.norm(lead, axis=1)) & (
+                along > f_norm / cfg.agree_stiffness
+            )
+
+        agree = agrees(np.nan_to_num(forecast[:, j] - x))
+        # The intention moves on while the tip follows: ahead of constant velocity's point,
+        # a forecast of a moving intention also lies where the person pulls.
+        agree_moving = agree | agrees(np.nan_to_num(forecast[:, j] - cv[:, j]))
         worse = (
             (e_raw > cfg.error_on_m)
             & (e_raw > cfg.error_ratio * e_cv)
             & (self._force > cfg.force_on_n)
-            & ~agree
+            & ~agree_moving
         )
         # A loop that runs away drags every forecast's error up: constant velocity's and
         # the forecast's own (a jerky person alone raises only constant velocity's).
-        runaway = (e_cv > cfg.runaway_m) & (e_raw > cfg.runaway_m)
+        # The person who leads does positive work on the robot; in a loop that runs away the
+        # robot moves the person, whose arm only absorbs: the test waits for that.
+        runaway = (
+            (e_cv > cfg.runaway_m)
+            & (e_raw > cfg.runaway_m)
+            & (e_raw > cfg.runaway_ratio * e_cv)
+            & (self._power < cfg.runaway_power_w)
+            & ~agree
+        )
         trip = bad | worse | runaway
         calm = ~bad & ((e_raw < cfg.error_off_m) | (e_raw <= e_cv))
         self._calm_s = np.where(self._tripped & calm, self._calm_s + dt, 0.0)

@@ -7,6 +7,7 @@ one row per controller, alpha and forecast; nothing here computes a metric.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import matplotlib
@@ -166,6 +167,57 @@ def subjects_section(record: dict[str, Any]) -> list[str]:
     return lines
 
 
+def guard_text(g: dict[str, Any]) -> str:
+    """The guard's rules in words, with the thresholds the record ran.
+
+    Older records lack the newer rules: each is told only where its setting is in the record.
+    """
+
+    def get(k: str, default: float) -> float:
+        return float(g.get(k, default))
+
+    tau = get("error_tau_s", 0.05) * 1000
+    runaway = (
+        f"when both the forecast's and constant velocity's errors grow past "
+        f"{get('runaway_m', 0.008) * 1000:g} mm (the tip's motion is no longer smooth: the "
+        "loop runs away, which drags every forecast's error up)"
+    )
+    if "runaway_ratio" in g:
+        runaway += (
+            f", the forecast's error is at least {get('runaway_ratio', 0.75):g}x constant "
+            "velocity's (a forecast clearly better than its fallback is not replaced by it) "
+            f"and the person's power into the robot (u_h . xd, smoothed over "
+            f"{get('power_tau_s', 0.3):g} s) is below {get('runaway_power_w', 0.5):g} W (a "
+            "person who leads does positive work; in a runaway the robot moves the person)"
+        )
+    cos = get("agree_cos", 0.5)
+    deg = math.degrees(math.acos(max(-1.0, min(1.0, cos))))
+    return (
+        "The guard (`phri_intent.predict.guard`) sits between the forecast and the "
+        f"controller. Each step it scores the forecast's {int(get('check_index', 19)) + 1}th "
+        f"point made {int(get('check_index', 19)) + 1} steps ago against where the tip is now "
+        f"(smoothed over {tau:g} ms), and the same error of constant velocity. It hands the "
+        f"controller constant velocity instead (blended in over {get('ramp_s', 0.1):g} s) "
+        f"{runaway}, or when the forecast's error is over {get('error_on_m', 0.01) * 1000:g} "
+        f"mm and {get('error_ratio', 3.0):g}x constant velocity's while the person pushes "
+        f"with more than {get('force_on_n', 9.0):g} N (smoothed over "
+        f"{get('force_tau_s', 0.2):g} s) and pulls elsewhere: a forecast whose point lies "
+        f"where they pull (within {deg:.0f} degrees), at least |u_h| / "
+        f"{get('agree_stiffness', 4000.0):g} N/m ahead (eq. 12 for a stiff arm), is one "
+        "they agree with and is kept, however far the tip lags it"
+        + (
+            " (for the error test, its point ahead of constant velocity's counts too: the "
+            "intention moves on while the tip follows)"
+            if "runaway_ratio" in g
+            else ""
+        )
+        + f". The forecast comes back after its error has stayed low for "
+        f"{get('hold_s', 1.0):g} s, doubled at each further trip of the episode. Its "
+        "thresholds were set on the built-in subjects' trials, then run unchanged on "
+        "people kept aside."
+    )
+
+
 def render_page(
     record: dict[str, Any], headline: str = "cautious", more: list[dict[str, Any]] | None = None
 ) -> str:
@@ -206,19 +258,7 @@ def render_page(
         "the intention, `phri_intent.sim.loop.IntentionOracle`). One cell alone: "
         "`phri-intent simulate --controller mpc --alpha 0.99 --forecast impedance [--guard]`.",
         "",
-        "The guard (`phri_intent.predict.guard`) sits between the forecast and the "
-        "controller. Each step it scores the forecast's 20th point made 20 steps ago against "
-        "where the tip is now (smoothed over 50 ms), and the same error of constant velocity. "
-        "It hands the controller constant velocity instead (blended in over 0.1 s) when both "
-        "the forecast's and constant velocity's errors grow past 8 mm (the tip's motion is "
-        "no longer smooth: the loop runs away, which drags every forecast's error up), or when the "
-        "forecast's error is over 10 mm and 3x constant velocity's while the person pushes "
-        "with more than 9 N (smoothed over 0.2 s) and pulls elsewhere: a forecast whose point "
-        "lies where they pull (within 60 degrees), at least |u_h| / 4000 N/m ahead (eq. 12 "
-        "for the stiffest plausible arm), is one they agree with and is kept, however far "
-        "the tip lags it. The forecast comes back after its error "
-        "has stayed low for 1 s, doubled at each further trip of the episode. Its thresholds "
-        "were set on `cautious` (the headline), then run unchanged on the other subjects.",
+        guard_text(cfg.get("guard") or {}),
         "",
     ]
     order = [headline] + [g for g in groups if g != headline]
