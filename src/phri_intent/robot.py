@@ -26,6 +26,11 @@ from phri_intent import DT
 #: square matrix.
 MatrixLike = np.ndarray | Sequence[float] | Sequence[Sequence[float]]
 
+#: The paper's impedance (III-A) on every axis: inertia M (kg) and damping C (Ns/m), K = 0.
+#: The one default of every robot, rollout and residual base that says "the paper's robot".
+PAPER_MASS = 10.0
+PAPER_DAMPING = 100.0
+
 #: Relative tolerance of the symmetry and definiteness checks.
 _TOL = 1e-9
 
@@ -96,8 +101,8 @@ class ImpedanceParams:
         K: Stiffness (N/m), symmetric positive semidefinite.
     """
 
-    M: MatrixLike = field(default_factory=lambda: [10.0, 10.0])
-    C: MatrixLike = field(default_factory=lambda: [100.0, 100.0])
+    M: MatrixLike = field(default_factory=lambda: [PAPER_MASS] * 2)
+    C: MatrixLike = field(default_factory=lambda: [PAPER_DAMPING] * 2)
     K: MatrixLike = field(default_factory=lambda: [0.0, 0.0])
 
     def __post_init__(self) -> None:
@@ -122,7 +127,7 @@ class ImpedanceParams:
         """The paper's impedance, M = 10 I kg, C = 100 I Ns/m, K = 0, for ``dof`` axes."""
         if not isinstance(dof, int) or dof < 1:
             raise ValueError(f"dof must be an integer >= 1, got {dof!r}")
-        return cls(M=[10.0] * dof, C=[100.0] * dof, K=[0.0] * dof)
+        return cls(M=[PAPER_MASS] * dof, C=[PAPER_DAMPING] * dof, K=[0.0] * dof)
 
 
 class ImpedanceRobot:

@@ -5,7 +5,8 @@ the window LSTM (every output, both learned bases and the intention base, reload
 streaming LSTM (fresh and reloaded), the ridge model, memory-wrapped predictors (window
 and streaming) and the ONNX twins (skipped without onnxruntime). Each is checked for
 shape, finiteness, determinism, layout, its checkpoint round trip where it has one, and
-``step`` == ``predict`` where it streams.
+``step`` == ``predict`` where it streams, by the library's own checker
+(:func:`phri_intent.predict.check.check_predictor`), which a user runs on their own class.
 """
 
 from collections.abc import Callable
@@ -18,10 +19,10 @@ import pytest
 import torch
 from predict_synth import TINY, TINY_MODEL, wavy_episode
 
-from phri_intent.data.layout import FeatureLayout
 from phri_intent.data.windows import make_windows
-from phri_intent.predict.base import Predictor, StreamingPredictor, is_streaming
+from phri_intent.predict.base import Predictor, is_streaming
 from phri_intent.predict.baselines import BASELINES, make_baseline
+from phri_intent.predict.check import PredictorCheckError, check_predictor
 from phri_intent.predict.checkpoint import KINDS, save_checkpoint
 from phri_intent.predict.config import OUTPUTS, StreamingConfig
 from phri_intent.predict.intention import IntentionBaseline
@@ -123,48 +124,103 @@ FACTORIES: dict[str, Callable[[Path], Any]] = {
     "onnx-streaming": _onnx(_streaming),
 }
 
-#: How close ``step`` over a window's k samples must come to ``predict`` (float32 models).
-_STEP_EQUALS_PREDICT_ATOL = 1e-6
-
-
 @pytest.mark.parametrize("name", sorted(FACTORIES))
 def test_predictor_conforms(name: str, tmp_path: Path) -> None:
+    # The library's own checker (phri_intent.predict.check), on the tests' windows and on
+    # the checker's probe windows; ``rebuild`` holds the construction to its seeds.
     p = FACTORIES[name](tmp_path)
-    assert isinstance(p, Predictor)
-    assert isinstance(p.name, str) and p.name
-    assert isinstance(p.layout, FeatureLayout) and p.layout == TINY
+    assert p.layout == TINY
     w = make_windows([wavy_episode(3)], TINY, stride=7)
-    n, d = TINY.horizon, TINY.dof
-    for b in (1, 3):
-        for ref in (None, w.ref_future[:b]):
-            out = p.predict(w.features[:b], ref)
-            assert out.shape == (b, n, d) and out.dtype == np.float64
-            assert np.all(np.isfinite(out))
-    # Batched and one-by-one forecasts agree, and the call has no hidden state.
-    full = p.predict(w.features, w.ref_future)
-    single = np.concatenate(
-        [p.predict(w.features[i : i + 1], w.ref_future[i : i + 1]) for i in range(len(w))]
-    )
-    np.testing.assert_allclose(full, single, atol=1e-6)
-    np.testing.assert_array_equal(p.predict(w.features, w.ref_future), full)
-    # Forecasts start near the current position (all positions are absolute, in m).
-    x_t = w.features[:, -1, TINY.group("x")]
-    assert np.abs(full[:, 0] - x_t).max() < 1.0
-    # Deterministic: the same construction (same seeds) forecasts the same, bit for bit.
-    np.testing.assert_array_equal(FACTORIES[name](tmp_path).predict(w.features, w.ref_future), full)
-    # A learned predictor survives its checkpoint round trip unchanged.
-    if hasattr(p, "to_checkpoint"):
-        again = load_predictor(save_checkpoint(tmp_path / "round-trip.pt", p))
-        assert type(again) is type(p) and again.name == p.name and again.layout == p.layout
-        np.testing.assert_array_equal(again.predict(w.features, w.ref_future), full)
-    # A streaming predictor fed a window's k samples one by one forecasts what predict does.
-    assert is_streaming(p) == isinstance(p, StreamingPredictor)
-    if is_streaming(p):
-        p.reset(len(w))
-        for i in range(TINY.window):
-            out = p.step(w.features[:, i])
-        assert out.shape == (len(w), n, d) and out.dtype == np.float64
-        np.testing.assert_allclose(out, full, atol=_STEP_EQUALS_PREDICT_ATOL)
+    check_predictor(p, w, rebuild=lambda: FACTORIES[name](tmp_path))
+    check_predictor(p)
+
+
+class _Mm:
+    """A forecast in mm: breaks the units rule."""
+
+    name = "in-mm"
+    layout = TINY
+
+    def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
+        return 1000.0 * make_baseline("hold", TINY).predict(features)
+
+
+class _Short(_Mm):
+    """One step short of the horizon: breaks the shape rule."""
+
+    name = "short"
+
+    def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
+        return make_baseline("hold", TINY).predict(features)[:, :-1]
+
+
+class _Nan(_Mm):
+    name = "nan"
+
+    def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
+        out = make_baseline("hold", TINY).predict(features)
+        out[0, -1, 0] = np.nan
+        return out
+
+
+class _Float32(_Mm):
+    name = "f32"
+
+    def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
+        return make_baseline("hold", TINY).predict(features).astype(np.float32)
+
+
+class _Stateful(_Mm):
+    """Drifts from call to call: breaks the no-hidden-state rule."""
+
+    name = "stateful"
+    calls = 0
+
+    def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
+        self.calls += 1
+        return make_baseline("hold", TINY).predict(features) + 1e-3 * self.calls
+
+
+class _Lax(_Mm):
+    """Takes any window length: breaks the bad-input rule."""
+
+    name = "lax"
+
+    def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
+        x_t = np.asarray(features, dtype=np.float64)[:, -1, TINY.group("x")]
+        return np.repeat(x_t[:, None], TINY.horizon, axis=1)
+
+
+class _NoName:
+    layout = TINY
+
+    def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
+        return make_baseline("hold", TINY).predict(features)
+
+
+@pytest.mark.parametrize(
+    ("bad", "match"),
+    [
+        (_Mm(), "must be absolute and in m"),
+        (_Short(), r"shape \(B, N, dof\)"),
+        (_Nan(), "NaN or inf"),
+        (_Float32(), "float64"),
+        (_Stateful(), "hidden state"),
+        (_Lax(), "expected a ValueError"),
+        (_NoName(), "'name' must be a non-empty str"),
+    ],
+)
+def test_checker_names_what_is_wrong(bad: object, match: str) -> None:
+    with pytest.raises(PredictorCheckError, match=match):
+        check_predictor(bad)
+
+
+def test_checker_catches_step_that_differs_from_predict() -> None:
+    p = make_baseline("impedance", TINY)
+    step = p.step  # type: ignore[attr-defined]
+    p.step = lambda f: step(f) + 1e-3  # type: ignore[attr-defined]
+    with pytest.raises(PredictorCheckError, match="step over a window"):
+        check_predictor(p)
 
 
 def test_every_kind_is_covered_and_loadable() -> None:

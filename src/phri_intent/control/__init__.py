@@ -16,6 +16,7 @@ from phri_intent.control.cgt import CGTConfig, CGTController, solve_lqr
 from phri_intent.control.impedance import IMPConfig, IMPController, MGController
 from phri_intent.control.mpc.config import MPCConfig, MPCConfigError
 from phri_intent.control.mpc.controller import MPCController
+from phri_intent.predict.base import REFERENCE_INDEX
 from phri_intent.robot import ImpedanceParams, ImpedanceRobot
 
 #: Registered controller names.
@@ -70,7 +71,7 @@ def make_controller(
     impedance: ImpedanceParams | None = None,
     dt: float = DT,
     arbitration: ArbitrationConfig | None = None,
-    reference_index: int = 19,
+    reference_index: int = REFERENCE_INDEX,
 ) -> Controller:
     """Build a registered controller with its impedance model.
 

@@ -40,15 +40,17 @@ import numpy as np
 
 from phri_intent.control.base import (
     Controller,
+    ControllerDiagnostics,
     HorizonInput,
     PointInput,
     check_state,
     nominal_where_nan,
 )
-from phri_intent.control.cgt import CGTConfig, CGTController
+from phri_intent.control.cgt import PAPER_ALPHA, CGTConfig, CGTController
 from phri_intent.control.mpc.config import MPCConfig
 from phri_intent.control.mpc.controller import MPCController
 from phri_intent.control.mpc.gains import mpc_gains
+from phri_intent.predict.base import REFERENCE_INDEX
 from phri_intent.predict.intention import DEFAULT_STIFFNESS
 from phri_intent.robot import ImpedanceRobot
 
@@ -96,7 +98,7 @@ class ArbitrationConfig:
     """
 
     policy: str = "fixed"
-    alpha: float = 0.8
+    alpha: float = PAPER_ALPHA
     alpha_min: float = 0.6
     alpha_max: float = 0.95
     rate_per_s: float = 2.0
@@ -303,7 +305,7 @@ class ArbitratedController(Controller):
         base: CGTController | MPCController,
         config: ArbitrationConfig,
         *,
-        reference_index: int = 19,
+        reference_index: int = REFERENCE_INDEX,
     ) -> None:
         """Schedule ``base``'s gains over alpha.
 
@@ -351,6 +353,11 @@ class ArbitratedController(Controller):
         self._past: list[np.ndarray] = []  # forecasts' error_lag-th points, oldest first
         self.alpha_log: list[np.ndarray] = []
         self.stats: dict[str, float] = {"steps": 0, "max_alpha_force_step_n": 0.0, "shortened": 0}
+
+    def diagnostics(self) -> ControllerDiagnostics:
+        """A copy of :attr:`stats` and the alpha of every step, (T, B) (None before any)."""
+        alpha = np.stack(self.alpha_log) if self.alpha_log else None
+        return ControllerDiagnostics(stats=dict(self.stats), alpha=alpha)
 
     def _effort(self, z: np.ndarray, ref: PointInput) -> np.ndarray:
         """The point interface: references held over the horizon, no measured force."""

@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import threading
 from abc import ABC, abstractmethod
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -137,6 +137,25 @@ def nominal_where_nan(
         x_h = np.where(bad[:, None, None], x_r, x_h)
         v_h = np.where(bad[:, None, None], v_r, v_h)
     return x_h, v_h, bad
+
+
+@dataclass(frozen=True, eq=False)
+class ControllerDiagnostics:
+    """What a controller reports about the steps since its last :meth:`Controller.reset`.
+
+    The one declared way a simulator or a bench reads a controller's extras (no
+    ``getattr`` of attributes only some controllers have).
+
+    Attributes:
+        stats: Counters and extremes by name (the MPC's fallbacks and active bounds, an
+            online alpha's largest force step, ...); empty for a controller that keeps none.
+        alpha: (T, B) the assistance level of every step and episode of an online alpha
+            (:class:`~phri_intent.control.arbitration.ArbitratedController`); None for a
+            fixed one or none.
+    """
+
+    stats: Mapping[str, float] = field(default_factory=dict)
+    alpha: np.ndarray | None = None
 
 
 class Controller(ABC):
@@ -272,6 +291,13 @@ class Controller(ABC):
         A controller that keeps state of its own overrides this and calls it.
         """
         self.guard.reset()
+
+    def diagnostics(self) -> ControllerDiagnostics:
+        """A copy of what this controller reports since :meth:`reset` (here: nothing).
+
+        A controller that keeps counters or an online alpha overrides this.
+        """
+        return ControllerDiagnostics()
 
     def equilibrium(
         self, x_ref_r: np.ndarray, xd_ref_r: np.ndarray, xdd_ref_r: np.ndarray

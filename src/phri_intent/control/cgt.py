@@ -32,6 +32,10 @@ import scipy.linalg
 from phri_intent.control.base import Controller, PointInput, check_batch
 from phri_intent.robot import ImpedanceRobot, MatrixLike, as_square, check_symmetric
 
+#: The paper's assistance level alpha (eq. 5, III-A): the one default of every CGT, MPC game
+#: and online arbitration.
+PAPER_ALPHA = 0.8
+
 #: Paper III-A, per axis: position weight 1, velocity weight 1e-4; input weight 5e-4.
 _Q_POS, _Q_VEL, _R = 1.0, 1e-4, 5e-4
 
@@ -65,7 +69,7 @@ class CGTConfig:
     Q_rr: MatrixLike = field(default_factory=lambda: _paper_q(2))
     R_h: MatrixLike = field(default_factory=lambda: [_R] * 2)
     R_r: MatrixLike = field(default_factory=lambda: [_R] * 2)
-    alpha: float = 0.8
+    alpha: float = PAPER_ALPHA
 
     def __post_init__(self) -> None:
         r_h = as_square(self.R_h, "CGTConfig.R_h")
@@ -90,7 +94,7 @@ class CGTConfig:
         return int(np.shape(self.R_h)[0])
 
     @classmethod
-    def paper(cls, dof: int = 2, alpha: float = 0.8) -> CGTConfig:
+    def paper(cls, dof: int = 2, alpha: float = PAPER_ALPHA) -> CGTConfig:
         """The paper's weights extended to ``dof`` axes."""
         if not isinstance(dof, int) or dof < 1:
             raise ValueError(f"dof must be an integer >= 1, got {dof!r}")

@@ -15,6 +15,11 @@ import numpy as np
 from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout
 
+#: The forecast point (0-based; 19 is the paper's 20th, 0.16 s ahead at 8 ms) a point
+#: controller (the CGT, IMP, MG) takes as the human reference x_ref_h: the one default of
+#: every ``reference_index`` (simulator, controllers, runtime).
+REFERENCE_INDEX = 19
+
 
 @runtime_checkable
 class Predictor(Protocol):
@@ -85,13 +90,17 @@ def for_episode(predictor: Predictor, ep: Episode) -> Predictor:
     return predictor.for_episode(ep) if isinstance(predictor, EpisodeAware) else predictor
 
 
-def check_windows(name: str, layout: FeatureLayout, features: np.ndarray) -> np.ndarray:
-    """``features`` as an array of (B, k, 4*dof) windows, its dtype kept.
+def check_windows(
+    name: str, layout: FeatureLayout, features: np.ndarray, dtype: type | None = None
+) -> np.ndarray:
+    """``features`` as an array of (B, k, 4*dof) windows (of ``dtype``; None: its own).
+
+    The one input check of every predictor's ``predict``.
 
     Raises:
         ValueError: Another shape; the message names the predictor ``name``.
     """
-    features = np.asarray(features)
+    features = np.asarray(features, dtype=dtype)
     k, f = layout.window, layout.n_features
     if features.ndim != 3 or features.shape[1:] != (k, f):
         raise ValueError(f"{name}: features must have shape (B, {k}, {f}), got {features.shape}")

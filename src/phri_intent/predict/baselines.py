@@ -32,7 +32,8 @@ import numpy as np
 from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout, Windows
 from phri_intent.metrics import HORIZONS, horizon_errors
-from phri_intent.predict.base import Predictor
+from phri_intent.predict.base import Predictor, check_windows
+from phri_intent.robot import PAPER_DAMPING, PAPER_MASS
 
 #: Names accepted by :func:`make_baseline`.
 BASELINES: tuple[str, ...] = (
@@ -63,8 +64,8 @@ class RolloutRobot:
         damping: Damping per axis (Ns/m), > 0; one value is broadcast to every axis.
     """
 
-    mass: tuple[float, ...] = (10.0,)
-    damping: tuple[float, ...] = (100.0,)
+    mass: tuple[float, ...] = (PAPER_MASS,)
+    damping: tuple[float, ...] = (PAPER_DAMPING,)
 
     def __post_init__(self) -> None:
         for name in ("mass", "damping"):
@@ -157,15 +158,6 @@ def check_acc_samples(acc_samples: int, layout: FeatureLayout, where: str) -> in
     return acc_samples
 
 
-def check_features(name: str, layout: FeatureLayout, features: np.ndarray) -> np.ndarray:
-    """(B, k, 4*dof) windows as float64, or ValueError naming ``name`` and the shape."""
-    features = np.asarray(features, dtype=np.float64)
-    k, f = layout.window, layout.n_features
-    if features.ndim != 3 or features.shape[1:] != (k, f):
-        raise ValueError(f"{name}: features must have shape (B, {k}, {f}), got {features.shape}")
-    return features
-
-
 class HoldPosition:
     """Predicts that the person holds the current position x_T."""
 
@@ -175,7 +167,7 @@ class HoldPosition:
 
     def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
         """(B, k, 4*dof) windows -> (B, N, dof) positions, all equal to x_T (m)."""
-        features = check_features(self.name, self.layout, features)
+        features = check_windows(self.name, self.layout, features, np.float64)
         x_t = features[:, -1, self.layout.group("x")]  # (B, d)
         return np.repeat(x_t[:, None, :], self.layout.horizon, axis=1)
 
@@ -189,7 +181,7 @@ class ConstantVelocity:
 
     def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
         """(B, k, 4*dof) windows -> (B, N, dof) extrapolated positions (m)."""
-        features = check_features(self.name, self.layout, features)
+        features = check_windows(self.name, self.layout, features, np.float64)
         x_t = features[:, -1, self.layout.group("x")]  # (B, d)
         xd_t = features[:, -1, self.layout.group("xd")]  # (B, d) m/s
         steps = np.arange(1, self.layout.horizon + 1) * self.layout.dt  # (N,) s
@@ -209,7 +201,7 @@ class NominalReference:
 
     def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
         """(B, k, 4*dof) windows (+ (B, N, dof) future plan) -> (B, N, dof) positions (m)."""
-        features = check_features(self.name, self.layout, features)
+        features = check_windows(self.name, self.layout, features, np.float64)
         n, d = self.layout.horizon, self.layout.dof
         x_t = features[:, -1, self.layout.group("x")]  # (B, d)
         ref = features[:, :, self.layout.group("x_ref_r")]  # (B, k, d)
@@ -255,7 +247,7 @@ class HumanTargetEstimate:
 
     def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
         """(B, k, 4*dof) windows -> (B, N, dof) positions, all ``x_T + K u_h,T`` (m)."""
-        features = check_features(self.name, self.layout, features)
+        features = check_windows(self.name, self.layout, features, np.float64)
         x_t = features[:, -1, self.layout.group("x")]  # (B, d) m
         u_t = features[:, -1, self.layout.group("u_h")]  # (B, d) N
         target = x_t + self.gain * u_t
@@ -370,7 +362,7 @@ class PhysicalRollout:
 
     def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
         """(B, k, 4*dof) windows -> (B, N, dof) rolled-out positions (m)."""
-        features = check_features(self.name, self.layout, features)
+        features = check_windows(self.name, self.layout, features, np.float64)
         return self._from_history(features)
 
     def reset(self, batch: int = 1) -> None:

@@ -25,6 +25,7 @@ from phri_intent.predict.intention import (
     DEFAULT_STIFFNESS,
     IntentionParams,
 )
+from phri_intent.robot import PAPER_DAMPING, PAPER_MASS
 
 OUTPUTS = ("residual", "relative", "absolute")
 BASES = ("constant-velocity", "hold", "impedance", "constant-acceleration", "intention")
@@ -159,8 +160,8 @@ class ModelConfig(ConfigDict):
     ref_origin: str = "x_T"
     activation: str = "relu"
     zero_init_head: bool = True
-    base_mass: float = 10.0
-    base_damping: float = 100.0
+    base_mass: float = PAPER_MASS
+    base_damping: float = PAPER_DAMPING
     acc_samples: int = ACC_SAMPLES
     residual_gain: tuple[float, ...] = ()
     target: str = "path"
@@ -282,8 +283,8 @@ class StreamingConfig(ConfigDict):
     warmup: int = 25
     episodes_per_batch: int = 4
     max_segment: int = 500
-    base_mass: float = 10.0
-    base_damping: float = 100.0
+    base_mass: float = PAPER_MASS
+    base_damping: float = PAPER_DAMPING
     acc_samples: int = ACC_SAMPLES
 
     def __post_init__(self) -> None:

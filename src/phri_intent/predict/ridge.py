@@ -27,12 +27,14 @@ from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout, Windows
 from phri_intent.data.windows import make_windows
 from phri_intent.metrics import HORIZONS, horizon_errors
-from phri_intent.predict.baselines import ACC_SAMPLES, ROLLOUTS, check_features
+from phri_intent.predict.base import check_windows
+from phri_intent.predict.baselines import ACC_SAMPLES, ROLLOUTS
 from phri_intent.predict.checkpoint import checkpoint_payload
 from phri_intent.predict.config import ConfigDict, ModelConfig
 from phri_intent.predict.normalizer import Normalizer
 from phri_intent.predict.window import base_prediction, fit_normalizer
 from phri_intent.predict.window import transform_inputs as _transform_inputs
+from phri_intent.robot import PAPER_DAMPING, PAPER_MASS
 
 #: Ridge weights (per training sample) tried by :func:`fit_ridge` when validation windows are
 #: given; the one with the lowest validation e_RMS at the horizon N is kept.
@@ -63,8 +65,8 @@ class RidgeConfig(ConfigDict):
     history: int = 50
     every: int = 5
     alpha: float = 1e-3
-    base_mass: float = 10.0
-    base_damping: float = 100.0
+    base_mass: float = PAPER_MASS
+    base_damping: float = PAPER_DAMPING
     acc_samples: int = ACC_SAMPLES
     residual_gain: tuple[float, ...] = ()
 
@@ -193,7 +195,7 @@ class RidgeResidual:
     ) -> np.ndarray:
         """(B, k, 4*dof) windows -> (B, N, dof) forecast positions (m), float64."""
         del ref_future
-        features = check_features(self.name, self.layout, features)
+        features = check_windows(self.name, self.layout, features, np.float64)
         n, d = self.layout.horizon, self.layout.dof
         out = np.empty((features.shape[0], n, d))
         for i in range(0, features.shape[0], batch):

@@ -36,6 +36,7 @@ from phri_intent.control import CONTROLLERS, Controller, make_controller
 from phri_intent.control.guard import EffortGuardConfig
 from phri_intent.control.reference import reference_and_velocity, trajectory_velocity
 from phri_intent.data.plausibility import DEFAULT_LIMITS, PlausibilityLimits
+from phri_intent.predict.base import REFERENCE_INDEX
 
 log = logging.getLogger(__name__)
 
@@ -79,7 +80,7 @@ class OnlineAssist:
         self,
         controller: Controller,
         *,
-        reference_index: int = 19,
+        reference_index: int = REFERENCE_INDEX,
         guard: EffortGuardConfig | None = None,
         limits: PlausibilityLimits | None = None,
     ) -> None:
@@ -243,7 +244,7 @@ def build_assist(
     name: str,
     dof: int,
     *,
-    reference_index: int = 19,
+    reference_index: int = REFERENCE_INDEX,
     guard: EffortGuardConfig | None = None,
 ) -> OnlineAssist:
     """An :class:`OnlineAssist` of a registered controller on the paper's robot.

@@ -46,7 +46,7 @@ import torch
 
 from phri_intent.data.layout import FeatureLayout
 from phri_intent.data.plausibility import DEFAULT_LIMITS, PlausibilityLimits
-from phri_intent.predict.base import Predictor
+from phri_intent.predict.base import REFERENCE_INDEX, Predictor
 from phri_intent.predict.baselines import make_baseline
 from phri_intent.runtime.timing import (
     OnlineInputError,
@@ -155,7 +155,7 @@ class OnlinePredictor:
         predictor: Predictor,
         *,
         fallback: str = "constant-velocity",
-        reference_index: int = 19,
+        reference_index: int = REFERENCE_INDEX,
         gap_factor: float = 1.5,
         max_fill: int = 25,
         limits: PlausibilityLimits | None = None,

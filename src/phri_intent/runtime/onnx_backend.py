@@ -27,6 +27,7 @@ import torch
 from torch import nn
 
 from phri_intent.data.layout import FeatureLayout
+from phri_intent.predict.base import check_windows
 from phri_intent.predict.streaming import StreamingLSTMPredictor, initial_prev
 from phri_intent.predict.window import LSTMPredictor
 
@@ -269,7 +270,7 @@ class OnnxStreamingPredictor:
     def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
         """(B, k, 4*dof) windows -> (B, N, dof): each window run from a zero state."""
         del ref_future
-        x = np.asarray(features, dtype=np.float32)
+        x = check_windows(self.name, self.layout, features, np.float32)
         self.reset(x.shape[0])
         out = np.empty((x.shape[0], self.layout.horizon, self.layout.dof))
         for i in range(x.shape[1]):

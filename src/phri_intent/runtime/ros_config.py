@@ -18,6 +18,7 @@ from typing import Any
 
 from phri_intent.data.mapping import TopicMapping
 from phri_intent.data.wrench import WrenchConfig
+from phri_intent.predict.base import REFERENCE_INDEX
 
 #: Inference backends of the node.
 BACKENDS: tuple[str, ...] = ("torch", "onnx")
@@ -69,7 +70,7 @@ class NodeConfig:
     alpha: float | None = None
     diagnostics_topic: str = "/diagnostics"
     fallback: str = "constant-velocity"
-    reference_index: int = 19
+    reference_index: int = REFERENCE_INDEX
     gap_factor: float = 2.5
     max_fill: int = 25
     stale_after_s: float = 0.05

@@ -43,6 +43,7 @@ from typing import Any
 
 from phri_intent.control import CONTROLLERS
 from phri_intent.control.guard import EffortGuardConfig
+from phri_intent.predict.base import REFERENCE_INDEX
 from phri_intent.predict.baselines import BASELINES
 from phri_intent.predict.load import load_predictor
 from phri_intent.predict.memory import TaskMemory, check_fitted_on, with_memory
@@ -94,7 +95,7 @@ def build_server(
     *,
     record_dir: str | Path | None = None,
     fallback: str = "constant-velocity",
-    reference_index: int = 19,
+    reference_index: int = REFERENCE_INDEX,
     flush_every: int = 0,
     backend: str = "torch",
     memory_path: str | Path | None = None,
@@ -198,7 +199,7 @@ def serve(
     stop_event: threading.Event | None = None,
     *,
     fallback: str = "constant-velocity",
-    reference_index: int = 19,
+    reference_index: int = REFERENCE_INDEX,
     flush_every: int = 0,
     backend: str = "torch",
     threads: int = 1,

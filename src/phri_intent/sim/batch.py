@@ -234,15 +234,15 @@ def _run(
     x_ref_h = np.asarray(ops.x_ref_h)
     episodes = []
     if controller_log is not None:
-        alpha_log = getattr(ctrl, "alpha_log", None)
+        diagnostics = ctrl.diagnostics()
         controller_log.append(
             {
                 "episode_ids": [
                     f"{c.trajectory}-{c.subject_name}-{c.controller}-s{c.seed}-{b:03d}"
                     for c, b, _, _ in members
                 ],
-                "stats": dict(getattr(ctrl, "stats", {})),
-                "alpha": None if not alpha_log else np.stack(alpha_log),
+                "stats": dict(diagnostics.stats),
+                "alpha": diagnostics.alpha,
             }
         )
         if guard is not None:

@@ -20,7 +20,7 @@ from phri_intent.control import (
 from phri_intent.control import make_controller as _make_controller
 from phri_intent.control.base import Controller
 from phri_intent.data.layout import FeatureLayout
-from phri_intent.predict.base import Predictor
+from phri_intent.predict.base import REFERENCE_INDEX, Predictor
 from phri_intent.robot import ImpedanceParams
 from phri_intent.tasks.instance import (
     OBSTACLE_SIZE,
@@ -79,7 +79,7 @@ class SimConfig:
     seed: int = 0
     dof: int = 2
     dt: float = DT
-    reference_index: int = 19
+    reference_index: int = REFERENCE_INDEX
     window: int = 125
     horizon: int = 50
     obstacle: bool = True

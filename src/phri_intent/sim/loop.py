@@ -27,7 +27,7 @@ from phri_intent.control.base import Controller
 from phri_intent.control.reference import reference_and_velocity, trajectory_velocity
 from phri_intent.data.layout import FeatureLayout
 from phri_intent.operator import OperatorModel
-from phri_intent.predict.base import Predictor
+from phri_intent.predict.base import REFERENCE_INDEX, Predictor
 from phri_intent.predict.guard import ForecastGuard
 from phri_intent.tasks.instance import TaskInstance
 
@@ -94,7 +94,7 @@ def closed_loop(
     predictor: Predictor | None = None,
     window: int = 125,
     horizon: int = 50,
-    reference_index: int = 19,
+    reference_index: int = REFERENCE_INDEX,
     progress: Callable[[int, int], None] | None = None,
     guard: ForecastGuard | None = None,
 ) -> LoopTrace:

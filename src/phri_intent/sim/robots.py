@@ -16,7 +16,7 @@ import numpy as np
 from phri_intent.control import CGTConfig
 from phri_intent.data.episode import Episode
 from phri_intent.predict.base import Predictor
-from phri_intent.robot import ImpedanceParams
+from phri_intent.robot import PAPER_DAMPING, PAPER_MASS, ImpedanceParams
 from phri_intent.sim.batch import simulate_many
 from phri_intent.sim.config import SimConfig
 
@@ -49,8 +49,8 @@ class SimRobot:
     name: str
     controller: str = "cgt"
     r_r: float = 5e-4
-    M: float = 10.0
-    C: float = 100.0
+    M: float = PAPER_MASS
+    C: float = PAPER_DAMPING
     force_lead_s: float = 0.0
 
     def __post_init__(self) -> None:

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from phri_intent.control.cgt import CGTConfig
+from phri_intent.control.cgt import PAPER_ALPHA, CGTConfig
 
 #: Accepted values of :attr:`MPCConfig.terminal` and :attr:`MPCConfig.human_force`.
 TERMINALS: tuple[str, ...] = ("dare", "stage")
@@ -152,7 +152,7 @@ class MPCConfig:
     @property
     def alpha(self) -> float:
         """The assistance level of the game (the paper's 0.8 when ``game`` is None)."""
-        return 0.8 if self.game is None else self.game.alpha
+        return PAPER_ALPHA if self.game is None else self.game.alpha
 
     def with_alpha(self, alpha: float) -> MPCConfig:
         """The same MPC with the game's alpha replaced (validated by :class:`CGTConfig`)."""

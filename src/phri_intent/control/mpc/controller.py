@@ -47,6 +47,7 @@ import numpy as np
 
 from phri_intent.control.base import (
     Controller,
+    ControllerDiagnostics,
     HorizonInput,
     PointInput,
     check_batch,
@@ -122,6 +123,10 @@ class MPCController(Controller):
         self.reset()
         if self._qp is not None:
             self._probe()
+
+    def diagnostics(self) -> ControllerDiagnostics:
+        """A copy of :attr:`stats`."""
+        return ControllerDiagnostics(stats=dict(self.stats))
 
     def reset(self) -> None:
         """Zero the counters and forget the last plans (a new batch of episodes)."""
