@@ -1,42 +1,96 @@
-"""One conformance test over every registered controller (Gymnasium's check_env spirit)."""
+"""One conformance test over every registered controller (Gymnasium's check_env spirit).
+
+The rules live in the library (:func:`phri_intent.control.check.check_controller`), so a
+user runs the same checker on their own controller; this test runs it over every registered
+one and shows that it names what a broken controller gets wrong.
+"""
 
 import numpy as np
 import pytest
 
-from phri_intent.control import CONTROLLERS, Controller, make_controller
-from phri_intent.robot import ImpedanceRobot
+from phri_intent.control import CONTROLLERS, ArbitrationConfig, make_controller
+from phri_intent.control.base import Controller, PointInput
+from phri_intent.control.check import ControllerCheckError, check_controller
+from phri_intent.robot import ImpedanceParams, ImpedanceRobot
 
 
 @pytest.mark.parametrize("dof", [2, 6])
 @pytest.mark.parametrize("name", CONTROLLERS)
 def test_controller_conformance(name, dof):
     c = make_controller(name, dof=dof)
-    assert isinstance(c, Controller)
-    assert c.name == name
-    assert isinstance(c.robot, ImpedanceRobot) and c.robot.dof == dof == c.dof
-    assert isinstance(c.uses_human_reference, bool)
-    rng = np.random.default_rng(0)
-    b = 5
-    z = rng.normal(size=(b, 2 * dof))
-    x_r, xd_r, xdd_r, x_h, xd_h = (rng.normal(size=(b, dof)) for _ in range(5))
-    u = c.effort(z, x_r, xd_r, x_h, xd_h)
-    assert u.shape == (b, dof) and np.all(np.isfinite(u))
-    # Batched: row b of the batch equals the effort computed alone.
-    one = c.effort(z[1:2], x_r[1:2], xd_r[1:2], x_h[1:2], xd_h[1:2])
-    np.testing.assert_allclose(one[0], u[1], atol=1e-12)
-    # At rest on agreeing references there is nothing to assist.
-    at_ref = c.effort(np.hstack([x_r, xd_r]), x_r, xd_r, x_r, xd_r)
-    np.testing.assert_allclose(at_ref, 0.0, atol=1e-10)
-    eq = c.equilibrium(x_r, xd_r, xdd_r)
-    assert eq is None or (len(eq) == 3 and all(np.shape(e) == (b, dof) for e in eq))
-    # Closed loop without a person: the tip at rest on a fixed reference stays there.
-    x_fix = rng.normal(size=(1, dof))
-    still = np.zeros((1, dof))
-    zz = np.hstack([x_fix, still])
-    for _ in range(50):
-        u_r = c.effort(zz, x_fix, still, x_fix, still)
-        e = c.equilibrium(x_fix, still, still)
-        zz = c.robot.step(zz, still, u_r, *(e or (None, None, None)))
-    np.testing.assert_allclose(zz[0, :dof], x_fix[0], atol=1e-10)
-    with pytest.raises(ValueError, match="z must have shape"):
-        c.effort(np.zeros((b, dof)), x_r, xd_r, x_h)
+    assert c.name == name and c.dof == dof
+    check_controller(c)
+
+
+def test_arbitrated_controller_conforms():
+    # (An arbitrated MPC's point interface holds the reference position over its horizon
+    # while its velocity moves, so it is not "at rest" there: it is driven through
+    # effort_trajectory, tests/control/test_arbitration.py.)
+    check_controller(make_controller("cgt", arbitration=ArbitrationConfig(policy="force")))
+
+
+class _Pusher(Controller):
+    """Pushes 1 N on every axis whatever the state: breaks the rest rule."""
+
+    name = "pusher"
+
+    def __init__(self, dof: int = 2) -> None:
+        self.robot = ImpedanceRobot.from_params(ImpedanceParams.paper(dof), 0.008)
+
+    def _effort(self, z: np.ndarray, ref: PointInput) -> np.ndarray:
+        b = ref.check(z, self.dof)
+        return np.ones((b, self.dof))
+
+
+class _Transposed(_Pusher):
+    name = "transposed"
+
+    def _effort(self, z: np.ndarray, ref: PointInput) -> np.ndarray:
+        b = ref.check(z, self.dof)
+        return np.zeros((self.dof, b))
+
+
+class _Coupled(_Pusher):
+    """Mixes the episodes of a batch: breaks the batched rule."""
+
+    name = "coupled"
+
+    def _effort(self, z: np.ndarray, ref: PointInput) -> np.ndarray:
+        ref.check(z, self.dof)
+        e = ref.x_ref_r - z[:, : self.dof]
+        return e + e.mean(axis=0, keepdims=True)
+
+
+class _Unnamed(_Pusher):
+    name = ""
+
+
+@pytest.mark.parametrize(
+    ("bad", "match"),
+    [
+        (_Pusher(), "at rest on agreeing references"),
+        (_Transposed(), r"shape \(B, dof\)"),
+        (_Coupled(), "in a batch differs"),
+        (_Unnamed(), "'name' must be a non-empty str"),
+        (object(), "is not a phri_intent.control.base.Controller"),
+    ],
+)
+def test_checker_names_what_is_wrong(bad, match):
+    with pytest.raises(ControllerCheckError, match=match):
+        check_controller(bad)
+
+
+def test_diagnostics_are_declared_copies():
+    # An online alpha reports the alpha of every step; the dict is a copy, not the live one.
+    c = make_controller("cgt", arbitration=ArbitrationConfig(policy="force"))
+    assert c.diagnostics().alpha is None
+    z = np.zeros((3, 4))
+    ref = np.zeros((3, c.reference_horizon, 2))
+    for _ in range(4):
+        c.effort_trajectory(z, ref, ref, ref, ref, u_h=np.full((3, 2), 5.0))
+    diag = c.diagnostics()
+    assert diag.alpha is not None and diag.alpha.shape == (4, 3)
+    assert diag.stats["steps"] == 12
+    diag.stats["steps"] = -1  # type: ignore[index]
+    assert c.diagnostics().stats["steps"] == 12
+    assert make_controller("imp").diagnostics().stats == {}

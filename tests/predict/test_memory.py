@@ -16,18 +16,18 @@ from phri_intent.predict.memory import (
 
 def test_memory_recalls_the_exact_future_of_a_state_it_stored() -> None:
     ep = wavy_episode(0)
-    cv = ConstantVelocity(TINY)
-    mem = TaskMemory.fit(cv, [ep], stride=1, k=1, radius=1e6)
+    hold_v = ConstantVelocity(TINY)
+    mem = TaskMemory.fit(hold_v, [ep], stride=1, k=1, radius=1e6)
     w = make_windows([ep], TINY)
-    pred = MemoryPredictor(cv, mem).predict(w.features)
+    pred = MemoryPredictor(hold_v, mem).predict(w.features)
     # k = 1 and the same states: the stored error is the whole error of constant velocity.
     np.testing.assert_allclose(pred, w.target, atol=1e-9)
-    assert np.abs(cv.predict(w.features) - w.target).max() > 1e-4  # it had something to fix
+    assert np.abs(hold_v.predict(w.features) - w.target).max() > 1e-4  # it had something to fix
 
 
 def test_correction_fades_far_from_the_stored_states() -> None:
-    cv = ConstantVelocity(TINY)
-    mem = TaskMemory.fit(cv, [wavy_episode(0)], stride=1, k=5, radius=0.01)
+    hold_v = ConstantVelocity(TINY)
+    mem = TaskMemory.fit(hold_v, [wavy_episode(0)], stride=1, k=5, radius=0.01)
     near = make_windows([wavy_episode(0)], TINY).features
     far = near.copy()
     far[:, :, TINY.group("x")] += 1.0  # the same motion 1.4 m away
@@ -47,12 +47,12 @@ def test_memory_helps_on_another_repetition_of_the_same_path() -> None:
     a, b = wavy_episode(3), wavy_episode(3)
     b.x[:] += 0.002
     b.x_ref_r[:] += 0.002
-    cv = ConstantVelocity(TINY)
-    mp = MemoryPredictor(cv, TaskMemory.fit(cv, [a], stride=1, k=1, radius=0.05))
+    hold_v = ConstantVelocity(TINY)
+    mp = MemoryPredictor(hold_v, TaskMemory.fit(hold_v, [a], stride=1, k=1, radius=0.05))
     w = make_windows([b], TINY)
-    err_cv = np.abs(cv.predict(w.features) - w.target).mean()
+    err_vel = np.abs(hold_v.predict(w.features) - w.target).mean()
     err_mem = np.abs(mp.predict(w.features) - w.target).mean()
-    assert err_mem < 0.1 * err_cv
+    assert err_mem < 0.1 * err_vel
     assert isinstance(mp, Predictor) and mp.name == "constant-velocity+memory"
 
 
@@ -144,3 +144,33 @@ def test_streaming_base_stays_streaming_and_adds_the_same_correction() -> None:
         want = base_copy.step(feats[i : i + 1]) + mem.correction_at(feats[i : i + 1])
     assert last is not None and want is not None and last.source == "model"
     np.testing.assert_allclose(last.horizon, want[0], atol=1e-6)
+
+
+def test_memory_passes_for_episode_on_to_its_inner_predictor() -> None:
+    # A memory over the impedance rollout rolls an episode out with the episode's own
+    # robot (its metadata), as the bare rollout does: it used to keep the default robot.
+    from dataclasses import replace
+
+    from phri_intent.predict.base import for_episode
+    from phri_intent.predict.baselines import make_baseline
+
+    rollout = make_baseline("impedance", TINY)
+    heavy = wavy_episode(2)
+    heavy = replace(
+        heavy, meta=replace(heavy.meta, robot_mass=(40.0, 40.0), robot_damping=(90.0, 90.0))
+    )
+    mp = with_memory(rollout, TaskMemory.fit(rollout, [wavy_episode(0)], stride=2))
+    w = make_windows([heavy], TINY, stride=5)
+    own = for_episode(rollout, heavy)
+    assert own is not rollout
+    spec = for_episode(mp, heavy)
+    assert spec.name == mp.name and spec is not mp
+    expected = own.predict(w.features) + mp.memory.correction(w.features)
+    np.testing.assert_allclose(spec.predict(w.features), expected, atol=1e-12)
+    assert np.abs(spec.predict(w.features) - mp.predict(w.features)).max() > 1e-6
+    # Streaming stays streaming; a window model (not episode-aware) gives the same object.
+    assert isinstance(spec, StreamingMemoryPredictor)
+    plain = MemoryPredictor(ConstantVelocity(TINY), mp.memory)
+    assert for_episode(plain, heavy) is plain
+    with pytest.warns(DeprecationWarning, match="inner"):
+        assert mp.base is rollout

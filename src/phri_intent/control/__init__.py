@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from phri_intent import DT
 from phri_intent.control.arbitration import ArbitratedController, ArbitrationConfig
-from phri_intent.control.base import Controller, HorizonInput, PointInput
-from phri_intent.control.cgt import CGTConfig, CGTController, solve_lqr
+from phri_intent.control.base import Controller, ControllerDiagnostics, HorizonInput, PointInput
+from phri_intent.control.cgt import PAPER_ALPHA, CGTConfig, CGTController, solve_lqr
 from phri_intent.control.impedance import IMPConfig, IMPController, MGController
 from phri_intent.control.mpc.config import MPCConfig, MPCConfigError
 from phri_intent.control.mpc.controller import MPCController
@@ -37,11 +37,13 @@ __all__ = [
     "ARBITRATED",
     "CONFIG_TYPES",
     "CONTROLLERS",
+    "PAPER_ALPHA",
     "ArbitratedController",
     "ArbitrationConfig",
     "CGTConfig",
     "CGTController",
     "Controller",
+    "ControllerDiagnostics",
     "HorizonInput",
     "IMPConfig",
     "IMPController",
@@ -110,16 +112,16 @@ def make_controller(
         )
     robot = ImpedanceRobot.from_params(params, dt)
     if name in ARBITRATED:
-        base: CGTController | MPCController
+        inner: CGTController | MPCController
         if name == "cgt":
             assert config is None or isinstance(config, CGTConfig)
-            base = CGTController(robot, config)
+            inner = CGTController(robot, config)
         else:
             assert config is None or isinstance(config, MPCConfig)
-            base = MPCController(robot, config)
+            inner = MPCController(robot, config)
         if arbitration is None:
-            return base
-        return ArbitratedController(base, arbitration, reference_index=reference_index)
+            return inner
+        return ArbitratedController(inner, arbitration, reference_index=reference_index)
     if name == "imp":
         assert config is None or isinstance(config, IMPConfig)
         return IMPController(robot, config)

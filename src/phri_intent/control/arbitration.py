@@ -34,6 +34,7 @@ too, and is not scheduled here (its config is refused).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -289,6 +290,7 @@ class ArbitratedController(Controller):
     ``reference_index``-th point, the confidence policy its ``error_lag``-th point.
 
     Attributes:
+        inner: The controller whose alpha is scheduled (was ``base``).
         config: The arbitration.
         schedule: The gains over the alpha grid.
         alpha: (B,) current alpha per episode (None before the first step).
@@ -302,15 +304,15 @@ class ArbitratedController(Controller):
 
     def __init__(
         self,
-        base: CGTController | MPCController,
+        inner: CGTController | MPCController,
         config: ArbitrationConfig,
         *,
         reference_index: int = REFERENCE_INDEX,
     ) -> None:
-        """Schedule ``base``'s gains over alpha.
+        """Schedule ``inner``'s gains over alpha.
 
         Args:
-            base: The controller at its nominal weights (its alpha is replaced by the grid).
+            inner: The controller at its nominal weights (its alpha is replaced by the grid).
             config: The arbitration.
             reference_index: Forecast point (0-based) the CGT takes as the human reference.
 
@@ -321,22 +323,22 @@ class ArbitratedController(Controller):
             raise ValueError(
                 f"arbitration must be an ArbitrationConfig, got {type(config).__name__}"
             )
-        self.robot = base.robot
+        self.robot = inner.robot
         self.config = config
-        self.name = base.name
-        self.base = base
-        if isinstance(base, MPCController):
-            if base.config.constrained:
+        self.name = inner.name
+        self.inner = inner
+        if isinstance(inner, MPCController):
+            if inner.config.constrained:
                 raise ValueError(
                     "an online alpha is not supported with a constrained MPC (its QP weights "
                     "depend on alpha); drop the constraints or the arbitration"
                 )
-            game = base.config.game
+            game = inner.config.game
             assert game is not None
-            self.schedule = GainSchedule("mpc", self.robot, config.grid(), game, base.config)
-            need = base.config.horizon
+            self.schedule = GainSchedule("mpc", self.robot, config.grid(), game, inner.config)
+            need = inner.config.horizon
         else:
-            game = base.config
+            game = inner.config
             self.schedule = GainSchedule("cgt", self.robot, config.grid(), game)
             if reference_index < 0:
                 raise ValueError(f"reference_index must be >= 0, got {reference_index}")
@@ -344,6 +346,16 @@ class ArbitratedController(Controller):
         self.reference_index = reference_index
         self.reference_horizon = max(need, config.error_lag if config.policy == "confidence" else 1)
         self.reset()
+
+    @property
+    def base(self) -> CGTController | MPCController:
+        """Deprecated name of :attr:`inner`."""
+        warnings.warn(
+            "ArbitratedController.base is deprecated; use ArbitratedController.inner",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return self.inner
 
     def reset(self) -> None:
         """Forget the episodes' alphas, signals and counters."""

@@ -18,6 +18,7 @@ part of the paper.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +31,7 @@ from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout
 from phri_intent.data.storage.paths import atomic_write
 from phri_intent.data.windows import make_windows
-from phri_intent.predict.base import Predictor, is_streaming
+from phri_intent.predict.base import Predictor, for_episode, is_streaming
 from phri_intent.predict.evaluate import evaluate
 
 #: Format tag of saved memories.
@@ -302,24 +303,50 @@ class MemoryPredictor:
     """A predictor whose forecast is corrected by a :class:`TaskMemory`.
 
     Attributes:
-        name: ``<base name>+memory``.
-        layout: The base predictor's layout.
+        name: ``<inner name>+memory``.
+        layout: The inner predictor's layout.
+        inner: The predictor whose forecast is corrected (was ``base``, a word kept for the
+            rollout under a residual).
+        memory: The correction.
     """
 
-    def __init__(self, base: Predictor, memory: TaskMemory) -> None:
-        if memory.layout != base.layout:
+    def __init__(self, inner: Predictor, memory: TaskMemory) -> None:
+        if memory.layout != inner.layout:
             raise ValueError(
-                f"memory layout {memory.layout} does not match predictor {base.name!r}'s "
-                f"{base.layout}"
+                f"memory layout {memory.layout} does not match predictor {inner.name!r}'s "
+                f"{inner.layout}"
             )
-        self.base = base
+        self.inner = inner
         self.memory = memory
-        self.name = f"{base.name}+memory"
-        self.layout = base.layout
+        self.name = f"{inner.name}+memory"
+        self.layout = inner.layout
+
+    @property
+    def base(self) -> Predictor:
+        """Deprecated name of :attr:`inner`."""
+        warnings.warn(
+            "MemoryPredictor.base is deprecated; use MemoryPredictor.inner",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return self.inner
+
+    def for_episode(self, ep: Episode) -> MemoryPredictor:
+        """The inner predictor specialised to ``ep`` (its robot), with the same memory.
+
+        Without it, a memory-wrapped impedance rollout would roll every episode out with
+        the default robot instead of the one the episode was recorded with.
+        """
+        inner = for_episode(self.inner, ep)
+        if inner is self.inner:
+            return self
+        out = type(self)(inner, self.memory)
+        out.name = self.name
+        return out
 
     def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
-        """Base forecast plus the memory's correction (m)."""
-        return self.base.predict(features, ref_future) + self.memory.correction(features)
+        """Inner forecast plus the memory's correction (m)."""
+        return self.inner.predict(features, ref_future) + self.memory.correction(features)
 
 
 class StreamingMemoryPredictor(MemoryPredictor):
@@ -329,12 +356,12 @@ class StreamingMemoryPredictor(MemoryPredictor):
     """
 
     def reset(self, batch: int = 1) -> None:
-        """Start ``batch`` new episodes (the base predictor's recurrent state)."""
-        self.base.reset(batch)  # type: ignore[attr-defined]
+        """Start ``batch`` new episodes (the inner predictor's recurrent state)."""
+        self.inner.reset(batch)  # type: ignore[attr-defined]
 
     def step(self, features_t: np.ndarray) -> np.ndarray:
-        """Base forecast for the current samples (B, 4*dof) plus the correction (m)."""
-        out = self.base.step(features_t)  # type: ignore[attr-defined]
+        """Inner forecast for the current samples (B, 4*dof) plus the correction (m)."""
+        out = self.inner.step(features_t)  # type: ignore[attr-defined]
         return np.asarray(out, dtype=np.float64) + self.memory.correction_at(features_t)
 
 
