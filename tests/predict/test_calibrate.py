@@ -29,7 +29,9 @@ def _lstm() -> LSTMPredictor:
 
 def _ridge() -> object:
     eps = [wavy_episode(s) for s in range(3)]
-    return fit_ridge(eps, None, config=RidgeConfig(history=12, every=3), layout=TINY).predictor
+    return fit_ridge(
+        eps, None, model_config=RidgeConfig(history=12, every=3), layout=TINY
+    ).predictor
 
 
 @pytest.mark.parametrize("make", [_lstm, _ridge])

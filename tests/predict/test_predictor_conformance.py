@@ -72,7 +72,7 @@ def _ridge(tmp: Path) -> Predictor:
     fit = fit_ridge(
         [wavy_episode(0), wavy_episode(1)],
         None,
-        config=RidgeConfig(history=12, every=3),
+        model_config=RidgeConfig(history=12, every=3),
         layout=TINY,
     )
     return load_predictor(save_checkpoint(tmp / "r.pt", fit.predictor))
@@ -123,6 +123,7 @@ FACTORIES: dict[str, Callable[[Path], Any]] = {
     "onnx-window": _onnx(lambda: _lstm("residual")),
     "onnx-streaming": _onnx(_streaming),
 }
+
 
 @pytest.mark.parametrize("name", sorted(FACTORIES))
 def test_predictor_conforms(name: str, tmp_path: Path) -> None:

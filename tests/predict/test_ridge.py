@@ -33,7 +33,7 @@ def test_fit_improves_on_its_base_and_picks_alpha_on_validation() -> None:
     # The wavy motion's force is exactly M a + C v, but it is not held: the rollout misses
     # the future change of force, which the history predicts (smooth sines).
     train, val = _eps(range(6)), _eps(range(6, 8))
-    fit = fit_ridge(train, val, config=CFG, layout=TINY, alphas=(1e-6, 1e-2, 10.0), stride=2)
+    fit = fit_ridge(train, val, model_config=CFG, layout=TINY, alphas=(1e-6, 1e-2, 10.0), stride=2)
     scores = fit.val_e_rms_mm
     assert set(scores) == {1e-6, 1e-2, 10.0}
     assert fit.predictor.config.alpha == min(scores, key=lambda a: scores[a])
@@ -48,7 +48,7 @@ def test_fit_improves_on_its_base_and_picks_alpha_on_validation() -> None:
 
 
 def test_checkpoint_round_trip_is_exact(tmp_path: Path) -> None:
-    fit = fit_ridge(_eps(range(3)), None, config=CFG, layout=TINY)
+    fit = fit_ridge(_eps(range(3)), None, model_config=CFG, layout=TINY)
     path = save_checkpoint(tmp_path / "ridge.pt", fit.predictor)
     back = load_predictor(path)
     assert isinstance(back, RidgeResidual) and back.config == CFG
@@ -57,7 +57,7 @@ def test_checkpoint_round_trip_is_exact(tmp_path: Path) -> None:
 
 
 def test_out_of_range_inputs_are_clipped_to_the_training_range() -> None:
-    fit = fit_ridge(_eps(range(3)), None, config=CFG, layout=TINY)
+    fit = fit_ridge(_eps(range(3)), None, model_config=CFG, layout=TINY)
     w = make_windows(_eps(range(4, 5)), TINY, stride=4)
     f = w.features.astype(np.float64).copy()
     f[:, :, TINY.group("u_h")] *= 1e6  # a force far outside anything seen in training
@@ -77,7 +77,7 @@ def test_bad_config_and_bad_checkpoints_are_named(tmp_path: Path) -> None:
         RidgeResidual(RidgeConfig(history=50), TINY, Normalizer.identity(2))
     with pytest.raises(ValueError, match="weight must have shape"):
         RidgeResidual(CFG, TINY, Normalizer.identity(2), np.zeros((3, 3)))
-    fit = fit_ridge(_eps(range(2)), None, config=CFG, layout=TINY)
+    fit = fit_ridge(_eps(range(2)), None, model_config=CFG, layout=TINY)
     path = save_checkpoint(tmp_path / "r.pt", fit.predictor)
     import torch
 

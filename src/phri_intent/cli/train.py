@@ -107,34 +107,27 @@ def cmd_train(a: argparse.Namespace) -> None:
     if a.mode == "ridge":
         _train_ridge(a, train_eps, val_eps, layout)
         return
+    from phri_intent.training.fit import StreamingFit, WindowFit, fit
+
+    config: StreamingFit | WindowFit
     if a.mode == "streaming":
         from phri_intent.predict.config import StreamingConfig
-        from phri_intent.training.streaming import train_streaming
 
-        result = train_streaming(
-            train_eps,
-            val_eps,
-            config=None
-            if model_config is None
-            else StreamingConfig.from_model_config(model_config),
-            train_config=train_config,
-            layout=layout,
+        config = StreamingFit(
+            None if model_config is None else StreamingConfig.from_model_config(model_config),
+            train_config,
             init=_continued(a.from_model, streaming=True),
             progress=True,
         )
     else:
-        from phri_intent.training.window import train_model
-
-        result = train_model(
-            train_eps,
-            val_eps,
-            model_config=model_config,
-            train_config=train_config,
-            layout=layout,
+        config = WindowFit(
+            model_config,
+            train_config,
             init=_continued(a.from_model, streaming=False),
             init_source=a.from_model,
             progress=True,
         )
+    result = fit(a.mode, train_eps, val_eps, config, layout=layout).details
     model = result.predictor if a.mode == "streaming" else calibrated(a, result.predictor, val_eps)
     path = save_checkpoint(a.out, model)
     best = result.history[result.best_epoch]
@@ -184,14 +177,14 @@ def _train_ridge(
 ) -> None:
     """``train --mode ridge``: the linear residual over the impedance rollout."""
     from phri_intent.predict.checkpoint import save_checkpoint
-    from phri_intent.predict.ridge import fit_ridge
+    from phri_intent.training.fit import RidgeFitConfig
+    from phri_intent.training.fit import fit as fit_predictor
 
     if a.from_model:
         raise CLIError("--from continues an LSTM; a ridge model is refitted from scratch")
     t0 = time.perf_counter()
-    fit = fit_ridge(
-        train_eps, val_eps or None, layout=layout, stride=2 if a.stride is None else a.stride
-    )
+    config = RidgeFitConfig(stride=2 if a.stride is None else a.stride)
+    fit = fit_predictor("ridge", train_eps, val_eps, config, layout=layout).details
     path = save_checkpoint(a.out, calibrated(a, fit.predictor, val_eps))
     alpha = fit.predictor.config.alpha
     msg = f"fitted the linear residual on {len(train_eps)} episodes (alpha {alpha:g}"

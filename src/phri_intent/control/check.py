@@ -72,12 +72,13 @@ def _check_members(controller: object) -> Controller:
     return controller
 
 
-def _check_effort(name: str, u: object, b: int, d: int, what: str) -> np.ndarray:
-    if np.shape(u) != (b, d):
-        raise _fail(name, f"{what} must return shape (B, dof) = {(b, d)}, got {np.shape(u)}")
+def _check_effort(name: str, u: np.ndarray, b: int, d: int, what: str) -> np.ndarray:
+    u = np.asarray(u, dtype=np.float64)
+    if u.shape != (b, d):
+        raise _fail(name, f"{what} must return shape (B, dof) = {(b, d)}, got {u.shape}")
     if not np.all(np.isfinite(u)):
         raise _fail(name, f"{what} returned NaN or inf")
-    return np.asarray(u)
+    return u
 
 
 def check_controller(controller: object, *, seed: int = 0) -> None:

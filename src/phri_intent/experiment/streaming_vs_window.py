@@ -127,7 +127,7 @@ def run_dataset(name: str, split: Split, epochs: int, layout: FeatureLayout) -> 
 
     scfg = StreamingConfig.from_model_config(mcfg)
     t0 = time.perf_counter()
-    st = train_streaming(train, val, config=scfg, train_config=tcfg, layout=layout)
+    st = train_streaming(train, val, model_config=scfg, train_config=tcfg, layout=layout)
     st_wall = time.perf_counter() - t0
     preds = [st.predictor.predict_episode(ep)[s] for ep, s in zip(test, steps_of, strict=True)]
     out["streaming"] = {
@@ -141,7 +141,7 @@ def run_dataset(name: str, split: Split, epochs: int, layout: FeatureLayout) -> 
     eq_epochs = equal_time_epochs(epochs, win_wall, st_wall)
     t0 = time.perf_counter()
     st_eq = train_streaming(
-        train, val, config=scfg, train_config=replace(tcfg, epochs=eq_epochs), layout=layout
+        train, val, model_config=scfg, train_config=replace(tcfg, epochs=eq_epochs), layout=layout
     )
     eq_wall = time.perf_counter() - t0
     preds = [st_eq.predictor.predict_episode(ep)[s] for ep, s in zip(test, steps_of, strict=True)]

@@ -26,6 +26,7 @@ import torch
 from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout, Windows
 from phri_intent.data.windows import make_windows
+from phri_intent.deprecation import renamed_keywords
 from phri_intent.metrics import HORIZONS, horizon_errors
 from phri_intent.predict.base import check_windows
 from phri_intent.predict.baselines import ACC_SAMPLES, ROLLOUTS
@@ -265,11 +266,12 @@ def _windows(episodes: Sequence[Episode], layout: FeatureLayout, stride: int) ->
     return w
 
 
+@renamed_keywords(train="train_episodes", val="val_episodes", config="model_config")
 def fit_ridge(
-    train: Sequence[Episode] | Windows,
-    val: Sequence[Episode] | Windows | None = None,
+    train_episodes: Sequence[Episode] | Windows,
+    val_episodes: Sequence[Episode] | Windows | None = None,
     *,
-    config: RidgeConfig | None = None,
+    model_config: RidgeConfig | None = None,
     layout: FeatureLayout | None = None,
     alphas: Sequence[float] | None = None,
     stride: int = 2,
@@ -278,10 +280,11 @@ def fit_ridge(
     """Fit the linear residual in closed form.
 
     Args:
-        train: Training episodes (or their windows).
-        val: Validation episodes or windows; when given, each of ``alphas`` is fitted and
-            the one with the lowest e_RMS at H = N on them is kept.
-        config: Model config (None: the defaults; ``config.alpha`` is used without ``val``).
+        train_episodes: Training episodes (or their windows; was ``train``).
+        val_episodes: Validation episodes or windows (was ``val``); when given, each of
+            ``alphas`` is fitted and the one with the lowest e_RMS at H = N on them is kept.
+        model_config: Model config (None: the defaults; its ``alpha`` is used without
+            validation; was ``config``).
         layout: Feature layout (None: the paper's, or the windows' own).
         alphas: Ridge weights to try with ``val`` (None: :data:`ALPHAS`).
         stride: Step between training windows (samples).
@@ -290,7 +293,8 @@ def fit_ridge(
     Returns:
         :class:`RidgeFit`.
     """
-    config = config or RidgeConfig()
+    train, val = train_episodes, val_episodes
+    config = model_config or RidgeConfig()
     if isinstance(train, Windows):
         layout = layout or train.layout
         tw = train

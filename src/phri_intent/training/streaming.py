@@ -18,6 +18,7 @@ import torch
 
 from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout
+from phri_intent.deprecation import renamed_keywords
 from phri_intent.metrics import MM, window_rms
 from phri_intent.predict.config import StreamingConfig
 from phri_intent.predict.normalizer import Normalizer
@@ -157,11 +158,12 @@ def streaming_validation_mm(
     return float(np.mean(per_ep)) * MM if per_ep else float("nan")
 
 
+@renamed_keywords(train_eps="train_episodes", val_eps="val_episodes", config="model_config")
 def train_streaming(
-    train_eps: Sequence[Episode],
-    val_eps: Sequence[Episode],
+    train_episodes: Sequence[Episode],
+    val_episodes: Sequence[Episode],
     *,
-    config: StreamingConfig | None = None,
+    model_config: StreamingConfig | None = None,
     train_config: TrainConfig,
     layout: FeatureLayout | None = None,
     init: StreamingLSTMPredictor | None = None,
@@ -184,9 +186,11 @@ def train_streaming(
     any value they hold has no effect; the provenance lists them as ``unused_train_keys``.
 
     Args:
-        train_eps: Training episodes (the normaliser is fitted on them unless ``init``).
-        val_eps: Held-out episodes for model selection (may be empty).
-        config: Architecture and TBPTT schedule; required unless ``init`` is given.
+        train_episodes: Training episodes (the normaliser is fitted on them unless ``init``;
+            was ``train_eps``, still taken with a DeprecationWarning).
+        val_episodes: Held-out episodes for model selection (may be empty; was ``val_eps``).
+        model_config: Architecture and TBPTT schedule; required unless ``init`` is given
+            (was ``config``, as :func:`~phri_intent.training.window.train_model` names it).
         train_config: A :class:`~phri_intent.training.config.TrainConfig`.
         layout: Layout (default :class:`FeatureLayout`, or the initial model's).
         init: A streaming predictor to continue from (not modified; a checkpoint:
@@ -203,19 +207,20 @@ def train_streaming(
         ValueError: Inconsistent config / layout / init, or no training steps.
     """
     check_init(init, StreamingLSTMPredictor, "streaming LSTM+FC")
+    train_eps, val_eps, config = train_episodes, val_episodes, model_config
     cfg = train_config
     start = init
     if start is not None:
         if config is not None and config != start.config:
             raise ValueError(
                 f"config {config} differs from the initial model's {start.config}; "
-                "pass config=None to continue training"
+                "pass model_config=None to continue training"
             )
         if layout is not None and layout != start.layout:
             raise ValueError(f"layout {layout} differs from the initial model's {start.layout}")
         config, layout = start.config, start.layout
     if config is None:
-        raise ValueError("config is required when training from scratch (init=None)")
+        raise ValueError("model_config is required when training from scratch (init=None)")
     layout = layout or FeatureLayout()
     val_h = validation_horizon(cfg, layout)
     train_ids = {e.meta.episode_id for e in train_eps}

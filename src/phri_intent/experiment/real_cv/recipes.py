@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Protocol
 
 from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout
@@ -19,31 +18,10 @@ from phri_intent.predict.base import Predictor
 from phri_intent.predict.baselines import make_baseline
 from phri_intent.predict.calibrate import calibrate_residual
 from phri_intent.predict.config import ModelConfig
-from phri_intent.predict.ridge import RidgeConfig, RidgeResidual, fit_ridge
+from phri_intent.predict.ridge import RidgeConfig, RidgeResidual
 from phri_intent.predict.window import LSTMPredictor
 from phri_intent.training.config import TrainConfig
-from phri_intent.training.transfer import finetune
-from phri_intent.training.window import train_model
-
-
-class Recipe(Protocol):
-    """A way to get a predictor from a fold's training trials."""
-
-    @property
-    def name(self) -> str:
-        """Row name in tables (``impedance``, ``ridge``, ``sim+ft-all``, ...)."""
-        ...
-
-    @property
-    def learned(self) -> bool:
-        """Whether it learns anything from the trials."""
-        ...
-
-    def fit(
-        self, train: Sequence[Episode], val: Sequence[Episode], layout: FeatureLayout
-    ) -> Predictor:
-        """The predictor for a fold: ``train`` pieces to learn from, ``val`` blocks to select."""
-        ...
+from phri_intent.training.fit import FinetuneFit, Recipe, RidgeFitConfig, WindowFit, fit
 
 
 @dataclass(frozen=True)
@@ -74,16 +52,8 @@ class RidgeRecipe:
         self, train: Sequence[Episode], val: Sequence[Episode], layout: FeatureLayout
     ) -> Predictor:
         """Closed-form fit on ``train``; alpha chosen on ``val`` (or the config's without)."""
-        fit = fit_ridge(
-            train,
-            val or None,
-            config=self.config,
-            layout=layout,
-            alphas=self.alphas,
-            stride=self.stride,
-            name=self.name,
-        )
-        return fit.predictor
+        config = RidgeFitConfig(self.config, self.alphas, self.stride, self.name)
+        return fit("ridge", train, val, config, layout=layout).predictor
 
 
 @dataclass(frozen=True)
@@ -99,14 +69,8 @@ class ScratchRecipe:
         self, train: Sequence[Episode], val: Sequence[Episode], layout: FeatureLayout
     ) -> Predictor:
         """Train from scratch; the epoch with the lowest validation error is kept."""
-        res = train_model(
-            train,
-            val,
-            model_config=self.model_config,
-            train_config=self.train_config,
-            layout=layout,
-        )
-        return res.predictor
+        config = WindowFit(self.model_config, self.train_config)
+        return fit("window", train, val, config, layout=layout).predictor
 
 
 @dataclass(frozen=True)
@@ -125,8 +89,8 @@ class FinetuneRecipe:
         """Fine-tune a copy of the base; epoch 0 (the base itself) is a candidate."""
         if layout != self.base.layout:
             raise ValueError(f"{self.name}: base layout {self.base.layout} differs from {layout}")
-        res = finetune(self.base, train, val, train_config=self.train_config, freeze=self.freeze)
-        return res.predictor
+        config = FinetuneFit(self.base, self.train_config, self.freeze)
+        return fit("finetune", train, val, config, layout=layout).predictor
 
 
 def calibration_blocks(val: Sequence[Episode]) -> list[Episode]:
