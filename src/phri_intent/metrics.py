@@ -28,8 +28,24 @@ import numpy as np
 #: Horizons (samples) the paper evaluates: 0.04, 0.08, 0.16 and 0.4 s at 8 ms.
 HORIZONS: tuple[int, ...] = (5, 10, 20, 50)
 
-#: The same horizons as the keys of a JSON record (``"5"``, ``"10"``, ...).
-HORIZON_KEYS: tuple[str, ...] = tuple(str(h) for h in HORIZONS)
+#: The longest of them (0.4 s, the paper's N), the one the tables and claims lead with.
+H_LONG: int = HORIZONS[-1]
+
+
+def horizon_key(h: int) -> str:
+    """The key of horizon ``h`` (samples) in a JSON record: ``"50"``; the one key form.
+
+    Records key their per-horizon figures by this string (JSON keys are strings); table
+    headers write ``f"H{h}"``.
+    """
+    return str(int(h))
+
+
+#: The horizons as the keys of a JSON record (``"5"``, ``"10"``, ...).
+HORIZON_KEYS: tuple[str, ...] = tuple(horizon_key(h) for h in HORIZONS)
+
+#: The key of :data:`H_LONG` (``"50"``).
+H_LONG_KEY: str = horizon_key(H_LONG)
 
 #: Metres to millimetres.
 MM = 1000.0

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from phri_intent.metrics import HORIZONS
+from phri_intent.metrics import H_LONG_KEY, HORIZONS
 
 
 def _fmt(d: dict[str, float]) -> str:
@@ -43,7 +43,7 @@ def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
     def add(cid: str, text: str, holds: bool, evidence: str) -> None:
         claims.append({"id": cid, "text": text, "holds": bool(holds), "evidence": evidence})
 
-    e50 = [it["e_rms_mm"]["50"] for it in its]
+    e50 = [it["e_rms_mm"][H_LONG_KEY] for it in its]
     if len(e50) >= 2:
         drop = e50[0] - e50[1]
         later = [abs(e50[i + 1] - e50[i]) for i in range(1, len(e50) - 1)]
@@ -57,7 +57,7 @@ def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
             + (f"; later changes {', '.join(f'{d:.2f}' for d in later)}" if later else "")
             + " (criterion: every later change is smaller than the M0 -> M1 drop)",
         )
-        emax = [it["e_max_mm"]["50"] for it in its]
+        emax = [it["e_max_mm"][H_LONG_KEY] for it in its]
         add(
             "iterations_reduce_emax",
             "e_MAX falls with the iterations (M_K below M_0).",
@@ -84,11 +84,11 @@ def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
         ("case_III", "Transfer lowers the error with the co-carried panel (Case III)."),
     ):
         c = results["transfer"][case]
-        b, a = c["before"]["e_rms_mm"]["50"], c["after"]["e_rms_mm"]["50"]
+        b, a = c["before"]["e_rms_mm"][H_LONG_KEY], c["after"]["e_rms_mm"][H_LONG_KEY]
         ev = f"e_RMS H50 before {b:.2f} mm, after {a:.2f} mm"
         if "subjects" in c:
             better = sum(
-                s["after"]["e_rms_mm"]["50"] < s["before"]["e_rms_mm"]["50"]
+                s["after"]["e_rms_mm"][H_LONG_KEY] < s["before"]["e_rms_mm"][H_LONG_KEY]
                 for s in c["subjects"].values()
             )
             ev += f"; lower for {better} of {len(c['subjects'])} subjects"
@@ -96,7 +96,7 @@ def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
         add(f"transfer_{case}", text, a < b, ev)
         if case == "case_I" and "case_I_absolute" in results["transfer"]:
             ca = results["transfer"]["case_I_absolute"]
-            b2, a2 = ca["before"]["e_rms_mm"]["50"], ca["after"]["e_rms_mm"]["50"]
+            b2, a2 = ca["before"]["e_rms_mm"][H_LONG_KEY], ca["after"]["e_rms_mm"][H_LONG_KEY]
             add(
                 "transfer_case_I_absolute",
                 "Transfer lowers the error on a trajectory not used in training (Case I, the "
@@ -105,7 +105,7 @@ def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
                 f"e_RMS H50 before {b2:.2f} mm, after {a2:.2f} mm" + kept_epoch_note(ca),
             )
         if case == "case_I":
-            bm, am = c["before"]["e_max_mm"]["50"], c["after"]["e_max_mm"]["50"]
+            bm, am = c["before"]["e_max_mm"][H_LONG_KEY], c["after"]["e_max_mm"][H_LONG_KEY]
             add(
                 "transfer_case_I_emax",
                 "Transfer lowers the maximum error on the new trajectory (Case I, e_MAX).",
@@ -191,13 +191,14 @@ def check_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
                     f"{100 * a.get('share_at_max', nan):.0f} % of steps",
                 )
     last = its[-1]
-    cv = last["baselines"]["constant-velocity"]["e_rms_mm"]
+    const_vel = last["baselines"]["constant-velocity"]["e_rms_mm"]
     add(
         "beats_constant_velocity",
         "(Beyond the paper) The final model beats constant velocity at H20 and H50 on its "
         "closed-loop test set.",
-        last["e_rms_mm"]["20"] < cv["20"] and last["e_rms_mm"]["50"] < cv["50"],
-        f"{last['model']}: {_fmt(last['e_rms_mm'])}; constant velocity: {_fmt(cv)}",
+        last["e_rms_mm"]["20"] < const_vel["20"]
+        and last["e_rms_mm"][H_LONG_KEY] < const_vel[H_LONG_KEY],
+        f"{last['model']}: {_fmt(last['e_rms_mm'])}; constant velocity: {_fmt(const_vel)}",
     )
     imp = last["baselines"].get("impedance")
     if imp is not None:

@@ -152,8 +152,8 @@ def run_dataset(name: str, split: Split, epochs: int, layout: FeatureLayout) -> 
         "best_epoch": st_eq.best_epoch,
         **score(preds, test, layout),
     }
-    cv = make_baseline("constant-velocity", layout)
-    out["constant-velocity"] = score(window_preds(cv, test, layout), test, layout)
+    const_vel = make_baseline("constant-velocity", layout)
+    out["constant-velocity"] = score(window_preds(const_vel, test, layout), test, layout)
     return out
 
 

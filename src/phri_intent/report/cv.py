@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from phri_intent.metrics import HORIZON_KEYS
+from phri_intent.metrics import H_LONG_KEY, HORIZON_KEYS
 
 #: Section titles per fold kind, in report order.
 KIND_TITLES = {
@@ -34,7 +34,7 @@ def kind_table(kind_summary: Mapping[str, Any]) -> list[str]:
         cells = [f"{r['e_rms_mm'][h]:.3f} / {r['e_max_mm'][h]:.1f}" for h in HORIZON_KEYS]
         vi = r.get("vs_impedance", {})
         vr = r.get("vs_ridge", {})
-        h50 = "50"
+        h50 = H_LONG_KEY
         lines.append(
             f"| {name} | "
             + " | ".join(cells)

@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from phri_intent.metrics import HORIZON_KEYS  # noqa: E402
+from phri_intent.metrics import H_LONG_KEY, HORIZON_KEYS  # noqa: E402
 
 DT = 0.008
 
@@ -29,8 +29,8 @@ def fig5_iterations(results: dict[str, Any]) -> Figure:
         m = [it["e_rms_mm"][h] for it in its]
         s = [it["e_rms_std_mm"][h] for it in its]
         ax.bar(x, m, yerr=s, color="tab:blue", alpha=0.8, capsize=3, label="LSTM+FC")
-        cv = [it["baselines"]["constant-velocity"]["e_rms_mm"][h] for it in its]
-        ax.plot(x, cv, "k--o", ms=3, label="const. vel.")
+        const_vel = [it["baselines"]["constant-velocity"]["e_rms_mm"][h] for it in its]
+        ax.plot(x, const_vel, "k--o", ms=3, label="const. vel.")
         ax.set_xticks(x, [it["model"] for it in its])
         ax.set_title(f"H{h} ({int(h) * DT:.2f} s)")
         ax.set_ylabel("e_RMS (mm)")
@@ -73,15 +73,19 @@ def fig8_transfer(results: dict[str, Any]) -> Figure:
     c2 = results["transfer"]["case_II"].get("subjects", {})
     c3 = results["transfer"]["case_III"]
     labels = list(c2) + ["panel"]
-    before = [s["before"]["e_rms_mm"]["50"] for s in c2.values()] + [c3["before"]["e_rms_mm"]["50"]]
-    after = [s["after"]["e_rms_mm"]["50"] for s in c2.values()] + [c3["after"]["e_rms_mm"]["50"]]
-    cv = [s["baselines"]["constant-velocity"]["e_rms_mm"]["50"] for s in c2.values()]
-    cv.append(c3["baselines"]["constant-velocity"]["e_rms_mm"]["50"])
+    before = [s["before"]["e_rms_mm"][H_LONG_KEY] for s in c2.values()] + [
+        c3["before"]["e_rms_mm"][H_LONG_KEY]
+    ]
+    after = [s["after"]["e_rms_mm"][H_LONG_KEY] for s in c2.values()] + [
+        c3["after"]["e_rms_mm"][H_LONG_KEY]
+    ]
+    const_vel = [s["baselines"]["constant-velocity"]["e_rms_mm"][H_LONG_KEY] for s in c2.values()]
+    const_vel.append(c3["baselines"]["constant-velocity"]["e_rms_mm"][H_LONG_KEY])
     x = np.arange(len(labels))
     fig, ax = plt.subplots(figsize=(7, 3.4))
     ax.bar(x - 0.2, before, 0.4, label="M_K (before TL)")
     ax.bar(x + 0.2, after, 0.4, label="M_TL (after TL)")
-    ax.plot(x, cv, "k_", ms=18, mew=2, label="const. vel.")
+    ax.plot(x, const_vel, "k_", ms=18, mew=2, label="const. vel.")
     ax.set_xticks(x, labels)
     ax.set_ylabel("e_RMS H50 (mm)")
     ax.set_title("Fig. 8: transfer to new subjects (Case II) and the panel (Case III)")

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from phri_intent.metrics import HORIZONS
+from phri_intent.metrics import H_LONG_KEY, HORIZONS
 from phri_intent.report.notes import NOTES_MARK
 
 
@@ -84,7 +84,7 @@ def render_real_data(record: dict[str, Any], notes: str) -> str:
         "|---|---|---|---|---|---|",
     ]
     for k, fold in enumerate(record["folds"]):
-        vals = [record["per_trial"][c][k]["e_rms_mm"]["50"] for c in cols]
+        vals = [record["per_trial"][c][k]["e_rms_mm"][H_LONG_KEY] for c in cols]
         out.append(
             f"| {fold['test']} | "
             + " | ".join(f"{v:.2f}" for v in vals)

@@ -21,6 +21,7 @@ cross-validation protocols); :class:`KindRecipe` is the one over a registered ki
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -240,22 +241,6 @@ class WindowFit:
     progress: bool = False
 
 
-def _fit_window(
-    train: Sequence[Episode], val: Sequence[Episode], cfg: WindowFit, layout: FeatureLayout | None
-) -> Fitted:
-    res = train_model(
-        train,
-        val,
-        model_config=None if cfg.init is not None else cfg.model,
-        train_config=cfg.train,
-        layout=layout,
-        init=cfg.init,
-        init_source=cfg.init_source,
-        progress=cfg.progress,
-    )
-    return Fitted(res.predictor, res)
-
-
 @dataclass(frozen=True, eq=False)
 class StreamingFit:
     """Config of kind ``streaming``: the streaming LSTM+FC, TBPTT (:func:`train_streaming`).
@@ -271,24 +256,6 @@ class StreamingFit:
     train: TrainConfig = field(default_factory=TrainConfig)
     init: StreamingLSTMPredictor | None = None
     progress: bool = False
-
-
-def _fit_streaming(
-    train: Sequence[Episode],
-    val: Sequence[Episode],
-    cfg: StreamingFit,
-    layout: FeatureLayout | None,
-) -> Fitted:
-    res = train_streaming(
-        train,
-        val,
-        model_config=None if cfg.init is not None else cfg.model,
-        train_config=cfg.train,
-        layout=layout,
-        init=cfg.init,
-        progress=cfg.progress,
-    )
-    return Fitted(res.predictor, res)
 
 
 @dataclass(frozen=True)
@@ -345,19 +312,25 @@ class FinetuneFit:
     progress: bool = False
 
 
-def _fit_finetune(
-    train: Sequence[Episode], val: Sequence[Episode], cfg: FinetuneFit, layout: FeatureLayout | None
+def _fit_trained(
+    train: Sequence[Episode],
+    val: Sequence[Episode],
+    cfg: WindowFit | StreamingFit | FinetuneFit,
+    layout: FeatureLayout | None,
 ) -> Fitted:
-    _check_layout("finetune", cfg.pretrained, layout)
-    res = finetune(
-        cfg.pretrained,
-        train,
-        val,
-        train_config=cfg.train,
-        freeze=cfg.freeze,
-        target=cfg.target,
-        progress=cfg.progress,
-    )
+    """Kinds ``window``, ``streaming`` and ``finetune``: one trainer call, own arguments bound."""
+    trainer: Callable[..., Any]
+    if isinstance(cfg, FinetuneFit):
+        _check_layout("finetune", cfg.pretrained, layout)
+        trainer = functools.partial(finetune, cfg.pretrained, freeze=cfg.freeze, target=cfg.target)
+    elif isinstance(cfg, WindowFit):
+        trainer = functools.partial(train_model, init_source=cfg.init_source)
+    else:
+        trainer = functools.partial(train_streaming)
+    if not isinstance(cfg, FinetuneFit):
+        model = None if cfg.init is not None else cfg.model
+        trainer = functools.partial(trainer, model_config=model, layout=layout, init=cfg.init)
+    res = trainer(train, val, train_config=cfg.train, progress=cfg.progress)
     return Fitted(res.predictor, res)
 
 
@@ -400,8 +373,8 @@ def _fit_memory(
     return Fitted(with_memory(cfg.inner, memory), score)
 
 
-register_kind("window", WindowFit, _fit_window, summary="LSTM+FC over windows (the paper)")
-register_kind("streaming", StreamingFit, _fit_streaming, summary="streaming LSTM+FC, TBPTT")
+register_kind("window", WindowFit, _fit_trained, summary="LSTM+FC over windows (the paper)")
+register_kind("streaming", StreamingFit, _fit_trained, summary="streaming LSTM+FC, TBPTT")
 register_kind("ridge", RidgeFitConfig, _fit_ridge, summary="linear residual, closed form")
-register_kind("finetune", FinetuneFit, _fit_finetune, summary="a pre-trained model adapted")
+register_kind("finetune", FinetuneFit, _fit_trained, summary="a pre-trained model adapted")
 register_kind("memory", MemoryFit, _fit_memory, summary="task memory over a predictor")

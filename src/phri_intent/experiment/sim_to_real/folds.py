@@ -26,6 +26,7 @@ from phri_intent.experiment.sim_to_real.recipes import (
     fit_task_memory,
 )
 from phri_intent.experiment.sim_to_real.twins import simulate_twins
+from phri_intent.metrics import H_LONG
 from phri_intent.predict.baselines import make_baseline
 from phri_intent.predict.evaluate import EvalResult, evaluate
 from phri_intent.predict.window import LSTMPredictor
@@ -142,7 +143,7 @@ def run_fold(
             val[row] = mem_val[row]
             continue
         v = evaluate(models[row], val_blocks, horizons=(50,), stride=fc.stride)
-        val[row] = v.e_rms(50)[0]
+        val[row] = v.e_rms(H_LONG)[0]
     return FoldResult(
         person=test_trial.meta.subject,
         test=test_id,

@@ -31,6 +31,7 @@ from phri_intent.experiment.sim_to_real.folds import (
 from phri_intent.experiment.sim_to_real.recipes import ROWS, fit_learned_rows
 from phri_intent.experiment.sim_to_real.summary import summarize
 from phri_intent.experiment.sim_to_real.twins import simulate_twins
+from phri_intent.metrics import H_LONG
 from phri_intent.predict.baselines import make_baseline
 from phri_intent.predict.checkpoint import save_checkpoint
 from phri_intent.predict.evaluate import evaluate
@@ -152,7 +153,7 @@ def run_twin_pairs(
         ValueError: A person with fewer than two trials.
     """
     order = list(persons) if persons is not None else sorted({e.meta.subject for e in real})
-    cv = make_baseline("constant-velocity", base.layout)
+    const_vel = make_baseline("constant-velocity", base.layout)
     pairs: list[dict[str, Any]] = []
     for person in order:
         trials = [e for e in real if e.meta.subject == person]
@@ -161,11 +162,13 @@ def run_twin_pairs(
         for train in trials:
             twins = simulate_twins(train, config)
             learned, _, _ = fit_learned_rows(base, [train], [], config, twins)
-            models: dict[str, Any] = {**learned, "sim-only": base, "constant-velocity": cv}
+            models: dict[str, Any] = {**learned, "sim-only": base, "constant-velocity": const_vel}
             for test in trials:
                 if test is train:
                     continue
-                h50 = {r: float(evaluate(models[r], [test]).e_rms(50)[0]) for r in TWIN_PAIR_ROWS}
+                h50 = {
+                    r: float(evaluate(models[r], [test]).e_rms(H_LONG)[0]) for r in TWIN_PAIR_ROWS
+                }
                 pair = {
                     "person": person,
                     "train": train.meta.episode_id,

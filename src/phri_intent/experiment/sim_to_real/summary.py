@@ -9,7 +9,7 @@ import numpy as np
 
 from phri_intent.experiment.sim_to_real.folds import FoldResult
 from phri_intent.experiment.sim_to_real.recipes import ROWS
-from phri_intent.metrics import HORIZONS, mean_std
+from phri_intent.metrics import H_LONG, H_LONG_KEY, HORIZONS, mean_std
 
 #: ``gain_h50`` keys: ``1 - e(row) / e(other)`` of the mean e_RMS at H50.
 GAINS: tuple[tuple[str, str, str], ...] = (
@@ -66,7 +66,7 @@ def summarize(folds: Sequence[FoldResult]) -> dict[str, Any]:
                     "e_max_std_mm": xs,
                 }
             rows[row] = hz
-        h50 = {row: rows[row]["50"]["e_rms_mm"] for row in ROWS}
+        h50 = {row: rows[row][H_LONG_KEY]["e_rms_mm"] for row in ROWS}
         out[g] = {
             "n_trials": len(members),
             "rows": rows,
@@ -77,8 +77,8 @@ def summarize(folds: Sequence[FoldResult]) -> dict[str, Any]:
             "wins_h50": {
                 f"{row}_beats_{other}": int(
                     sum(
-                        f.scores[row].trials[0].e_rms_mm[50]
-                        < f.scores[other].trials[0].e_rms_mm[50]
+                        f.scores[row].trials[0].e_rms_mm[H_LONG]
+                        < f.scores[other].trials[0].e_rms_mm[H_LONG]
                         for f in members
                     )
                 )
