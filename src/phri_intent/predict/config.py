@@ -105,7 +105,41 @@ def _check_choices(
 
 
 @dataclass(frozen=True)
-class ModelConfig(ConfigDict):
+class _Network(ConfigDict):
+    """The LSTM+FC fields (and the paper's defaults, II-B) both model configs start with.
+
+    Attributes: see :class:`ModelConfig` (``hidden`` .. ``base``); the subclasses add theirs.
+    """
+
+    hidden: int = 250
+    layers: int = 3
+    fc: tuple[int, ...] = (250, 200)
+    dropout: float = 0.0
+    output: str = "residual"
+    base: str = "constant-velocity"
+
+    def _check_network(self, where: str) -> None:
+        """Check the network's sizes (``where``: the config's name in errors).
+
+        Raises:
+            ValueError: ``hidden`` or ``layers`` not an integer >= 1, an ``fc`` width below
+                1, ``dropout`` outside [0, 1) or ``zero_init_head`` not a bool.
+        """
+        for name in ("hidden", "layers"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{where}.{name} must be an integer >= 1, got {v!r}")
+        if any(isinstance(w, bool) or not isinstance(w, int) or w < 1 for w in self.fc):
+            raise ValueError(f"{where}.fc must be a list of integers >= 1, got {list(self.fc)!r}")
+        if not 0.0 <= float(self.dropout) < 1.0:
+            raise ValueError(f"{where}.dropout must be in [0, 1), got {self.dropout!r}")
+        zero = getattr(self, "zero_init_head", True)
+        if not isinstance(zero, bool):
+            raise ValueError(f"{where}.zero_init_head must be true or false, got {zero!r}")
+
+
+@dataclass(frozen=True)
+class ModelConfig(_Network):
     """Architecture and parameterisation of the LSTM+FC predictor.
 
     Attributes:
@@ -150,12 +184,6 @@ class ModelConfig(ConfigDict):
     _where: ClassVar[str] = "model config"
     _tuple_fields: ClassVar[tuple[str, ...]] = ("fc", "residual_gain")
 
-    hidden: int = 250
-    layers: int = 3
-    fc: tuple[int, ...] = (250, 200)
-    dropout: float = 0.0
-    output: str = "residual"
-    base: str = "constant-velocity"
     inputs: str = "relative"
     ref_origin: str = "x_T"
     activation: str = "relu"
@@ -201,14 +229,7 @@ class ModelConfig(ConfigDict):
             or self.acc_samples < 1
         ):
             raise ValueError(f"model.acc_samples must be an integer >= 1, got {self.acc_samples!r}")
-        if not isinstance(self.hidden, int) or self.hidden < 1:
-            raise ValueError(f"model.hidden must be an integer >= 1, got {self.hidden!r}")
-        if not isinstance(self.layers, int) or self.layers < 1:
-            raise ValueError(f"model.layers must be an integer >= 1, got {self.layers!r}")
-        if any(not isinstance(w, int) or w < 1 for w in self.fc):
-            raise ValueError(f"model.fc must be a list of integers >= 1, got {list(self.fc)!r}")
-        if not 0.0 <= float(self.dropout) < 1.0:
-            raise ValueError(f"model.dropout must be in [0, 1), got {self.dropout!r}")
+        self._check_network("model")
         _check_choices(
             self,
             "model",
@@ -222,10 +243,6 @@ class ModelConfig(ConfigDict):
                 ("intention_advance", ADVANCES),
             ),
         )
-        if not isinstance(self.zero_init_head, bool):
-            raise ValueError(
-                f"model.zero_init_head must be true or false, got {self.zero_init_head!r}"
-            )
 
     def intention_params(self) -> IntentionParams:
         """The ``intention`` base's K_h, C_h and advance."""
@@ -239,7 +256,7 @@ class ModelConfig(ConfigDict):
 
 
 @dataclass(frozen=True)
-class StreamingConfig(ConfigDict):
+class StreamingConfig(_Network):
     """Architecture of the streaming LSTM+FC and its TBPTT training schedule.
 
     Attributes:
@@ -270,12 +287,6 @@ class StreamingConfig(ConfigDict):
     _where: ClassVar[str] = "streaming config"
     _tuple_fields: ClassVar[tuple[str, ...]] = ("fc",)
 
-    hidden: int = 250
-    layers: int = 3
-    fc: tuple[int, ...] = (250, 200)
-    dropout: float = 0.0
-    output: str = "residual"
-    base: str = "constant-velocity"
     inputs: str = "delta"
     activation: str = "relu"
     zero_init_head: bool = True
@@ -290,7 +301,8 @@ class StreamingConfig(ConfigDict):
     def __post_init__(self) -> None:
         object.__setattr__(self, "fc", tuple(self.fc))
         self.output_config()  # validates base_mass, base_damping and acc_samples
-        for name in ("hidden", "layers", "chunk", "episodes_per_batch"):
+        self._check_network("streaming")
+        for name in ("chunk", "episodes_per_batch"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"streaming.{name} must be an integer >= 1, got {v!r}")
@@ -302,10 +314,6 @@ class StreamingConfig(ConfigDict):
             raise ValueError(
                 f"streaming.max_segment ({self.max_segment}) must exceed warmup ({self.warmup})"
             )
-        if any(not isinstance(w, int) or w < 1 for w in self.fc):
-            raise ValueError(f"streaming.fc must be integers >= 1, got {list(self.fc)!r}")
-        if not 0.0 <= float(self.dropout) < 1.0:
-            raise ValueError(f"streaming.dropout must be in [0, 1), got {self.dropout!r}")
         _check_choices(
             self,
             "streaming",

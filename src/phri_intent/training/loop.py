@@ -62,6 +62,45 @@ def check_init(init: object, cls: type, what: str) -> None:
         )
 
 
+def resolve_init(
+    init: Any, cls: type, what: str, model_config: Any, layout: FeatureLayout | None
+) -> tuple[Any, FeatureLayout]:
+    """The architecture and layout a trainer builds: the initial model's, or those given.
+
+    Args:
+        init: The model to continue from (a ``cls``), or None.
+        cls: The trainer's predictor class.
+        what: How the trainer names it in errors (``window LSTM+FC``, ...).
+        model_config: The architecture asked for (None: the initial model's).
+        layout: The layout asked for (None: the initial model's, or the default).
+
+    Raises:
+        TypeError: ``init`` is not a ``cls`` (see :func:`check_init`).
+        ValueError: A config or layout that differs from the initial model's, or neither a
+            config nor an initial model.
+    """
+    check_init(init, cls, what)
+    if init is None:
+        if model_config is None:
+            raise ValueError("model_config is required when training from scratch (init=None)")
+        return model_config, layout or FeatureLayout()
+    if model_config is not None and model_config != init.config:
+        raise ValueError(
+            f"model_config {model_config} differs from the initial model's config "
+            f"{init.config}; pass model_config=None to continue training"
+        )
+    if layout is not None and layout != init.layout:
+        raise ValueError(f"layout {layout} differs from the initial model's layout {init.layout}")
+    return init.config, init.layout
+
+
+def copy_initial(init: Any) -> Any:
+    """A trainable copy of an initial window or streaming model (the object is not touched)."""
+    return type(init)(
+        init.config, init.layout, init.normalizer, module=copy.deepcopy(init.module), name=init.name
+    )
+
+
 def check_disjoint(train: Sequence[Episode], val: Sequence[Episode]) -> None:
     """Refuse validation episodes that are also training episodes (same object or id)."""
     ids = {id(e) for e in train}

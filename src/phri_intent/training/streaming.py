@@ -9,7 +9,6 @@ update per sample instead of k.
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -34,11 +33,13 @@ from phri_intent.training.loop import (
     EpochStats,
     TrainResult,
     augment,
-    check_init,
+    check_disjoint,
+    copy_initial,
     epoch_loop,
     loop_provenance,
     make_optimizer,
     optimizer_step,
+    resolve_init,
     trainable,
     validation_horizon,
 )
@@ -206,29 +207,12 @@ def train_streaming(
         TypeError: ``init`` is not a streaming LSTM+FC predictor (e.g. a path).
         ValueError: Inconsistent config / layout / init, or no training steps.
     """
-    check_init(init, StreamingLSTMPredictor, "streaming LSTM+FC")
-    train_eps, val_eps, config = train_episodes, val_episodes, model_config
-    cfg = train_config
-    start = init
-    if start is not None:
-        if config is not None and config != start.config:
-            raise ValueError(
-                f"config {config} differs from the initial model's {start.config}; "
-                "pass model_config=None to continue training"
-            )
-        if layout is not None and layout != start.layout:
-            raise ValueError(f"layout {layout} differs from the initial model's {start.layout}")
-        config, layout = start.config, start.layout
-    if config is None:
-        raise ValueError("model_config is required when training from scratch (init=None)")
-    layout = layout or FeatureLayout()
+    train_eps, val_eps, cfg, start = train_episodes, val_episodes, train_config, init
+    config, layout = resolve_init(
+        init, StreamingLSTMPredictor, "streaming LSTM+FC", model_config, layout
+    )
     val_h = validation_horizon(cfg, layout)
-    train_ids = {e.meta.episode_id for e in train_eps}
-    for e in val_eps:
-        if e.meta.episode_id in train_ids:
-            raise ValueError(
-                f"episode {e.meta.episode_id!r} is both a training and a validation episode"
-            )
+    check_disjoint(train_eps, val_eps)
     segs = _segments(train_eps, layout, config)
     if not segs:
         raise ValueError(
@@ -241,13 +225,7 @@ def train_streaming(
             config, layout, fit_stream_normalizer(train_eps, layout, config)
         )
     else:
-        predictor = StreamingLSTMPredictor(
-            start.config,
-            start.layout,
-            start.normalizer,
-            module=copy.deepcopy(start.module),
-            name=start.name,
-        )
+        predictor = copy_initial(start)
     module = predictor.module
     params = trainable(module)
     opt = make_optimizer(params, cfg)

@@ -9,7 +9,6 @@ from whole held-out episodes, never from windows of a training episode.
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -28,11 +27,12 @@ from phri_intent.training.loop import (
     TrainResult,
     augment,
     check_disjoint,
-    check_init,
+    copy_initial,
     epoch_loop,
     loop_provenance,
     make_optimizer,
     optimizer_step,
+    resolve_init,
     trainable,
     validation_horizon,
 )
@@ -80,23 +80,8 @@ def train_model(
         ValueError: Inconsistent config / layout / init, or no training windows.
         TypeError: ``init`` is not a window LSTM+FC predictor (e.g. a path).
     """
-    check_init(init, LSTMPredictor, "window LSTM+FC")
     start_pred = init
-    if start_pred is not None:
-        if model_config is not None and model_config != start_pred.config:
-            raise ValueError(
-                f"model_config {model_config} differs from the initial model's config "
-                f"{start_pred.config}; pass model_config=None to continue training"
-            )
-        if layout is not None and layout != start_pred.layout:
-            raise ValueError(
-                f"layout {layout} differs from the initial model's layout {start_pred.layout}"
-            )
-        layout = start_pred.layout
-        model_config = start_pred.config
-    if model_config is None:
-        raise ValueError("model_config is required when training from scratch (init=None)")
-    layout = layout or FeatureLayout()
+    model_config, layout = resolve_init(init, LSTMPredictor, "window LSTM+FC", model_config, layout)
     check_disjoint(train_episodes, val_episodes)
     train_w, val_w = target_windows(
         model_config.target, train_episodes, val_episodes, layout, train_config
@@ -107,13 +92,7 @@ def train_model(
         predictor = LSTMPredictor(model_config, layout, normalizer)
         init_desc: str | None = None
     else:
-        predictor = LSTMPredictor(
-            start_pred.config,
-            start_pred.layout,
-            start_pred.normalizer,
-            module=copy.deepcopy(start_pred.module),
-            name=start_pred.name,
-        )
+        predictor = copy_initial(start_pred)
         init_desc = init_source if init_source is not None else f"<{start_pred.name}>"
     provenance = {
         "mode": "train" if start_pred is None else "continue",
