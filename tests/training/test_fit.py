@@ -1,14 +1,17 @@
 """The one fit interface: every built-in kind through ``fit``, and a toy kind added from here.
 
 The toy kind shows what adding a predictor kind takes: its predictor, config and fit
-function (here, in this file) and one ``register_kind`` call. Nothing else in the library
-is touched, and the fitted predictor passes the library's predictor checker.
+function (here, in this file) and one ``register_kind`` call (plus ``register_loader`` to
+save it). Nothing else in the library is touched, and the fitted predictor passes the
+library's predictor checker, its checkpoint round trip included.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -21,7 +24,9 @@ from phri_intent.data.windows import make_windows
 from phri_intent.predict.base import check_windows
 from phri_intent.predict.calibrate import calibrate_on_episodes
 from phri_intent.predict.check import check_predictor
+from phri_intent.predict.checkpoint import CheckpointError, checkpoint_payload, save_checkpoint
 from phri_intent.predict.config import StreamingConfig
+from phri_intent.predict.load import load_predictor, register_loader, unregister_loader
 from phri_intent.predict.memory import TaskMemory, with_memory
 from phri_intent.predict.ridge import RidgeConfig, fit_ridge
 from phri_intent.training.fit import (
@@ -60,10 +65,25 @@ class DampedVelocityConfig:
 class DampedVelocity:
     """x_T + g * xd_T * j * dt, with one gain g fitted by least squares."""
 
+    kind = "damped-velocity"
+
     def __init__(self, layout: FeatureLayout, gain: float) -> None:
         self.name = "damped-velocity"
         self.layout = layout
         self.gain = gain
+
+    def to_checkpoint(self) -> dict[str, Any]:
+        return checkpoint_payload(
+            kind=self.kind,
+            config_dict={},
+            state_dict={"gain": torch.tensor(self.gain, dtype=torch.float64)},
+            normalizer_dict={},
+            layout=self.layout,
+        )
+
+    @classmethod
+    def from_checkpoint_dict(cls, d: dict[str, Any]) -> DampedVelocity:
+        return cls(FeatureLayout.from_dict(d["layout"]), float(d["state_dict"]["gain"]))
 
     def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
         f = check_windows(self.name, self.layout, features, np.float64)
@@ -90,24 +110,37 @@ def fit_damped_velocity(
 
 @pytest.fixture
 def toy_kind() -> Iterator[str]:
+    # The registration a new kind needs: its fit, and (to be saved) its checkpoint loader.
     register_kind("damped-velocity", DampedVelocityConfig, fit_damped_velocity)
+    register_loader("damped-velocity", DampedVelocity.from_checkpoint_dict)
     yield "damped-velocity"
     unregister_kind("damped-velocity")
+    unregister_loader("damped-velocity")
 
 
-def test_a_new_kind_is_one_registration_and_passes_the_checker(toy_kind: str) -> None:
+def test_a_new_kind_is_one_registration_and_passes_the_checker(
+    toy_kind: str, tmp_path: Path
+) -> None:
     fitted = fit(toy_kind, TRAIN, VAL, DampedVelocityConfig(stride=3), layout=TINY)
     p = fitted.predictor
     assert isinstance(p, DampedVelocity) and fitted.details == {
         "windows": fitted.details["windows"]
     }
     assert 0.0 < p.gain < 1.5  # a fitted number, not the constant-velocity 1
-    check_predictor(p)
+    check_predictor(p)  # with its checkpoint round trip (it has to_checkpoint)
+    again = load_predictor(save_checkpoint(tmp_path / "toy.pt", p))
+    assert isinstance(again, DampedVelocity) and again.gain == p.gain
     # A recipe over the kind is a row of any cross-validation protocol.
     row = KindRecipe("toy", toy_kind, DampedVelocityConfig())
     assert row.fit(TRAIN, VAL, TINY).predict(make_windows(VAL, TINY).features).shape[1:] == (8, 2)
     with pytest.raises(ValueError, match="already registered"):
         register_kind(toy_kind, DampedVelocityConfig, fit_damped_velocity)
+
+
+def test_unregistered_kinds_are_gone(tmp_path: Path) -> None:
+    assert "damped-velocity" not in KINDS
+    with pytest.raises(CheckpointError, match="unknown checkpoint kind 'damped-velocity'"):
+        save_checkpoint(tmp_path / "toy.pt", DampedVelocity(TINY, 0.5))
 
 
 # ---- the built-in kinds: fit() gives what their own trainers give ---------------------------

@@ -158,6 +158,11 @@ def check_acc_samples(acc_samples: int, layout: FeatureLayout, where: str) -> in
     return acc_samples
 
 
+def check_features(name: str, layout: FeatureLayout, features: np.ndarray) -> np.ndarray:
+    """Deprecated name: :func:`phri_intent.predict.base.check_windows` as float64."""
+    return check_windows(name, layout, features, np.float64)
+
+
 class HoldPosition:
     """Predicts that the person holds the current position x_T."""
 

@@ -37,6 +37,28 @@ SCHEMA_VERSION = 1
 #: Checkpoint kinds this library can load.
 KINDS = ("window", "streaming", "ridge")
 
+#: Kinds registered beyond the built-in ones (:func:`phri_intent.predict.load.register_loader`).
+_REGISTERED: list[str] = []
+
+
+def known_kinds() -> tuple[str, ...]:
+    """The kinds a checkpoint may hold: :data:`KINDS` and those registered since."""
+    return KINDS + tuple(_REGISTERED)
+
+
+def add_kind(kind: str) -> None:
+    """Allow checkpoints of ``kind`` (:func:`phri_intent.predict.load.register_loader`)."""
+    if kind not in known_kinds():
+        _REGISTERED.append(kind)
+
+
+def remove_kind(kind: str) -> None:
+    """Forget a registered kind (a ValueError for a built-in or unknown one)."""
+    if kind in KINDS or kind not in _REGISTERED:
+        raise ValueError(f"{kind!r} is not a registered (non built-in) checkpoint kind")
+    _REGISTERED.remove(kind)
+
+
 _REQUIRED: tuple[tuple[str, type | tuple[type, ...]], ...] = (
     ("schema_version", int),
     ("kind", str),
@@ -71,8 +93,8 @@ def checkpoint_payload(
     """Assemble the dict that :func:`write_checkpoint` stores.
 
     Args:
-        kind: One of :data:`KINDS` (``window``, ``streaming``, ``ridge``; the classes are
-            in :mod:`phri_intent.predict.load`).
+        kind: One of :func:`known_kinds` (``window``, ``streaming``, ``ridge`` and any
+            registered; the classes are in :mod:`phri_intent.predict.load`).
         config_dict: The model config as plain python (lists, not tuples).
         state_dict: The torch module's weights.
         normalizer_dict: The normaliser as plain python.
@@ -82,8 +104,8 @@ def checkpoint_payload(
     Returns:
         The payload, tensors detached and moved to the CPU.
     """
-    if kind not in KINDS:
-        raise CheckpointError(f"unknown checkpoint kind {kind!r}; allowed: {list(KINDS)}")
+    if kind not in known_kinds():
+        raise CheckpointError(f"unknown checkpoint kind {kind!r}; allowed: {list(known_kinds())}")
     return {
         "schema_version": SCHEMA_VERSION,
         "kind": kind,
@@ -281,9 +303,10 @@ def _validate(payload: object, path: Path) -> None:
                 f"checkpoint {path}: key {key!r} has type {type(payload[key]).__name__}, "
                 f"expected {typ.__name__ if isinstance(typ, type) else typ}"
             )
-    if payload["kind"] not in KINDS:
+    if payload["kind"] not in known_kinds():
         raise CheckpointError(
-            f"checkpoint {path}: unknown kind {payload['kind']!r}; this library loads {list(KINDS)}"
+            f"checkpoint {path}: unknown kind {payload['kind']!r}; this library loads "
+            f"{list(known_kinds())}"
         )
     for name, value in payload["state_dict"].items():
         if not isinstance(value, torch.Tensor):

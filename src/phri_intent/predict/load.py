@@ -8,25 +8,47 @@ files need not know one another.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from phri_intent.predict.base import Predictor
-from phri_intent.predict.checkpoint import CheckpointError, read_checkpoint
+from phri_intent.predict.checkpoint import CheckpointError, add_kind, read_checkpoint, remove_kind
 from phri_intent.predict.ridge import RidgeResidual
 from phri_intent.predict.streaming import StreamingLSTMPredictor
 from phri_intent.predict.window import LSTMPredictor
 
 #: Checkpoint kind (:data:`~phri_intent.predict.checkpoint.KINDS`) -> the builder of its
 #: predictor from a validated payload.
-LOADERS: Mapping[str, Callable[[dict[str, Any]], Predictor]] = {
+LOADERS: dict[str, Callable[[dict[str, Any]], Predictor]] = {
     "window": LSTMPredictor.from_checkpoint_dict,
     "streaming": StreamingLSTMPredictor.from_checkpoint_dict,
     "ridge": RidgeResidual.from_checkpoint_dict,
 }
+
+
+def register_loader(kind: str, builder: Callable[[dict[str, Any]], Predictor]) -> None:
+    """Let checkpoints of a new ``kind`` be written and loaded (a user's predictor kind).
+
+    Args:
+        kind: The name its ``to_checkpoint`` payload carries (``checkpoint_payload(kind=...)``).
+        builder: Rebuilds the predictor from a validated payload (``from_checkpoint_dict``).
+
+    Raises:
+        ValueError: ``kind`` is already loadable.
+    """
+    if kind in LOADERS:
+        raise ValueError(f"checkpoint kind {kind!r} already has a loader")
+    add_kind(kind)
+    LOADERS[kind] = builder
+
+
+def unregister_loader(kind: str) -> None:
+    """Forget a kind :func:`register_loader` added (a ValueError for a built-in one)."""
+    remove_kind(kind)
+    del LOADERS[kind]
 
 
 def load_predictor(path: str | Path) -> Predictor:
