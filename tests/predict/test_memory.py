@@ -174,3 +174,9 @@ def test_memory_passes_for_episode_on_to_its_inner_predictor() -> None:
     assert for_episode(plain, heavy) is plain
     with pytest.warns(DeprecationWarning, match="inner"):
         assert mp.base is rollout
+    # The stored errors are those of the rollout each episode is evaluated with: a memory
+    # fitted on the heavy robot's episode recalls its exact future (k = 1, same states).
+    mem = TaskMemory.fit(rollout, [heavy], stride=1, k=1, radius=1e6)
+    w1 = make_windows([heavy], TINY)
+    recalled = for_episode(with_memory(rollout, mem), heavy).predict(w1.features)
+    np.testing.assert_allclose(recalled, w1.target, atol=1e-9)

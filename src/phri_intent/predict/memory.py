@@ -116,7 +116,16 @@ class TaskMemory:
                 f"no episode is long enough for a window of {layout.window} + {layout.horizon}"
                 " samples"
             )
-        pred = predictor.predict(w.features, w.ref_future)
+        # The errors of the predictor as evaluation runs it: specialised to each episode's
+        # robot where it is episode-aware (:func:`~phri_intent.predict.base.for_episode`).
+        own = [for_episode(predictor, ep) for ep in episodes]
+        if all(p is predictor for p in own):
+            pred = predictor.predict(w.features, w.ref_future)
+        else:
+            pred = np.empty(w.target.shape)
+            for i, p in enumerate(own):
+                rows = w.episode == i
+                pred[rows] = p.predict(w.features[rows], w.ref_future[rows])
         return cls(
             layout=layout,
             keys=state_keys(w.features[:, -1, :], layout, tau),
