@@ -29,8 +29,8 @@ def cmd_finetune(a: argparse.Namespace) -> None:
     from phri_intent.data.episode import EpisodeError
     from phri_intent.data.windows import check_intention
     from phri_intent.predict.checkpoint import save_checkpoint
+    from phri_intent.training.fit import FinetuneFit, fit
     from phri_intent.training.transfer import (
-        finetune,
         finetune_split,
         finetune_train_config,
         finetune_validation,
@@ -68,15 +68,8 @@ def cmd_finetune(a: argparse.Namespace) -> None:
     train_config, freeze = finetune_train_config(
         train_config, freeze=a.freeze, epochs=a.epochs, lr=a.lr, stride=a.stride
     )
-    result = finetune(
-        base,
-        train_eps,
-        val_eps,
-        train_config=train_config,
-        freeze=freeze,
-        target=target,
-        progress=True,
-    )
+    config = FinetuneFit(base, train_config, freeze=freeze, target=target, progress=True)
+    result = fit("finetune", train_eps, val_eps, config).details
     model = calibrated(a, result.predictor, val_eps)
     path = save_checkpoint(a.out, model)
     best = result.history[result.best_epoch]
