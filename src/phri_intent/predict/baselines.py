@@ -163,34 +163,40 @@ def check_features(name: str, layout: FeatureLayout, features: np.ndarray) -> np
     return check_windows(name, layout, features, np.float64)
 
 
-class HoldPosition:
-    """Predicts that the person holds the current position x_T."""
+class _Extrapolation:
+    """A baseline from the window's last sample: x_T, or x_T + xd_T * j * dt (``velocity``)."""
 
-    def __init__(self, layout: FeatureLayout):
-        self.name = "hold"
-        self.layout = layout
+    velocity: bool = False
 
-    def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
-        """(B, k, 4*dof) windows -> (B, N, dof) positions, all equal to x_T (m)."""
-        features = check_windows(self.name, self.layout, features, np.float64)
-        x_t = features[:, -1, self.layout.group("x")]  # (B, d)
-        return np.repeat(x_t[:, None, :], self.layout.horizon, axis=1)
-
-
-class ConstantVelocity:
-    """Extrapolates the current velocity: ``x_T + xd_T * j * dt``."""
-
-    def __init__(self, layout: FeatureLayout):
-        self.name = "constant-velocity"
+    def __init__(self, layout: FeatureLayout, name: str):
+        self.name = name
         self.layout = layout
 
     def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
         """(B, k, 4*dof) windows -> (B, N, dof) extrapolated positions (m)."""
         features = check_windows(self.name, self.layout, features, np.float64)
         x_t = features[:, -1, self.layout.group("x")]  # (B, d)
+        if not self.velocity:
+            return np.repeat(x_t[:, None, :], self.layout.horizon, axis=1)
         xd_t = features[:, -1, self.layout.group("xd")]  # (B, d) m/s
         steps = np.arange(1, self.layout.horizon + 1) * self.layout.dt  # (N,) s
         return x_t[:, None, :] + xd_t[:, None, :] * steps[None, :, None]
+
+
+class HoldPosition(_Extrapolation):
+    """Predicts that the person holds the current position x_T."""
+
+    def __init__(self, layout: FeatureLayout):
+        super().__init__(layout, "hold")
+
+
+class ConstantVelocity(_Extrapolation):
+    """Extrapolates the current velocity: ``x_T + xd_T * j * dt``."""
+
+    velocity = True
+
+    def __init__(self, layout: FeatureLayout):
+        super().__init__(layout, "constant-velocity")
 
 
 class NominalReference:
