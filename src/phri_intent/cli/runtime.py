@@ -12,6 +12,7 @@ import sys
 from typing import Any
 
 from phri_intent.cli.common import CLIError, add_view, check_out_file, view_of
+from phri_intent.predict.base import REFERENCE_INDEX
 from phri_intent.predict.baselines import BASELINES
 
 
@@ -185,8 +186,9 @@ def add_runtime_parsers(sub: Any) -> None:
     sv.add_argument(
         "--reference-index",
         type=int,
-        default=19,
-        help="forecast point sent back, 0-based in [0, N); 19 is the paper's 20th (default: 19)",
+        default=REFERENCE_INDEX,
+        help=f"forecast point sent back, 0-based in [0, N); {REFERENCE_INDEX} is the paper's "
+        f"20th (default: {REFERENCE_INDEX})",
     )
     sv.add_argument(
         "--max-force",
