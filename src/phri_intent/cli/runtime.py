@@ -187,8 +187,7 @@ def add_runtime_parsers(sub: Any) -> None:
         "--reference-index",
         type=int,
         default=REFERENCE_INDEX,
-        help=f"forecast point sent back, 0-based in [0, N); {REFERENCE_INDEX} is the paper's "
-        f"20th (default: {REFERENCE_INDEX})",
+        help=f"forecast point sent back, 0-based in [0, N); {REFERENCE_INDEX} is the paper's 20th",
     )
     sv.add_argument(
         "--max-force",
