@@ -94,3 +94,10 @@ def test_diagnostics_are_declared_copies():
     diag.stats["steps"] = -1  # type: ignore[index]
     assert c.diagnostics().stats["steps"] == 12
     assert make_controller("imp").diagnostics().stats == {}
+
+
+def test_arbitrated_controller_names_its_inner_controller():
+    c = make_controller("cgt", arbitration=ArbitrationConfig())
+    assert c.inner.name == "cgt" and c.inner is not c
+    with pytest.warns(DeprecationWarning, match="use ArbitratedController.inner"):
+        assert c.base is c.inner
