@@ -216,6 +216,24 @@ def test_checker_names_what_is_wrong(bad: object, match: str) -> None:
         check_predictor(bad)
 
 
+class _Forgetful:
+    """Its episode specialisation is another predictor: breaks the episode-aware rule."""
+
+    name = "forgetful"
+    layout = TINY
+
+    def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
+        return make_baseline("hold", TINY).predict(features)
+
+    def for_episode(self, ep: object) -> Predictor:
+        return make_baseline("hold", TINY)
+
+
+def test_checker_catches_a_specialisation_that_is_another_predictor() -> None:
+    with pytest.raises(PredictorCheckError, match="for_episode must return a Predictor"):
+        check_predictor(_Forgetful())
+
+
 def test_checker_catches_step_that_differs_from_predict() -> None:
     p = make_baseline("impedance", TINY)
     step = p.step  # type: ignore[attr-defined]

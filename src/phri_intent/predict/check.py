@@ -20,10 +20,11 @@ What it holds a predictor to (:class:`~phri_intent.predict.base.Predictor`):
   :data:`MAX_FIRST_STEP_M` of the window's last position (a forecast in mm, or relative to
   x_T, fails here);
 * **bad input**: a window of the wrong shape is refused with a ValueError;
-* where it applies: **streaming** (``reset`` / ``step`` after a window's k samples forecasts
-  what ``predict`` does), a **checkpoint round trip** (a predictor with ``to_checkpoint``
-  reloads to the same forecasts), and **determinism** (a second construction by
-  ``rebuild`` forecasts the same, bit for bit).
+* where it applies: **streaming** (``reset`` / ``step`` after a window's k samples
+  forecasts what ``predict`` does), **episode-aware** (``for_episode`` returns a predictor
+  of the same name and layout that forecasts in shape), a **checkpoint round trip** (a
+  predictor with ``to_checkpoint`` reloads to the same forecasts), and **determinism** (a
+  second construction by ``rebuild`` forecasts the same, bit for bit).
 """
 
 from __future__ import annotations
@@ -37,7 +38,8 @@ import numpy as np
 from phri_intent.data.episode import Episode, EpisodeMeta
 from phri_intent.data.layout import FeatureLayout, Windows
 from phri_intent.data.windows import make_windows
-from phri_intent.predict.base import Predictor, is_streaming
+from phri_intent.predict.base import EpisodeAware, Predictor, is_streaming
+from phri_intent.robot import PAPER_DAMPING, PAPER_MASS
 
 #: Largest distance (m) between a window's last position and the first forecast step: a
 #: person moves at most a few m/s, so anything further is a unit or frame error.
@@ -54,19 +56,18 @@ class PredictorCheckError(ValueError):
     """A predictor does not meet the interface; the message names the predictor and the rule."""
 
 
-def probe_windows(layout: FeatureLayout, *, seed: int = 0, windows: int = 6) -> Windows:
-    """Smooth, plausible windows in ``layout`` to probe a predictor with.
+def probe_episode(layout: FeatureLayout, *, seed: int = 0, windows: int = 6) -> Episode:
+    """A smooth, plausible episode in ``layout`` to probe a predictor with.
 
     A sum of sines per axis (a few cm, about 1 Hz), its exact velocity, the force of the
     paper's impedance (10 kg, 100 Ns/m) moving along it and a nominal reference 1 cm off.
+    Its metadata names a robot of 20 kg and 150 Ns/m, so that an episode-aware predictor
+    (:class:`~phri_intent.predict.base.EpisodeAware`) has something to specialise to.
 
     Args:
         layout: The predictor's layout.
         seed: Seed of the sines' amplitudes, frequencies and phases.
-        windows: How many windows (>= 1), ends spread over the episode.
-
-    Returns:
-        The windows (features, target, ref_future), positions in m.
+        windows: How many windows (stride 4) the episode must hold, >= 1.
     """
     rng = np.random.default_rng(seed)
     k, n, d, dt = layout.window, layout.horizon, layout.dof, layout.dt
@@ -80,17 +81,14 @@ def probe_windows(layout: FeatureLayout, *, seed: int = 0, windows: int = 6) -> 
     xd = (amp * w * np.cos(arg)).sum(1)
     xdd = -(amp * w**2 * np.sin(arg)).sum(1)
     nan = np.full_like(x, np.nan)
-    ep = Episode(
-        t=t,
-        x=x,
-        xd=xd,
-        u_h=10.0 * xdd + 100.0 * xd,
-        u_r=nan,
-        x_ref_r=x + 0.01,
-        x_ref_h=nan,
-        meta=EpisodeMeta("probe", source="sim"),
-    )
-    return make_windows([ep], layout, stride=4)
+    meta = EpisodeMeta("probe", source="sim", robot_mass=(20.0,) * d, robot_damping=(150.0,) * d)
+    u_h = PAPER_MASS * xdd + PAPER_DAMPING * xd
+    return Episode(t=t, x=x, xd=xd, u_h=u_h, u_r=nan, x_ref_r=x + 0.01, x_ref_h=nan, meta=meta)
+
+
+def probe_windows(layout: FeatureLayout, *, seed: int = 0, windows: int = 6) -> Windows:
+    """The windows (stride 4) of :func:`probe_episode`: features, target, ref_future (m)."""
+    return make_windows([probe_episode(layout, seed=seed, windows=windows)], layout, stride=4)
 
 
 def _fail(name: str, rule: str) -> PredictorCheckError:
@@ -141,6 +139,17 @@ def _check_streaming(predictor: object, name: str, w: Windows, full: np.ndarray)
         out = predictor.step(w.features[:, i])  # type: ignore[attr-defined]
     got = _check_forecast(name, layout, out, len(w), "step")
     _close(name, got, full, STEP_ATOL, "step over a window's k samples differs from predict")
+
+
+def _check_specialised(predictor: EpisodeAware, name: str, w: Windows) -> None:
+    spec = predictor.for_episode(probe_episode(w.layout))
+    if not isinstance(spec, Predictor) or spec.name != name or spec.layout != w.layout:
+        raise _fail(
+            name,
+            "for_episode must return a Predictor with the same name and layout, got "
+            f"{type(spec).__name__} {getattr(spec, 'name', None)!r}",
+        )
+    _check_forecast(name, w.layout, spec.predict(w.features), len(w), "for_episode(ep).predict")
 
 
 def _check_round_trip(predictor: object, name: str, w: Windows, full: np.ndarray) -> None:
@@ -221,6 +230,8 @@ def check_predictor(
         raise _fail(name, f"predict accepted windows of shape {bad.shape}; expected a ValueError")
     if is_streaming(p):
         _check_streaming(p, name, w, full)
+    if isinstance(p, EpisodeAware):
+        _check_specialised(p, name, w)
     if round_trip and hasattr(p, "to_checkpoint"):
         _check_round_trip(p, name, w, full)
     if rebuild is not None:
