@@ -139,7 +139,7 @@ def test_bad_robot_and_settings_are_named() -> None:
         RolloutRobot((0.0,), (C,))
     with pytest.raises(ValueError, match="robot.damping must be positive"):
         RolloutRobot((M,), (-1.0,))
-    with pytest.raises(ValueError, match="model.base_damping must be a positive number"):
+    with pytest.raises(ValueError, match="model.base_damping must be positive"):
         ModelConfig(base="impedance", base_damping=0.0)
     with pytest.raises(ValueError, match="acc_samples must be in"):
         PhysicalRollout("impedance", TINY, acc_samples=TINY.window)

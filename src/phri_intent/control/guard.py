@@ -35,12 +35,13 @@ are guarded alike; for 6-DoF wrenches the torque axes (N m) share the bounds.
 from __future__ import annotations
 
 import contextvars
-import math
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
+
+from phri_intent.validation import positive_number
 
 
 @dataclass(frozen=True)
@@ -59,12 +60,8 @@ class EffortGuardConfig:
 
     def __post_init__(self) -> None:
         for name in ("max_force_n", "max_force_step_n"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise ValueError(f"EffortGuardConfig.{name} must be a finite number, got {v!r}")
-            if v <= 0:
-                raise ValueError(f"EffortGuardConfig.{name} must be > 0 (N), got {v!r}")
-            object.__setattr__(self, name, float(v))
+            value = positive_number(f"EffortGuardConfig.{name}", getattr(self, name), "N")
+            object.__setattr__(self, name, value)
 
 
 #: The bounds every controller runs with unless given others (:meth:`Controller.set_guard`).

@@ -12,8 +12,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, ClassVar, TypeVar
 
-import numpy as np
-
 from phri_intent.data.windows import TARGETS as WINDOW_TARGETS
 from phri_intent.predict.baselines import ACC_SAMPLES
 from phri_intent.predict.intention import (
@@ -26,6 +24,7 @@ from phri_intent.predict.intention import (
     IntentionParams,
 )
 from phri_intent.robot import PAPER_DAMPING, PAPER_MASS
+from phri_intent.validation import integer_in, positive_number
 
 OUTPUTS = ("residual", "relative", "absolute")
 BASES = ("constant-velocity", "hold", "impedance", "constant-acceleration", "intention")
@@ -126,9 +125,7 @@ class _Network(ConfigDict):
                 1, ``dropout`` outside [0, 1) or ``zero_init_head`` not a bool.
         """
         for name in ("hidden", "layers"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"{where}.{name} must be an integer >= 1, got {v!r}")
+            integer_in(f"{where}.{name}", getattr(self, name), 1)
         if any(isinstance(w, bool) or not isinstance(w, int) or w < 1 for w in self.fc):
             raise ValueError(f"{where}.fc must be a list of integers >= 1, got {list(self.fc)!r}")
         if not 0.0 <= float(self.dropout) < 1.0:
@@ -215,20 +212,8 @@ class ModelConfig(_Network):
             raise ValueError("model.residual_gain needs output = 'residual'")
         object.__setattr__(self, "residual_gain", gain)
         for name in ("base_mass", "base_damping"):
-            value = getattr(self, name)
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, int | float)
-                or not (np.isfinite(value) and value > 0)
-            ):
-                raise ValueError(f"model.{name} must be a positive number, got {value!r}")
-            object.__setattr__(self, name, float(value))
-        if (
-            isinstance(self.acc_samples, bool)
-            or not isinstance(self.acc_samples, int)
-            or self.acc_samples < 1
-        ):
-            raise ValueError(f"model.acc_samples must be an integer >= 1, got {self.acc_samples!r}")
+            object.__setattr__(self, name, positive_number(f"model.{name}", getattr(self, name)))
+        integer_in("model.acc_samples", self.acc_samples, 1)
         self._check_network("model")
         _check_choices(
             self,
@@ -303,13 +288,9 @@ class StreamingConfig(_Network):
         self.output_config()  # validates base_mass, base_damping and acc_samples
         self._check_network("streaming")
         for name in ("chunk", "episodes_per_batch"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"streaming.{name} must be an integer >= 1, got {v!r}")
+            integer_in(f"streaming.{name}", getattr(self, name), 1)
         for name in ("warmup", "max_segment"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
-                raise ValueError(f"streaming.{name} must be an integer >= 0, got {v!r}")
+            integer_in(f"streaming.{name}", getattr(self, name), 0)
         if 0 < self.max_segment <= self.warmup:
             raise ValueError(
                 f"streaming.max_segment ({self.max_segment}) must exceed warmup ({self.warmup})"

@@ -36,6 +36,7 @@ from phri_intent.predict.normalizer import Normalizer
 from phri_intent.predict.window import base_prediction, fit_normalizer
 from phri_intent.predict.window import transform_inputs as _transform_inputs
 from phri_intent.robot import PAPER_DAMPING, PAPER_MASS
+from phri_intent.validation import integer_in, positive_number
 
 #: Ridge weights (per training sample) tried by :func:`fit_ridge` when validation windows are
 #: given; the one with the lowest validation e_RMS at the horizon N is kept.
@@ -79,18 +80,11 @@ class RidgeConfig(ConfigDict):
         if self.base not in ROLLOUTS:
             raise ValueError(f"ridge.base must be one of {list(ROLLOUTS)}, got {self.base!r}")
         for name in ("history", "every", "acc_samples"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"ridge.{name} must be an integer >= 1, got {v!r}")
+            integer_in(f"ridge.{name}", getattr(self, name), 1)
         if self.every > self.history:
             raise ValueError(f"ridge.every ({self.every}) must not exceed history ({self.history})")
         for name in ("alpha", "base_mass", "base_damping"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
-                raise ValueError(f"ridge.{name} must be a finite number, got {v!r}")
-            if v <= 0:
-                raise ValueError(f"ridge.{name} must be positive, got {v!r}")
-            object.__setattr__(self, name, float(v))
+            object.__setattr__(self, name, positive_number(f"ridge.{name}", getattr(self, name)))
 
     def model_config(self) -> ModelConfig:
         """The window-model config with this one's frames and base (shared transforms)."""

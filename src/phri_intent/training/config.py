@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import ClassVar
 
 from phri_intent.predict.config import ConfigDict, ModelConfig
+from phri_intent.validation import integer_in
 
 OPTIMIZERS = ("adam", "adamw", "sgd")
 
@@ -88,11 +89,7 @@ class TrainConfig(ConfigDict):
             ("val_horizon", 0, MAX_STRIDE),
         )
         for name, low, high in ints:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
-                raise ValueError(
-                    f"train.{name} must be an integer from {low} to {high:,}, got {v!r}"
-                )
+            integer_in(f"train.{name}", getattr(self, name), low, high)
         if not isinstance(self.seed, int) or isinstance(self.seed, bool):
             raise ValueError(f"train.seed must be an integer, got {self.seed!r}")
         if not (isinstance(self.lr, int | float) and self.lr > 0 and math.isfinite(self.lr)):

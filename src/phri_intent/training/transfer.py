@@ -9,7 +9,6 @@ seen through the statistics the LSTM was trained with.
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
@@ -20,6 +19,7 @@ from phri_intent.predict.window import LSTMPredictor
 from phri_intent.training.config import TrainConfig
 from phri_intent.training.loop import EpochStats, check_disjoint
 from phri_intent.training.window import TrainResult, run_training, target_windows
+from phri_intent.validation import integer_in, positive_number
 
 #: What :func:`finetune` can freeze: the LSTM (the paper) or nothing (full fine-tuning).
 FREEZE = ("lstm", "none")
@@ -56,17 +56,9 @@ class FinetuneConfig:
         if self.freeze not in FREEZE:
             raise ValueError(f"finetune.freeze must be one of {list(FREEZE)}, got {self.freeze!r}")
         for name in ("lr_lstm", "lr_none"):
-            v = getattr(self, name)
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, int | float)
-                or not (math.isfinite(v) and v > 0)
-            ):
-                raise ValueError(f"finetune.{name} must be a positive number, got {v!r}")
+            positive_number(f"finetune.{name}", getattr(self, name))
         for name in ("epochs", "stride", "val_blocks"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"finetune.{name} must be an integer >= 1, got {v!r}")
+            integer_in(f"finetune.{name}", getattr(self, name), 1)
         if not 0.0 < self.val_fraction < 1.0:
             raise ValueError(f"finetune.val_fraction must be in (0, 1), got {self.val_fraction!r}")
 
