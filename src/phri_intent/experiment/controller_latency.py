@@ -100,13 +100,16 @@ def time_controller(
     z = np.zeros((1, 2 * dof))
     lat, cpu = [], []
     active, iters = 0, 0
-    stats = getattr(ctrl, "stats", {})
     groups = ("active_force", "active_speed", "active_workspace")
+
+    def active_now() -> float:  # episode-steps whose plan touched a bound, so far
+        return sum(ctrl.diagnostics().stats.get(g, 0) for g in groups)
+
     for i in range(WARM + steps):
         xr, vr = path[None, i + 1 : i + n + 1], vel[None, i + 1 : i + n + 1]
         xh, vh = xr + 0.01, vr
         u_h = 200.0 * (xh[:, 19] - z[:, :dof]) - 20.0 * z[:, dof:]  # a person's pull (N)
-        before = sum(stats.get(g, 0) for g in groups)
+        before = active_now()
         c0 = time.thread_time()
         t0 = time.perf_counter()
         if name == "cgt":
@@ -116,11 +119,12 @@ def time_controller(
         lat.append(time.perf_counter() - t0)
         cpu.append(time.thread_time() - c0)
         if constrained and i >= WARM:
-            active += int(sum(stats.get(g, 0) for g in groups) > before)
+            active += int(active_now() > before)
             iters += int(ctrl._qp.info.iter)  # type: ignore[attr-defined]
         z = ctrl.robot.step(z, u_h, u)
     extra: dict[str, float] = {}
     if constrained:
+        stats = ctrl.diagnostics().stats
         extra = {
             "active_share": active / steps,
             "mean_osqp_iter": iters / steps,
