@@ -156,6 +156,8 @@ def test_window_kind_is_train_model() -> None:
     assert got.details.best_epoch == ref.best_epoch
     # Continuing from a model: its own config and layout.
     cont = fit("window", TRAIN, VAL, WindowFit(None, TINY_TRAIN, init=ref.predictor))
+    with pytest.raises(ValueError, match="differs from the initial model's config"):
+        fit("window", TRAIN, VAL, WindowFit(init=ref.predictor))  # the default architecture
     assert cont.predictor.layout == TINY and cont.predictor.provenance["mode"] == "continue"
 
 
@@ -206,6 +208,8 @@ def test_finetune_and_memory_kinds() -> None:
     assert mem.details is None  # no cross-fitted score without cross_fit
     with pytest.raises(ValueError, match="layout"):
         fit("memory", new, (), MemoryFit(ref.predictor), layout=replace(TINY, horizon=4))
+    with pytest.raises(ValueError, match="either given or cross-fitted"):
+        MemoryFit(ref.predictor, radius=0.1, cross_fit=True)
 
 
 def test_fit_refuses_unknown_kinds_and_foreign_configs() -> None:

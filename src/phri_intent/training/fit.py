@@ -226,8 +226,8 @@ class WindowFit:
     """Config of kind ``window``: the LSTM+FC over windows (:func:`train_model`).
 
     Attributes:
-        model: Architecture (not read, and may be None, when ``init`` is given: the
-            initial model's own).
+        model: Architecture; None to continue ``init`` with its own (one that differs from
+            the initial model's is refused).
         train: Optimisation settings.
         init: A window predictor to continue from (not modified).
         init_source: How ``init`` is named in the provenance (e.g. its checkpoint path).
@@ -246,7 +246,7 @@ class StreamingFit:
     """Config of kind ``streaming``: the streaming LSTM+FC, TBPTT (:func:`train_streaming`).
 
     Attributes:
-        model: Architecture and TBPTT schedule (not read when ``init`` is given).
+        model: Architecture and TBPTT schedule; None to continue ``init`` with its own.
         train: Optimisation settings.
         init: A streaming predictor to continue from (not modified).
         progress: A tqdm bar on stderr.
@@ -328,8 +328,7 @@ def _fit_trained(
     else:
         trainer = functools.partial(train_streaming)
     if not isinstance(cfg, FinetuneFit):
-        model = None if cfg.init is not None else cfg.model
-        trainer = functools.partial(trainer, model_config=model, layout=layout, init=cfg.init)
+        trainer = functools.partial(trainer, model_config=cfg.model, layout=layout, init=cfg.init)
     res = trainer(train, val, train_config=cfg.train, progress=cfg.progress)
     return Fitted(res.predictor, res)
 
@@ -355,6 +354,13 @@ class MemoryFit:
     stride: int = 2
     radius: float | None = None
     cross_fit: bool = False
+
+    def __post_init__(self) -> None:
+        if self.cross_fit and self.radius is not None:
+            raise ValueError(
+                f"memory: radius={self.radius} with cross_fit=True; the radius is either given "
+                "or cross-fitted, not both"
+            )
 
 
 def _fit_memory(
