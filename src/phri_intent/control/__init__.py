@@ -11,11 +11,12 @@ from __future__ import annotations
 
 from phri_intent import DT
 from phri_intent.control.arbitration import ArbitratedController, ArbitrationConfig
-from phri_intent.control.base import Controller, HorizonInput, PointInput
-from phri_intent.control.cgt import CGTConfig, CGTController, solve_lqr
+from phri_intent.control.base import Controller, ControllerDiagnostics, HorizonInput, PointInput
+from phri_intent.control.cgt import PAPER_ALPHA, CGTConfig, CGTController, solve_lqr
 from phri_intent.control.impedance import IMPConfig, IMPController, MGController
 from phri_intent.control.mpc.config import MPCConfig, MPCConfigError
 from phri_intent.control.mpc.controller import MPCController
+from phri_intent.predict.base import REFERENCE_INDEX
 from phri_intent.robot import ImpedanceParams, ImpedanceRobot
 
 #: Registered controller names.
@@ -36,11 +37,13 @@ __all__ = [
     "ARBITRATED",
     "CONFIG_TYPES",
     "CONTROLLERS",
+    "PAPER_ALPHA",
     "ArbitratedController",
     "ArbitrationConfig",
     "CGTConfig",
     "CGTController",
     "Controller",
+    "ControllerDiagnostics",
     "HorizonInput",
     "IMPConfig",
     "IMPController",
@@ -70,7 +73,7 @@ def make_controller(
     impedance: ImpedanceParams | None = None,
     dt: float = DT,
     arbitration: ArbitrationConfig | None = None,
-    reference_index: int = 19,
+    reference_index: int = REFERENCE_INDEX,
 ) -> Controller:
     """Build a registered controller with its impedance model.
 
@@ -109,16 +112,16 @@ def make_controller(
         )
     robot = ImpedanceRobot.from_params(params, dt)
     if name in ARBITRATED:
-        base: CGTController | MPCController
+        inner: CGTController | MPCController
         if name == "cgt":
             assert config is None or isinstance(config, CGTConfig)
-            base = CGTController(robot, config)
+            inner = CGTController(robot, config)
         else:
             assert config is None or isinstance(config, MPCConfig)
-            base = MPCController(robot, config)
+            inner = MPCController(robot, config)
         if arbitration is None:
-            return base
-        return ArbitratedController(base, arbitration, reference_index=reference_index)
+            return inner
+        return ArbitratedController(inner, arbitration, reference_index=reference_index)
     if name == "imp":
         assert config is None or isinstance(config, IMPConfig)
         return IMPController(robot, config)

@@ -34,21 +34,24 @@ too, and is not scheduled here (its config is refused).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from phri_intent.control.base import (
     Controller,
+    ControllerDiagnostics,
     HorizonInput,
     PointInput,
     check_state,
     nominal_where_nan,
 )
-from phri_intent.control.cgt import CGTConfig, CGTController
+from phri_intent.control.cgt import PAPER_ALPHA, CGTConfig, CGTController
 from phri_intent.control.mpc.config import MPCConfig
 from phri_intent.control.mpc.controller import MPCController
 from phri_intent.control.mpc.gains import mpc_gains
+from phri_intent.predict.base import REFERENCE_INDEX
 from phri_intent.predict.intention import DEFAULT_STIFFNESS
 from phri_intent.robot import ImpedanceRobot
 
@@ -96,7 +99,7 @@ class ArbitrationConfig:
     """
 
     policy: str = "fixed"
-    alpha: float = 0.8
+    alpha: float = PAPER_ALPHA
     alpha_min: float = 0.6
     alpha_max: float = 0.95
     rate_per_s: float = 2.0
@@ -287,6 +290,7 @@ class ArbitratedController(Controller):
     ``reference_index``-th point, the confidence policy its ``error_lag``-th point.
 
     Attributes:
+        inner: The controller whose alpha is scheduled (was ``base``).
         config: The arbitration.
         schedule: The gains over the alpha grid.
         alpha: (B,) current alpha per episode (None before the first step).
@@ -300,15 +304,15 @@ class ArbitratedController(Controller):
 
     def __init__(
         self,
-        base: CGTController | MPCController,
+        inner: CGTController | MPCController,
         config: ArbitrationConfig,
         *,
-        reference_index: int = 19,
+        reference_index: int = REFERENCE_INDEX,
     ) -> None:
-        """Schedule ``base``'s gains over alpha.
+        """Schedule ``inner``'s gains over alpha.
 
         Args:
-            base: The controller at its nominal weights (its alpha is replaced by the grid).
+            inner: The controller at its nominal weights (its alpha is replaced by the grid).
             config: The arbitration.
             reference_index: Forecast point (0-based) the CGT takes as the human reference.
 
@@ -319,22 +323,22 @@ class ArbitratedController(Controller):
             raise ValueError(
                 f"arbitration must be an ArbitrationConfig, got {type(config).__name__}"
             )
-        self.robot = base.robot
+        self.robot = inner.robot
         self.config = config
-        self.name = base.name
-        self.base = base
-        if isinstance(base, MPCController):
-            if base.config.constrained:
+        self.name = inner.name
+        self.inner = inner
+        if isinstance(inner, MPCController):
+            if inner.config.constrained:
                 raise ValueError(
                     "an online alpha is not supported with a constrained MPC (its QP weights "
                     "depend on alpha); drop the constraints or the arbitration"
                 )
-            game = base.config.game
+            game = inner.config.game
             assert game is not None
-            self.schedule = GainSchedule("mpc", self.robot, config.grid(), game, base.config)
-            need = base.config.horizon
+            self.schedule = GainSchedule("mpc", self.robot, config.grid(), game, inner.config)
+            need = inner.config.horizon
         else:
-            game = base.config
+            game = inner.config
             self.schedule = GainSchedule("cgt", self.robot, config.grid(), game)
             if reference_index < 0:
                 raise ValueError(f"reference_index must be >= 0, got {reference_index}")
@@ -342,6 +346,16 @@ class ArbitratedController(Controller):
         self.reference_index = reference_index
         self.reference_horizon = max(need, config.error_lag if config.policy == "confidence" else 1)
         self.reset()
+
+    @property
+    def base(self) -> CGTController | MPCController:
+        """Deprecated name of :attr:`inner`."""
+        warnings.warn(
+            "ArbitratedController.base is deprecated; use ArbitratedController.inner",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return self.inner
 
     def reset(self) -> None:
         """Forget the episodes' alphas, signals and counters."""
@@ -351,6 +365,11 @@ class ArbitratedController(Controller):
         self._past: list[np.ndarray] = []  # forecasts' error_lag-th points, oldest first
         self.alpha_log: list[np.ndarray] = []
         self.stats: dict[str, float] = {"steps": 0, "max_alpha_force_step_n": 0.0, "shortened": 0}
+
+    def diagnostics(self) -> ControllerDiagnostics:
+        """A copy of :attr:`stats` and the alpha of every step, (T, B) (None before any)."""
+        alpha = np.stack(self.alpha_log) if self.alpha_log else None
+        return ControllerDiagnostics(stats=dict(self.stats), alpha=alpha)
 
     def _effort(self, z: np.ndarray, ref: PointInput) -> np.ndarray:
         """The point interface: references held over the horizon, no measured force."""

@@ -32,7 +32,8 @@ import numpy as np
 from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout, Windows
 from phri_intent.metrics import HORIZONS, horizon_errors
-from phri_intent.predict.base import Predictor
+from phri_intent.predict.base import Predictor, check_windows
+from phri_intent.robot import PAPER_DAMPING, PAPER_MASS
 
 #: Names accepted by :func:`make_baseline`.
 BASELINES: tuple[str, ...] = (
@@ -63,8 +64,8 @@ class RolloutRobot:
         damping: Damping per axis (Ns/m), > 0; one value is broadcast to every axis.
     """
 
-    mass: tuple[float, ...] = (10.0,)
-    damping: tuple[float, ...] = (100.0,)
+    mass: tuple[float, ...] = (PAPER_MASS,)
+    damping: tuple[float, ...] = (PAPER_DAMPING,)
 
     def __post_init__(self) -> None:
         for name in ("mass", "damping"):
@@ -158,42 +159,44 @@ def check_acc_samples(acc_samples: int, layout: FeatureLayout, where: str) -> in
 
 
 def check_features(name: str, layout: FeatureLayout, features: np.ndarray) -> np.ndarray:
-    """(B, k, 4*dof) windows as float64, or ValueError naming ``name`` and the shape."""
-    features = np.asarray(features, dtype=np.float64)
-    k, f = layout.window, layout.n_features
-    if features.ndim != 3 or features.shape[1:] != (k, f):
-        raise ValueError(f"{name}: features must have shape (B, {k}, {f}), got {features.shape}")
-    return features
+    """Deprecated name: :func:`phri_intent.predict.base.check_windows` as float64."""
+    return check_windows(name, layout, features, np.float64)
 
 
-class HoldPosition:
-    """Predicts that the person holds the current position x_T."""
+class _Extrapolation:
+    """A baseline from the window's last sample: x_T, or x_T + xd_T * j * dt (``velocity``)."""
 
-    def __init__(self, layout: FeatureLayout):
-        self.name = "hold"
-        self.layout = layout
+    velocity: bool = False
 
-    def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
-        """(B, k, 4*dof) windows -> (B, N, dof) positions, all equal to x_T (m)."""
-        features = check_features(self.name, self.layout, features)
-        x_t = features[:, -1, self.layout.group("x")]  # (B, d)
-        return np.repeat(x_t[:, None, :], self.layout.horizon, axis=1)
-
-
-class ConstantVelocity:
-    """Extrapolates the current velocity: ``x_T + xd_T * j * dt``."""
-
-    def __init__(self, layout: FeatureLayout):
-        self.name = "constant-velocity"
+    def __init__(self, layout: FeatureLayout, name: str):
+        self.name = name
         self.layout = layout
 
     def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
         """(B, k, 4*dof) windows -> (B, N, dof) extrapolated positions (m)."""
-        features = check_features(self.name, self.layout, features)
+        features = check_windows(self.name, self.layout, features, np.float64)
         x_t = features[:, -1, self.layout.group("x")]  # (B, d)
+        if not self.velocity:
+            return np.repeat(x_t[:, None, :], self.layout.horizon, axis=1)
         xd_t = features[:, -1, self.layout.group("xd")]  # (B, d) m/s
         steps = np.arange(1, self.layout.horizon + 1) * self.layout.dt  # (N,) s
         return x_t[:, None, :] + xd_t[:, None, :] * steps[None, :, None]
+
+
+class HoldPosition(_Extrapolation):
+    """Predicts that the person holds the current position x_T."""
+
+    def __init__(self, layout: FeatureLayout):
+        super().__init__(layout, "hold")
+
+
+class ConstantVelocity(_Extrapolation):
+    """Extrapolates the current velocity: ``x_T + xd_T * j * dt``."""
+
+    velocity = True
+
+    def __init__(self, layout: FeatureLayout):
+        super().__init__(layout, "constant-velocity")
 
 
 class NominalReference:
@@ -209,7 +212,7 @@ class NominalReference:
 
     def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
         """(B, k, 4*dof) windows (+ (B, N, dof) future plan) -> (B, N, dof) positions (m)."""
-        features = check_features(self.name, self.layout, features)
+        features = check_windows(self.name, self.layout, features, np.float64)
         n, d = self.layout.horizon, self.layout.dof
         x_t = features[:, -1, self.layout.group("x")]  # (B, d)
         ref = features[:, :, self.layout.group("x_ref_r")]  # (B, k, d)
@@ -255,7 +258,7 @@ class HumanTargetEstimate:
 
     def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
         """(B, k, 4*dof) windows -> (B, N, dof) positions, all ``x_T + K u_h,T`` (m)."""
-        features = check_features(self.name, self.layout, features)
+        features = check_windows(self.name, self.layout, features, np.float64)
         x_t = features[:, -1, self.layout.group("x")]  # (B, d) m
         u_t = features[:, -1, self.layout.group("u_h")]  # (B, d) N
         target = x_t + self.gain * u_t
@@ -370,7 +373,7 @@ class PhysicalRollout:
 
     def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
         """(B, k, 4*dof) windows -> (B, N, dof) rolled-out positions (m)."""
-        features = check_features(self.name, self.layout, features)
+        features = check_windows(self.name, self.layout, features, np.float64)
         return self._from_history(features)
 
     def reset(self, batch: int = 1) -> None:

@@ -12,8 +12,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, ClassVar, TypeVar
 
-import numpy as np
-
 from phri_intent.data.windows import TARGETS as WINDOW_TARGETS
 from phri_intent.predict.baselines import ACC_SAMPLES
 from phri_intent.predict.intention import (
@@ -25,6 +23,8 @@ from phri_intent.predict.intention import (
     DEFAULT_STIFFNESS,
     IntentionParams,
 )
+from phri_intent.robot import PAPER_DAMPING, PAPER_MASS
+from phri_intent.validation import integer_in, positive_number
 
 OUTPUTS = ("residual", "relative", "absolute")
 BASES = ("constant-velocity", "hold", "impedance", "constant-acceleration", "intention")
@@ -104,7 +104,39 @@ def _check_choices(
 
 
 @dataclass(frozen=True)
-class ModelConfig(ConfigDict):
+class _Network(ConfigDict):
+    """The LSTM+FC fields (and the paper's defaults, II-B) both model configs start with.
+
+    Attributes: see :class:`ModelConfig` (``hidden`` .. ``base``); the subclasses add theirs.
+    """
+
+    hidden: int = 250
+    layers: int = 3
+    fc: tuple[int, ...] = (250, 200)
+    dropout: float = 0.0
+    output: str = "residual"
+    base: str = "constant-velocity"
+
+    def _check_network(self, where: str) -> None:
+        """Check the network's sizes (``where``: the config's name in errors).
+
+        Raises:
+            ValueError: ``hidden`` or ``layers`` not an integer >= 1, an ``fc`` width below
+                1, ``dropout`` outside [0, 1) or ``zero_init_head`` not a bool.
+        """
+        for name in ("hidden", "layers"):
+            integer_in(f"{where}.{name}", getattr(self, name), 1)
+        if any(isinstance(w, bool) or not isinstance(w, int) or w < 1 for w in self.fc):
+            raise ValueError(f"{where}.fc must be a list of integers >= 1, got {list(self.fc)!r}")
+        if not 0.0 <= float(self.dropout) < 1.0:
+            raise ValueError(f"{where}.dropout must be in [0, 1), got {self.dropout!r}")
+        zero = getattr(self, "zero_init_head", True)
+        if not isinstance(zero, bool):
+            raise ValueError(f"{where}.zero_init_head must be true or false, got {zero!r}")
+
+
+@dataclass(frozen=True)
+class ModelConfig(_Network):
     """Architecture and parameterisation of the LSTM+FC predictor.
 
     Attributes:
@@ -149,18 +181,12 @@ class ModelConfig(ConfigDict):
     _where: ClassVar[str] = "model config"
     _tuple_fields: ClassVar[tuple[str, ...]] = ("fc", "residual_gain")
 
-    hidden: int = 250
-    layers: int = 3
-    fc: tuple[int, ...] = (250, 200)
-    dropout: float = 0.0
-    output: str = "residual"
-    base: str = "constant-velocity"
     inputs: str = "relative"
     ref_origin: str = "x_T"
     activation: str = "relu"
     zero_init_head: bool = True
-    base_mass: float = 10.0
-    base_damping: float = 100.0
+    base_mass: float = PAPER_MASS
+    base_damping: float = PAPER_DAMPING
     acc_samples: int = ACC_SAMPLES
     residual_gain: tuple[float, ...] = ()
     target: str = "path"
@@ -186,28 +212,9 @@ class ModelConfig(ConfigDict):
             raise ValueError("model.residual_gain needs output = 'residual'")
         object.__setattr__(self, "residual_gain", gain)
         for name in ("base_mass", "base_damping"):
-            value = getattr(self, name)
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, int | float)
-                or not (np.isfinite(value) and value > 0)
-            ):
-                raise ValueError(f"model.{name} must be a positive number, got {value!r}")
-            object.__setattr__(self, name, float(value))
-        if (
-            isinstance(self.acc_samples, bool)
-            or not isinstance(self.acc_samples, int)
-            or self.acc_samples < 1
-        ):
-            raise ValueError(f"model.acc_samples must be an integer >= 1, got {self.acc_samples!r}")
-        if not isinstance(self.hidden, int) or self.hidden < 1:
-            raise ValueError(f"model.hidden must be an integer >= 1, got {self.hidden!r}")
-        if not isinstance(self.layers, int) or self.layers < 1:
-            raise ValueError(f"model.layers must be an integer >= 1, got {self.layers!r}")
-        if any(not isinstance(w, int) or w < 1 for w in self.fc):
-            raise ValueError(f"model.fc must be a list of integers >= 1, got {list(self.fc)!r}")
-        if not 0.0 <= float(self.dropout) < 1.0:
-            raise ValueError(f"model.dropout must be in [0, 1), got {self.dropout!r}")
+            object.__setattr__(self, name, positive_number(f"model.{name}", getattr(self, name)))
+        integer_in("model.acc_samples", self.acc_samples, 1)
+        self._check_network("model")
         _check_choices(
             self,
             "model",
@@ -221,10 +228,6 @@ class ModelConfig(ConfigDict):
                 ("intention_advance", ADVANCES),
             ),
         )
-        if not isinstance(self.zero_init_head, bool):
-            raise ValueError(
-                f"model.zero_init_head must be true or false, got {self.zero_init_head!r}"
-            )
 
     def intention_params(self) -> IntentionParams:
         """The ``intention`` base's K_h, C_h and advance."""
@@ -238,7 +241,7 @@ class ModelConfig(ConfigDict):
 
 
 @dataclass(frozen=True)
-class StreamingConfig(ConfigDict):
+class StreamingConfig(_Network):
     """Architecture of the streaming LSTM+FC and its TBPTT training schedule.
 
     Attributes:
@@ -269,12 +272,6 @@ class StreamingConfig(ConfigDict):
     _where: ClassVar[str] = "streaming config"
     _tuple_fields: ClassVar[tuple[str, ...]] = ("fc",)
 
-    hidden: int = 250
-    layers: int = 3
-    fc: tuple[int, ...] = (250, 200)
-    dropout: float = 0.0
-    output: str = "residual"
-    base: str = "constant-velocity"
     inputs: str = "delta"
     activation: str = "relu"
     zero_init_head: bool = True
@@ -282,29 +279,22 @@ class StreamingConfig(ConfigDict):
     warmup: int = 25
     episodes_per_batch: int = 4
     max_segment: int = 500
-    base_mass: float = 10.0
-    base_damping: float = 100.0
+    base_mass: float = PAPER_MASS
+    base_damping: float = PAPER_DAMPING
     acc_samples: int = ACC_SAMPLES
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fc", tuple(self.fc))
         self.output_config()  # validates base_mass, base_damping and acc_samples
-        for name in ("hidden", "layers", "chunk", "episodes_per_batch"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"streaming.{name} must be an integer >= 1, got {v!r}")
+        self._check_network("streaming")
+        for name in ("chunk", "episodes_per_batch"):
+            integer_in(f"streaming.{name}", getattr(self, name), 1)
         for name in ("warmup", "max_segment"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
-                raise ValueError(f"streaming.{name} must be an integer >= 0, got {v!r}")
+            integer_in(f"streaming.{name}", getattr(self, name), 0)
         if 0 < self.max_segment <= self.warmup:
             raise ValueError(
                 f"streaming.max_segment ({self.max_segment}) must exceed warmup ({self.warmup})"
             )
-        if any(not isinstance(w, int) or w < 1 for w in self.fc):
-            raise ValueError(f"streaming.fc must be integers >= 1, got {list(self.fc)!r}")
-        if not 0.0 <= float(self.dropout) < 1.0:
-            raise ValueError(f"streaming.dropout must be in [0, 1), got {self.dropout!r}")
         _check_choices(
             self,
             "streaming",

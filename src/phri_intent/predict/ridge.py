@@ -26,13 +26,17 @@ import torch
 from phri_intent.data.episode import Episode
 from phri_intent.data.layout import FeatureLayout, Windows
 from phri_intent.data.windows import make_windows
+from phri_intent.deprecation import renamed_keywords
 from phri_intent.metrics import HORIZONS, horizon_errors
-from phri_intent.predict.baselines import ACC_SAMPLES, ROLLOUTS, check_features
+from phri_intent.predict.base import check_windows
+from phri_intent.predict.baselines import ACC_SAMPLES, ROLLOUTS
 from phri_intent.predict.checkpoint import checkpoint_payload
 from phri_intent.predict.config import ConfigDict, ModelConfig
 from phri_intent.predict.normalizer import Normalizer
 from phri_intent.predict.window import base_prediction, fit_normalizer
 from phri_intent.predict.window import transform_inputs as _transform_inputs
+from phri_intent.robot import PAPER_DAMPING, PAPER_MASS
+from phri_intent.validation import integer_in, positive_number
 
 #: Ridge weights (per training sample) tried by :func:`fit_ridge` when validation windows are
 #: given; the one with the lowest validation e_RMS at the horizon N is kept.
@@ -63,8 +67,8 @@ class RidgeConfig(ConfigDict):
     history: int = 50
     every: int = 5
     alpha: float = 1e-3
-    base_mass: float = 10.0
-    base_damping: float = 100.0
+    base_mass: float = PAPER_MASS
+    base_damping: float = PAPER_DAMPING
     acc_samples: int = ACC_SAMPLES
     residual_gain: tuple[float, ...] = ()
 
@@ -76,18 +80,11 @@ class RidgeConfig(ConfigDict):
         if self.base not in ROLLOUTS:
             raise ValueError(f"ridge.base must be one of {list(ROLLOUTS)}, got {self.base!r}")
         for name in ("history", "every", "acc_samples"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"ridge.{name} must be an integer >= 1, got {v!r}")
+            integer_in(f"ridge.{name}", getattr(self, name), 1)
         if self.every > self.history:
             raise ValueError(f"ridge.every ({self.every}) must not exceed history ({self.history})")
         for name in ("alpha", "base_mass", "base_damping"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
-                raise ValueError(f"ridge.{name} must be a finite number, got {v!r}")
-            if v <= 0:
-                raise ValueError(f"ridge.{name} must be positive, got {v!r}")
-            object.__setattr__(self, name, float(v))
+            object.__setattr__(self, name, positive_number(f"ridge.{name}", getattr(self, name)))
 
     def model_config(self) -> ModelConfig:
         """The window-model config with this one's frames and base (shared transforms)."""
@@ -193,7 +190,7 @@ class RidgeResidual:
     ) -> np.ndarray:
         """(B, k, 4*dof) windows -> (B, N, dof) forecast positions (m), float64."""
         del ref_future
-        features = check_features(self.name, self.layout, features)
+        features = check_windows(self.name, self.layout, features, np.float64)
         n, d = self.layout.horizon, self.layout.dof
         out = np.empty((features.shape[0], n, d))
         for i in range(0, features.shape[0], batch):
@@ -263,11 +260,12 @@ def _windows(episodes: Sequence[Episode], layout: FeatureLayout, stride: int) ->
     return w
 
 
+@renamed_keywords(train="train_episodes", val="val_episodes", config="model_config")
 def fit_ridge(
-    train: Sequence[Episode] | Windows,
-    val: Sequence[Episode] | Windows | None = None,
+    train_episodes: Sequence[Episode] | Windows,
+    val_episodes: Sequence[Episode] | Windows | None = None,
     *,
-    config: RidgeConfig | None = None,
+    model_config: RidgeConfig | None = None,
     layout: FeatureLayout | None = None,
     alphas: Sequence[float] | None = None,
     stride: int = 2,
@@ -276,10 +274,11 @@ def fit_ridge(
     """Fit the linear residual in closed form.
 
     Args:
-        train: Training episodes (or their windows).
-        val: Validation episodes or windows; when given, each of ``alphas`` is fitted and
-            the one with the lowest e_RMS at H = N on them is kept.
-        config: Model config (None: the defaults; ``config.alpha`` is used without ``val``).
+        train_episodes: Training episodes (or their windows; was ``train``).
+        val_episodes: Validation episodes or windows (was ``val``); when given, each of
+            ``alphas`` is fitted and the one with the lowest e_RMS at H = N on them is kept.
+        model_config: Model config (None: the defaults; its ``alpha`` is used without
+            validation; was ``config``).
         layout: Feature layout (None: the paper's, or the windows' own).
         alphas: Ridge weights to try with ``val`` (None: :data:`ALPHAS`).
         stride: Step between training windows (samples).
@@ -288,7 +287,8 @@ def fit_ridge(
     Returns:
         :class:`RidgeFit`.
     """
-    config = config or RidgeConfig()
+    train, val = train_episodes, val_episodes
+    config = model_config or RidgeConfig()
     if isinstance(train, Windows):
         layout = layout or train.layout
         tw = train
