@@ -75,7 +75,10 @@ def main(argv: list[str] | None = None) -> int:
     if a.render:
         if not a.page:
             p.error("--render needs --page")
-        first, *more = (json.loads(Path(r).read_text()) for r in a.render)
+        records = [json.loads(Path(r).read_text()) for r in a.render]
+        for r in records:  # derived from the record's own cells, so older records gain it
+            r["summary"] = summarize(r["cells"])
+        first, *more = records
         Path(a.page).write_text(render_page(first, more=more))
         print(f"wrote {a.page}")
         return 0

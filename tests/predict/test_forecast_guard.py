@@ -181,3 +181,22 @@ def test_a_forecast_ahead_of_a_moving_tip_where_the_person_pulls_is_kept() -> No
         g(fc[None], x, xd, np.array([[18.0, 0.0]]))
     assert g.stats["max_error_m"] > GuardConfig().error_on_m
     assert g.stats["trips"] == 0
+
+
+def test_the_fallback_is_the_intention_estimate_or_constant_velocity() -> None:
+    """A NaN forecast is replaced by x + u_h / K_h moved along xd (a steady force: no lead
+    term), or by constant velocity where asked; a bad fallback name is refused."""
+    x, xd, u = np.array([[0.1, 0.2]]), np.array([[0.05, 0.0]]), np.array([[7.5, -3.0]])
+    t = np.arange(1, LAY.horizon + 1)[None, :, None] * LAY.dt
+    nan = np.full((1, LAY.horizon, 2), np.nan)
+    for fallback, want in (
+        ("intention", x[:, None] + u[:, None] / 750.0 + xd[:, None] * t),
+        ("constant-velocity", x[:, None] + xd[:, None] * t),
+    ):
+        g = ForecastGuard(GuardConfig(fallback=fallback), LAY)
+        g.reset(1)
+        for _ in range(5):  # the force's backward difference needs 4 samples
+            out = g(nan, x, xd, u)
+        np.testing.assert_allclose(out, want, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="fallback must be one of"):
+        GuardConfig(fallback="hold")

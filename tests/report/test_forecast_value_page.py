@@ -75,3 +75,25 @@ def test_gap_and_claims() -> None:
     # The only cell missing is CGT 0.8 / MPC 0.95: the intention claim cannot hold.
     assert not claims["intention_forecast_closes_gap"]["holds"]
     assert "mpc 0.99: closes 76 %" in claims["intention_forecast_closes_gap"]["evidence"]
+
+
+def test_the_page_tells_the_gap_the_guard_costs_and_who_diverges_with_cv() -> None:
+    rec = _record()
+    for c in rec["cells"]:
+        if c["forecast"] == "path-lstm" and c["guard"]:
+            c["f_rms_n"] = [1.6, 1.5, 1.55]  # the guard costs it 7 %
+        if c["forecast"] == "constant-velocity" and not c["guard"]:
+            c["divergent"] = 1  # a person no forecast keeps within the divergence distance
+    for c in rec["cells"]:
+        c["subject"] = "aside-1-0"
+    rec["config"]["subjects"] = ["aside-1-0"]
+    rec["summary"] = summarize(rec["cells"])
+    closed = {r["forecast"]: r["closed"] for r in rec["summary"]["gap_closed"]}
+    assert abs(closed["intention"] - (1.9 - 1.25) / (1.9 - 1.05)) < 1e-9
+    assert "oracle" not in closed and "constant-velocity" not in closed
+    assert rec["summary"]["divergent_with_cv"] == {"aside-1-0": 1}
+    page = render_page(_record(), more=[rec])
+    assert "intention: MPC 0.99 76 %" in page
+    assert "MPC 0.99 path-lstm aside-1-0 +6.9 %" in page
+    assert "even with constant velocity" in page and "aside-1-0 (1 trials)" in page
+    assert "drawn at random from the box" in page

@@ -142,12 +142,35 @@ def guard_cost(cells: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def summarize(cells: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """The record's summary: t-tests, guard costs, and the worst guard cost where none diverged."""
+    """The record's summary, a pure function of its cells.
+
+    It holds the t-tests, the gap each forecast closes (guard on, mean over the subjects),
+    the guard's costs and the worst where none diverged, and per subject the most trials
+    constant velocity itself counts as divergent in a cell (a person whose intention runs
+    more than ``divergence_m`` ahead of any tip, not a loop that runs away).
+    """
     costs = guard_cost(cells)
     calm = [c["cost"] for c in costs if c["diverged_off"] == 0 and c["diverged_on"] == 0]
+    subjects = sorted({c["subject"] for c in cells})
+    closed = []
+    for controller, alpha, forecast in sorted(
+        {(c["controller"], float(c["alpha"]), c["forecast"]) for c in cells if c["guard"]}
+    ):
+        if forecast in (CV, ORACLE):
+            continue
+        g = gap_closed(cells, controller, alpha, forecast, subjects, True)
+        closed.append({"controller": controller, "alpha": alpha, "forecast": forecast, "closed": g})
     return {
         "tables": tables(cells),
         "tests": paired_tests(cells),
+        "gap_closed": closed,
+        "divergent_with_cv": {
+            s: max(
+                (c["divergent"] for c in cells if c["forecast"] == CV and c["subject"] == s),
+                default=0,
+            )
+            for s in subjects
+        },
         "guard_cost": costs,
         "max_guard_cost_where_none_diverged": max(calm) if calm else None,
         "divergent_with_guard": int(sum(c["divergent"] for c in cells if c["guard"])),

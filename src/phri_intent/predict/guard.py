@@ -16,12 +16,18 @@ velocity forecast beside it. A forecast whose smoothed error exceeds ``error_on_
 ``error_ratio`` times constant velocity's while the person pushes harder than ``force_on_n``
 and pulls elsewhere, or whose error and constant velocity's both exceed ``runaway_m`` while
 the person does no work on the robot (the loop runs away: the robot moves the person), is
-replaced by the constant-velocity forecast
-(blended over ``ramp_s``, so the robot's force does not jump), and is handed back only when
-its error has stayed below ``error_off_m`` (or below the constant velocity's) for
-``hold_s``. A NaN forecast is a fallback too. Constant velocity is the fallback because it is
-the forecast that keeps the loop stable at every alpha measured (``docs/forecast-value.md``);
-for the constant-velocity forecast itself the guard is the identity.
+replaced by the fallback (blended over ``ramp_s``, so the robot's force does not jump), and
+is handed back only when its error has stayed below ``error_off_m`` (or below the constant
+velocity's) for ``hold_s``. A NaN forecast is a fallback too.
+
+The fallback (``fallback``) is by default the intention's physical estimate, eq. 12
+inverted, ``x + (u_h + tau_a du_h/dt) / K_h`` moved along the tip's velocity
+(:mod:`phri_intent.predict.intention`, K_h 750 N/m): the robot then goes where the person
+pulls, a loop that stays stable at every alpha measured, on the built-in subjects and on
+people drawn aside (``docs/forecast-value.md``). Constant velocity (``fallback =
+"constant-velocity"``, the first design) is not: at alpha 0.99 it gives a stiff, slow
+person drawn aside 15 N where the estimate gives 2.9 N. For the intention estimate itself
+the guard is the identity.
 
 The guard is measured, not assumed: the forecast-value protocol runs every cell with and
 without it (:mod:`phri_intent.experiment.forecast_value`), and :attr:`ForecastGuard.stats`
@@ -35,6 +41,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from phri_intent.data.layout import FeatureLayout
+from phri_intent.predict.intention import IntentionParams, intention_forecast
+
+#: What a replaced forecast is replaced by: the intention's physical estimate (eq. 12
+#: inverted, :mod:`phri_intent.predict.intention`, with its defaults) or constant velocity.
+FALLBACKS: tuple[str, ...] = ("intention", "constant-velocity")
+#: The intention estimate the ``intention`` fallback uses (K_h 750 N/m, moved along xd).
+INTENTION = IntentionParams()
 
 
 @dataclass(frozen=True)
@@ -70,6 +83,8 @@ class GuardConfig:
             back more slowly).
         ramp_s: Time over which the controller's reference moves between the forecast and
             the fallback (s), > 0.
+        fallback: What replaces a forecast: ``intention`` (the inverted eq. 12, the
+            default) or ``constant-velocity`` (:data:`FALLBACKS`).
         agree_cos: The forecast agrees with the person (and the error test above does not
             replace it) where its point lies within this cosine of the direction they pull
             in, in (-1, 1) ...
@@ -90,6 +105,7 @@ class GuardConfig:
     error_off_m: float = 0.005
     hold_s: float = 1.0
     ramp_s: float = 0.1
+    fallback: str = "intention"
     agree_cos: float = 0.25
     agree_stiffness: float = 6000.0
     runaway_power_w: float = 0.5
@@ -129,6 +145,10 @@ class GuardConfig:
         if isinstance(p, bool) or not isinstance(p, int | float) or not np.isfinite(p):
             raise ValueError(f"GuardConfig.runaway_power_w must be a finite number, got {p!r}")
         object.__setattr__(self, "runaway_power_w", float(p))
+        if self.fallback not in FALLBACKS:
+            raise ValueError(
+                f"GuardConfig.fallback must be one of {list(FALLBACKS)}, got {self.fallback!r}"
+            )
         c = self.agree_cos
         if isinstance(c, bool) or not isinstance(c, int | float) or not -1.0 < c < 1.0:
             raise ValueError(f"GuardConfig.agree_cos must be a number in (-1, 1), got {c!r}")
@@ -182,6 +202,8 @@ class ForecastGuard:
         self._w = np.zeros(batch)  # weight of the fallback in the reference, 0..1
         self._ever = np.zeros(batch, dtype=bool)
         self._n_trips = np.zeros(batch)
+        self._u_past = np.zeros((INTENTION.diff_samples + 1, batch, d))  # last u_h, oldest first
+        self._u_seen = 0
         self.stats: dict[str, float] = {
             k: 0 for k in ("steps", "fallback_steps", "trips", "nan", "episodes_tripped")
         }
@@ -222,7 +244,18 @@ class ForecastGuard:
                 )
         dt = lay.dt
         t = np.arange(1, n + 1)[None, :, None] * dt  # (1, N, 1) s
-        cv = x[:, None, :] + xd[:, None, :] * t  # (B, N, d) the fallback
+        cv = x[:, None, :] + xd[:, None, :] * t  # (B, N, d) the smooth-motion reference
+        self._u_past = np.roll(self._u_past, -1, axis=0)
+        self._u_past[-1] = u_h
+        self._u_seen += 1
+        if cfg.fallback == "intention" and self._u_seen > INTENTION.diff_samples:
+            feats = np.zeros((b, INTENTION.diff_samples + 1, 4 * d))
+            feats[:, :, lay.group("x")] = x[:, None, :]
+            feats[:, :, lay.group("xd")] = xd[:, None, :]
+            feats[:, :, lay.group("u_h")] = self._u_past.transpose(1, 0, 2)
+            fallback = intention_forecast(feats, lay, INTENTION, t)
+        else:
+            fallback = cv
         bad = ~np.all(np.isfinite(forecast), axis=(1, 2))
         # Score the forecasts made check_index + 1 steps ago at the point meant for now.
         old = self._past[self._pos]  # (B, 2, d)
@@ -291,4 +324,4 @@ class ForecastGuard:
         self.stats["nan"] += int(bad.sum())
         self.stats["episodes_tripped"] = int(self._ever.sum())
         w = self._w[:, None, None]
-        return np.where(w > 0, (1.0 - w) * np.nan_to_num(forecast) + w * cv, forecast)
+        return np.where(w > 0, (1.0 - w) * np.nan_to_num(forecast) + w * fallback, forecast)

@@ -143,6 +143,53 @@ def guard_lines(record: dict[str, Any]) -> list[str]:
     return out
 
 
+def closed_lines(record: dict[str, Any]) -> list[str]:
+    """The gap each forecast closes and the guard's worst costs, from the record's summary."""
+    s = record["summary"]
+    out: list[str] = []
+    want = {("cgt", 0.8), ("mpc", 0.95), ("mpc", 0.99)}
+    by: dict[str, list[str]] = {}
+    for r in s.get("gap_closed", []):
+        if (r["controller"], float(r["alpha"])) in want and r["closed"] is not None:
+            by.setdefault(r["forecast"], []).append(
+                f"{r['controller'].upper()} {r['alpha']:g} {100 * r['closed']:.0f} %"
+            )
+    if by:
+        out += [
+            "Share of the constant-velocity -> oracle gap in mean f_RMS closed, guard on: "
+            + "; ".join(f"{f}: {', '.join(v)}" for f, v in by.items())
+            + ".",
+            "",
+        ]
+    calm = [
+        r
+        for r in s["guard_cost"]
+        if r["diverged_off"] == 0 and r["diverged_on"] == 0 and r["cost"] > 0.005
+    ]
+    calm.sort(key=lambda r: -r["cost"])
+    if calm:
+        out += [
+            "Largest guard costs where nothing diverged: "
+            + "; ".join(
+                f"{r['controller'].upper()} {r['alpha']:g} {r['forecast']} {r['subject']} "
+                f"{100 * r['cost']:+.1f} %"
+                for r in calm[:6]
+            )
+            + ".",
+            "",
+        ]
+    cv_div = {k: v for k, v in s.get("divergent_with_cv", {}).items() if v}
+    if cv_div:
+        out += [
+            "Counted as divergent even with constant velocity (the person's intention runs "
+            "more than the divergence distance ahead of any tip, whatever the forecast): "
+            + ", ".join(f"{k} ({v} trials)" for k, v in cv_div.items())
+            + ".",
+            "",
+        ]
+    return out
+
+
 def subjects_section(record: dict[str, Any]) -> list[str]:
     """A further record's mean-over-subjects tables (guard off and on) and its guard line."""
     s, cfg = record["summary"], record["config"]
@@ -162,9 +209,23 @@ def subjects_section(record: dict[str, Any]) -> list[str]:
         + " (per subject: the record's `summary.guard_cost`).",
         "",
     ]
+    if any(is_drawn_name(n) for n in cfg["subjects"]):
+        lines += [
+            "These people are drawn at random from the box the built-in subjects span "
+            "(`phri_intent.operator.population.draw_people`, named `aside-<seed>-<index>`): "
+            "no threshold and no model was set on them.",
+            "",
+        ]
+    lines += closed_lines(record)
     for guard in ("off", "on"):
         lines += [f"### guard {guard}", "", *table_markdown(record, "mean", guard), ""]
     return lines
+
+
+def is_drawn_name(name: str) -> bool:
+    """Whether a subject name is a drawn person's (``aside-<seed>-<index>``)."""
+    parts = name.split("-")
+    return len(parts) == 3 and parts[0] == "aside" and all(p.isdigit() for p in parts[1:])
 
 
 def guard_text(g: dict[str, Any]) -> str:
@@ -190,6 +251,12 @@ def guard_text(g: dict[str, Any]) -> str:
             f"{get('power_tau_s', 0.3):g} s) is below {get('runaway_power_w', 0.5):g} W (a "
             "person who leads does positive work; in a runaway the robot moves the person)"
         )
+    fallback = (
+        "the intention's physical estimate (eq. 12 inverted, x + u_h / K_h moved along the "
+        "tip's velocity: the robot goes where the person pulls)"
+        if g.get("fallback") == "intention"
+        else "constant velocity"
+    )
     cos = get("agree_cos", 0.5)
     deg = math.degrees(math.acos(max(-1.0, min(1.0, cos))))
     return (
@@ -197,7 +264,7 @@ def guard_text(g: dict[str, Any]) -> str:
         f"controller. Each step it scores the forecast's {int(get('check_index', 19)) + 1}th "
         f"point made {int(get('check_index', 19)) + 1} steps ago against where the tip is now "
         f"(smoothed over {tau:g} ms), and the same error of constant velocity. It hands the "
-        f"controller constant velocity instead (blended in over {get('ramp_s', 0.1):g} s) "
+        f"controller {fallback} instead (blended in over {get('ramp_s', 0.1):g} s) "
         f"{runaway}, or when the forecast's error is over {get('error_on_m', 0.01) * 1000:g} "
         f"mm and {get('error_ratio', 3.0):g}x constant velocity's while the person pushes "
         f"with more than {get('force_on_n', 9.0):g} N (smoothed over "
@@ -282,6 +349,7 @@ def render_page(
         )
         + f". Guard settings: `{cfg['guard']}`.",
         "",
+        *closed_lines(record),
         *guard_lines(record),
         "",
     ]
