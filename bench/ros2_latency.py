@@ -3,6 +3,9 @@
 Usage (with a Python that has rclpy: a sourced ROS 2, or ``.ci/ros2.sh``'s venv)::
 
     python bench/ros2_latency.py --json OUT [--trial DIR] [--input-depth N]
+                                 [--executor wait-set|single-threaded]
+    chrt -f 10 python bench/ros2_latency.py --json OUT   # real-time priority, as a
+                                                        # controller runs (the node inherits it)
 
 The protocol is :mod:`phri_intent.experiment.ros2_latency`: the node with the paper-size
 streaming model (random weights) in its own process, a shared real trial (default
@@ -40,11 +43,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--input-depth", type=int, default=1, help="the node's input QoS depth (messages)"
     )
+    ap.add_argument(
+        "--executor",
+        choices=("wait-set", "single-threaded"),
+        default="wait-set",
+        help="the node's executor parameter",
+    )
     args = ap.parse_args(argv)
     if args.input_depth < 1:
         ap.error(f"--input-depth must be >= 1, got {args.input_depth}")
     torch.set_num_threads(1)
-    report = run_ros2_latency(args.trial, seed=0, src=REPO / "src", input_depth=args.input_depth)
+    report = run_ros2_latency(
+        args.trial, seed=0, src=REPO / "src", input_depth=args.input_depth, executor=args.executor
+    )
     write_record(args.json, report)
     print(
         f"{report['steps']} steps: p50 {report['p50_ms']:.3f} ms  p99 {report['p99_ms']:.3f} ms  "

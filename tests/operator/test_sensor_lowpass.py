@@ -65,8 +65,10 @@ def test_base_data_uses_the_filter_seeded_and_off_gives_the_plain_subjects() -> 
     a, b = simulate_base(cfg), simulate_base(cfg)
     np.testing.assert_array_equal(a[0].u_h, b[0].u_h)
     np.testing.assert_array_equal(a[0].xd, b[0].xd)
-    # 0 Hz and a scale of 1: exactly the registered subject, as before the options existed
-    plain_sim = dataclasses.replace(cfg.sim, sensor_lowpass_hz=0.0, motor_noise_hz_scale=1.0)
+    # 0 Hz, a scale of 1, no held sensor: the registered subject, as before the options
+    plain_sim = dataclasses.replace(
+        cfg.sim, sensor_lowpass_hz=0.0, motor_noise_hz_scale=1.0, sensor_rate_hz=0.0
+    )
     off = simulate_base(dataclasses.replace(cfg, sim=plain_sim))
     plain = simulate(SimConfig(trajectory="linear", subject="base", seed=0, **robot.sim_kwargs()))
     np.testing.assert_array_equal(off[0].u_h, plain[0].u_h)

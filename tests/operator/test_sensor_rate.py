@@ -98,3 +98,21 @@ def test_the_comparison_protocol_reports_logs_and_simulation(tmp_path) -> None:
     assert out["rows"]["sim base"]["fraction_in_contact"] == 0.0
     with pytest.raises(FileNotFoundError, match="trial_"):
         sensor_rate_comparison(tmp_path)
+
+
+def test_sim_base_holds_a_100_hz_sensor_by_default() -> None:
+    from phri_intent.experiment.sim_to_real.base import simulate_base
+    from phri_intent.experiment.sim_to_real.config import SimDataConfig, SimToRealConfig
+    from phri_intent.experiment.sim_to_real.robot_sets import RANDOM_ROBOTS
+
+    assert SimDataConfig().sensor_rate_hz == 100.0
+    with pytest.raises(ValueError, match=r"sensor_rate_hz must be in \[0, 10000\] Hz"):
+        SimDataConfig(sensor_rate_hz=-1.0)
+    sim = SimDataConfig(
+        trajectories=("linear",), subjects=("base",), robots=RANDOM_ROBOTS[:1], wide_fraction=0.0
+    )
+    held = simulate_base(SimToRealConfig(sim=sim))[0]
+    fresh = simulate_base(SimToRealConfig(sim=dataclasses.replace(sim, sensor_rate_hz=0.0)))[0]
+    assert repeat_stats(held.u_h, in_contact=True).fraction == pytest.approx(0.2, abs=0.02)
+    assert repeat_stats(fresh.u_h, in_contact=True).fraction < 0.01
+    assert held.meta.episode_id == fresh.meta.episode_id  # the same draws, only held

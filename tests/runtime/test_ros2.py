@@ -59,6 +59,50 @@ def test_pose_stamped_cdr_equals_rosbags_serializer(frame: str) -> None:
     assert data == bytes(ts.serialize_cdr(back, "geometry_msgs/msg/PoseStamped"))
 
 
+@pytest.mark.parametrize("frame", ["", "ft", "base_link", "sensor_frame_x"])
+@pytest.mark.parametrize("type_name", ["PoseStamped", "TwistStamped", "WrenchStamped"])
+def test_read_stamped_reads_what_rosbags_serializes(type_name: str, frame: str) -> None:
+    ts = _typestore()
+    T = ts.types
+    v = np.random.default_rng(len(frame)).normal(size=7)
+    header = T["std_msgs/msg/Header"](
+        stamp=T["builtin_interfaces/msg/Time"](sec=1_668_680_001, nanosec=999_999_999),
+        frame_id=frame,
+    )
+    vec = T["geometry_msgs/msg/Vector3"]
+    if type_name == "PoseStamped":
+        body = T["geometry_msgs/msg/Pose"](
+            position=T["geometry_msgs/msg/Point"](x=v[0], y=v[1], z=v[2]),
+            orientation=T["geometry_msgs/msg/Quaternion"](x=v[3], y=v[4], z=v[5], w=v[6]),
+        )
+        names = ["pose.position.x", "pose.position.y", "pose.position.z", "pose.orientation.x",
+                 "pose.orientation.y", "pose.orientation.z", "pose.orientation.w"]  # fmt: skip
+        msg = T["geometry_msgs/msg/PoseStamped"](header=header, pose=body)
+    elif type_name == "TwistStamped":
+        body = T["geometry_msgs/msg/Twist"](linear=vec(*v[:3]), angular=vec(*v[3:6]))
+        names = [f"twist.{p}.{a}" for p in ("linear", "angular") for a in "xyz"]
+        msg = T["geometry_msgs/msg/TwistStamped"](header=header, twist=body)
+    else:
+        body = T["geometry_msgs/msg/Wrench"](force=vec(*v[:3]), torque=vec(*v[3:6]))
+        names = [f"wrench.{p}.{a}" for p in ("force", "torque") for a in "xyz"]
+        msg = T["geometry_msgs/msg/WrenchStamped"](header=header, wrench=body)
+    data = bytes(ts.serialize_cdr(msg, f"geometry_msgs/msg/{type_name}"))
+    got = cdr.read_stamped(data, type_name)
+    assert (got.header.stamp.sec, got.header.stamp.nanosec) == (1_668_680_001, 999_999_999)
+    assert got.header.frame_id == frame
+    for name, want in zip(names, v, strict=False):
+        obj = got
+        for part in name.split("."):
+            obj = getattr(obj, part)
+        assert obj == want, name
+    with pytest.raises(ValueError, match="needs"):
+        cdr.read_stamped(data[:-1], type_name)
+    with pytest.raises(ValueError, match="little-endian"):
+        cdr.read_stamped(b"\x00\x00" + data[2:], type_name)
+    with pytest.raises(ValueError, match="expected one of"):
+        cdr.read_stamped(data, "PoseArray")
+
+
 def _node(**params) -> NS:
     values = {"use_sim_time": False, "qos_overrides./x.depth": 3, **params}
     return NS(get_parameters_by_prefix=lambda _p: {k: NS(value=v) for k, v in values.items()})
@@ -161,3 +205,31 @@ def test_ros2_view_without_rclpy_records_nothing(tmp_path, capsys) -> None:
     assert main(["ros2", "--model", "m.pt", "--view", str(rrd)]) == 2
     assert "rclpy" in capsys.readouterr().err
     assert not rrd.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_the_wait_loop_reads_raw_inputs_in_stamp_order_and_counts_unreadable_ones() -> None:
+    # Ros2Node.on_raw without rclpy: decoded messages go to the core by stamp (pose first
+    # on a tie), whatever order the wait set gave them; bytes that do not decode are
+    # counted as bad messages, never raised.
+    from phri_intent.runtime.ros2 import Ros2Node
+
+    seen: list[tuple[str, tuple[int, int]]] = []
+    rejected: list[tuple[str, str]] = []
+    core = NS(
+        on_message=lambda c, m, now: (
+            seen.append((c, (m.header.stamp.sec, m.header.stamp.nanosec))) or []
+        ),
+        reject=lambda c, why: rejected.append((c, why)),
+    )
+    published: list[list] = []
+    fake = NS(channels=["x", "xd", "u_h", "x_ref_r"], core=core, _publish=published.append)
+    q = np.array([0.0, 0.0, 0.0, 1.0])
+    pose = cdr.pose_stamped((3, 8_000_000), "world", np.zeros(3), q)
+    earlier = cdr.pose_stamped((3, 0), "world", np.zeros(3), q)
+    twist = pose[:-8]  # a PoseStamped's bytes less 8 are a TwistStamped's size
+    msgs = [(3, pose), (0, pose), (3, earlier), (1, twist), (2, b"\x00")]
+    assert Ros2Node.on_raw(fake, msgs) is False  # the core made no forecast
+    assert seen == [("x_ref_r", (3, 0)), ("x", (3, 8_000_000)), ("xd", (3, 8_000_000)),
+                    ("x_ref_r", (3, 8_000_000))]  # fmt: skip
+    assert [c for c, _ in rejected] == ["u_h"] and "CDR" in rejected[0][1]
+    assert published == [[]]

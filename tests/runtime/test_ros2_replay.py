@@ -174,7 +174,7 @@ from std_srvs.srv import Trigger
 
 node = subprocess.Popen(
     [sys.executable, "-m", "phri_intent.cli", "ros2", "--model", sys.argv[1],
-     "--ros-args", "-p", "wrench.tare_samples:=3"],
+     "--ros-args", "-p", "wrench.tare_samples:=3", "-p", "executor:=" + sys.argv[2]],
     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
 )
 rclpy.init()
@@ -210,11 +210,14 @@ rclpy.try_shutdown()
 """
 
 
-def test_ros2_tare_service_topic_and_diagnostics(ros2_python, checkpoint) -> None:
+@pytest.mark.parametrize("executor", ["wait-set", "single-threaded"])
+def test_ros2_tare_service_topic_and_diagnostics(ros2_python, checkpoint, executor) -> None:
+    # wait-set: the service, the tare topic and the tick run through the loop's once-a-
+    # period spin_once; single-threaded: all in rclpy's executor.
     import json
 
     proc = subprocess.run(
-        [ros2_python, "-c", _TARE_AND_DIAGNOSTICS, str(checkpoint)],
+        [ros2_python, "-c", _TARE_AND_DIAGNOSTICS, str(checkpoint), executor],
         env=_env(),
         capture_output=True,
         text=True,
@@ -232,3 +235,4 @@ def test_ros2_tare_service_topic_and_diagnostics(ros2_python, checkpoint) -> Non
     for key in ("mode", "forecasts", "bad_stamp", "non_finite", "wrong_frame", "taring"):
         assert key in diag["values"], diag
     assert diag["values"]["taring"] == "True"
+    assert "stopped" in out["log"], out["log"][-2000:]  # Ctrl-C ends either loop

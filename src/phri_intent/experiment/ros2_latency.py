@@ -53,13 +53,20 @@ def loopback_env() -> dict[str, str]:
     return {**LOOPBACK_ENV, "ROS_DOMAIN_ID": os.environ["ROS_DOMAIN_ID"]}
 
 
-def node_command(ckpt: Path, backend: str, input_depth: int) -> list[str]:
+def node_command(
+    ckpt: Path, backend: str, input_depth: int, executor: str = "wait-set"
+) -> list[str]:
     """The node's command line (generous timeouts: other jobs share the cores)."""
     return [
         sys.executable, "-m", "phri_intent.cli", "ros2", "--model", str(ckpt),
         "--backend", backend, "--ros-args", "-p", "threads:=1", "-p", "sync_timeout_s:=1.0",
         "-p", "stale_after_s:=2.0", "-p", f"input_depth:={input_depth}",
+        "-p", f"executor:={executor}",
     ]  # fmt: skip
+
+
+def _never(_msg: Any) -> None:
+    """The callback of a subscription taken by a wait loop (never called)."""
 
 
 def _die_with_parent() -> None:
@@ -81,6 +88,7 @@ def replay_through_node(
     input_depth: int = 1,
     bag: Path | None = None,
     src: Path | None = None,
+    executor: str = "wait-set",
 ) -> dict[str, Any]:
     """Start the node on ``ckpt``, replay ``trial`` into it, collect every forecast.
 
@@ -91,6 +99,7 @@ def replay_through_node(
         input_depth: The node's input QoS depth.
         bag: Also record the input topics into this ROS 2 bag folder (``rosbags``).
         src: Prepended to the node's ``PYTHONPATH`` (default: this package's folder).
+        executor: The node's ``executor`` parameter.
 
     Returns:
         ``sent`` (stamp -> publish time of its last input, s), ``recv`` (stamp ->
@@ -109,7 +118,7 @@ def replay_through_node(
     env = {**os.environ, **env_vars}
     env["PYTHONPATH"] = str(src) + os.pathsep + env.get("PYTHONPATH", "")
     node_proc = subprocess.Popen(
-        node_command(ckpt, backend, input_depth),
+        node_command(ckpt, backend, input_depth, executor),
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -118,26 +127,19 @@ def replay_through_node(
     )
     sent: dict[tuple[int, int], float] = {}
     recv: dict[tuple[int, int], tuple[float, np.ndarray]] = {}
-    lock = threading.Lock()
 
     def on_publish(m: Any, t: float) -> None:
         sent[m.stamp] = t  # the last of a step's four messages wins
-
-    def on_target(data: bytes) -> None:
-        # Raw: the time a C++ controller would have the forecast, not rclpy's deserializing
-        # of 50 Python Pose objects (~1 ms).
-        t = time.perf_counter()
-        stamp, _, poses = read_pose_array(data)
-        with lock:
-            recv[stamp] = (t, poses[:, :2].copy())
 
     rclpy.init()
     node = rclpy.create_node("phri_ros2_replay")
     from rclpy.executors import SingleThreadedExecutor
 
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
+    from phri_intent.runtime.ros2_loop import RawInputs, not_in_executor
+
+    local = SingleThreadedExecutor()
+    local.add_node(node)
+    spinner = threading.Thread(target=local.spin, daemon=True)  # the bag recorder's
     recorder = None
     n_bag = 0
     log = ""
@@ -146,10 +148,28 @@ def replay_through_node(
         qos = q.QoSProfile(
             history=q.HistoryPolicy.KEEP_LAST, depth=5000, reliability=q.ReliabilityPolicy.RELIABLE
         )
-        node.create_subscription(ros.geo.PoseArray, "/human_target", on_target, qos, raw=True)
+        # The forecasts are taken raw (the time a C++ controller would have them, not
+        # rclpy's building of 50 Python Pose objects, ~1 ms) by this thread between its
+        # messages (publish_trial's idle), as the node takes its inputs.
+        target = RawInputs(
+            node,
+            [
+                node.create_subscription(
+                    ros.geo.PoseArray, "/human_target", _never, qos, raw=True,
+                    callback_group=not_in_executor(),
+                )
+            ],
+        )  # fmt: skip
+
+        def poll(timeout_s: float) -> None:
+            for _, data in target.wait(timeout_s):
+                t = time.perf_counter()
+                stamp, _, forecast = read_pose_array(data)
+                recv[stamp] = (t, forecast[:, :2].copy())
+
         if bag is not None:
             recorder = BagRecorder(ros, node, bag, TOPICS)
-        spinner.start()
+            spinner.start()
         deadline = time.monotonic() + 60
         while node.count_publishers("/human_target") == 0:
             if node_proc.poll() is not None or time.monotonic() > deadline:
@@ -157,11 +177,17 @@ def replay_through_node(
             time.sleep(0.1)
         sys.setswitchinterval(2e-4)  # as the node does
         publish_trial(
-            ros, node, msgs, TOPICS, on_publish=on_publish, min_subscribers=2 if bag else 1
+            ros,
+            node,
+            msgs,
+            TOPICS,
+            on_publish=on_publish,
+            min_subscribers=2 if bag else 1,
+            idle=lambda wait: poll(wait - 3e-4 if wait > 5e-4 else 0.0),
         )
         deadline = time.monotonic() + 10
         while len(recv) < len(poses) and time.monotonic() < deadline:
-            time.sleep(0.1)
+            poll(0.1)
     finally:
         node_proc.send_signal(signal.SIGINT)
         try:
@@ -173,7 +199,7 @@ def replay_through_node(
             time.sleep(0.2)
             n_bag = recorder.count
             recorder.close()
-        executor.shutdown()
+        local.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
     return {"sent": sent, "recv": recv, "poses": poses, "node_log": log, "bag_messages": n_bag}
@@ -255,9 +281,16 @@ def core_step_times(trial: Path, ckpt: Path, *, backend: str = "onnx") -> np.nda
 
 
 def run_ros2_latency(
-    trial: Path, *, seed: int = 0, src: Path | None = None, input_depth: int = 1
+    trial: Path,
+    *,
+    seed: int = 0,
+    src: Path | None = None,
+    input_depth: int = 1,
+    executor: str = "wait-set",
 ) -> dict[str, Any]:
     """Replay ``trial`` into the node and time every step (see the module docstring).
+
+    ``executor``: the node's ``executor`` parameter (``wait-set``, ``single-threaded``).
 
     Returns:
         ``{"steps", "p50_ms", "p99_ms", "max_ms", "max_abs_diff_m"}`` plus context.
@@ -269,7 +302,7 @@ def run_ros2_latency(
     offline = model.predict_episode(ep)  # (T, N, dof)
     with tempfile.TemporaryDirectory(prefix="phri-ros2-bench-") as tmp:
         ckpt = save_checkpoint(Path(tmp) / "streaming.pt", model)
-        run = replay_through_node(trial, ckpt, input_depth=input_depth, src=src)
+        run = replay_through_node(trial, ckpt, input_depth=input_depth, src=src, executor=executor)
         core_ms = core_step_times(trial, ckpt)
     index = {m.stamp: i for i, m in enumerate(run["poses"])}
     ms, diff = step_latencies(run["sent"], run["recv"], index, offline, layout.window)
@@ -291,11 +324,21 @@ def run_ros2_latency(
         + os.environ.get("RMW_IMPLEMENTATION", "default (rmw_fastrtps_cpp)")
         + ", loopback",
         "input_qos": f"KEEP_LAST {input_depth}, BEST_EFFORT",
+        "executor": executor,
+        "scheduling": _scheduling(),
         "rclpy": _rclpy_version(),
         "cpu_cores": os.cpu_count(),
         "load_avg_1min": os.getloadavg()[0],
         "node_log_tail": run["node_log"][-600:],
     }
+
+
+def _scheduling() -> str:
+    """This process's scheduling policy (the node inherits it), e.g. ``SCHED_FIFO 10``."""
+    policy = os.sched_getscheduler(0)
+    names = {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_FIFO: "SCHED_FIFO", os.SCHED_RR: "SCHED_RR"}
+    prio = os.sched_getparam(0).sched_priority
+    return names.get(policy, str(policy)) + (f" {prio}" if prio else "")
 
 
 def _rclpy_version() -> str:

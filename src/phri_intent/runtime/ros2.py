@@ -36,8 +36,12 @@ nested tables dotted (``wrench.cutoff_hz``, ``mapping.preset``), plus ``config``
 file whose ``[ros]`` table gives defaults. A bad or unknown one stops the node at start
 with an error naming it; they cannot be changed while it runs (restart it).
 
-One thread: a single-threaded executor runs every callback and the watchdog timer, so
-the core needs no lock.
+One thread, so the core needs no lock. By default (``executor:=wait-set``) the node's own
+loop (:mod:`phri_intent.runtime.ros2_loop`) waits on the four input subscriptions,
+takes every ready message as raw CDR (:func:`~phri_intent.runtime.ros2_cdr.read_stamped`)
+and runs the tick, the tare topic and service and the parameter services once a period
+through rclpy's executor; ``executor:=single-threaded`` runs everything in rclpy's
+``SingleThreadedExecutor``, the inputs as rclpy messages and the tick on a timer.
 """
 
 from __future__ import annotations
@@ -49,6 +53,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from phri_intent.runtime import ros2_cdr as cdr
+from phri_intent.runtime import ros2_loop
 from phri_intent.runtime.ros_config import NodeConfig
 from phri_intent.runtime.ros_core import NodeCore, build_core
 from phri_intent.runtime.ros_output import NodeOutput, output_poses
@@ -204,15 +209,37 @@ class Ros2Node:
         self.pub_diag = node.create_publisher(
             ros.diag.DiagnosticArray, cfg.diagnostics_topic, qdiag
         )
-        self.subs = [
-            node.create_subscription(
-                getattr(geo, TYPES[channel]),
-                core.topic(channel),
-                lambda msg, channel=channel: self._callback(channel, msg),
-                qin,
-            )
-            for channel in TYPES
-        ]
+        self.channels = list(TYPES)
+        #: The node's own wait loop on the inputs (``executor: wait-set``), or None.
+        self.inputs: ros2_loop.RawInputs | None = None
+        if cfg.executor == "wait-set":
+            group = ros2_loop.not_in_executor()
+            subs = [
+                node.create_subscription(
+                    getattr(geo, TYPES[c]), core.topic(c), _never, qin, raw=True,
+                    callback_group=group,
+                )
+                for c in self.channels
+            ]  # fmt: skip
+            try:
+                self.inputs = ros2_loop.RawInputs(node, subs)
+            except ros2_loop.RawInputsUnavailableError as e:
+                node.get_logger().warning(f"phri-intent: {e}; using rclpy's executor")
+                for sub in subs:
+                    node.destroy_subscription(sub)
+        self.subs = (
+            list(self.inputs.subs)
+            if self.inputs is not None
+            else [
+                node.create_subscription(
+                    getattr(geo, TYPES[channel]),
+                    core.topic(channel),
+                    lambda msg, channel=channel: self._callback(channel, msg),
+                    qin,
+                )
+                for channel in self.channels
+            ]
+        )
         self.subs.append(node.create_subscription(std.Empty, "~/tare", self._tare_topic, 10))
         self.tare_srv = (
             node.create_service(ros.srv.Trigger, "~/tare", self._tare_service)
@@ -220,12 +247,34 @@ class Ros2Node:
             else None
         )
         self._last_diag = 0.0
-        self.timer = node.create_timer(core.dt, self._tick)
+        #: The period's tick on an rclpy timer, where rclpy's executor takes the inputs.
+        self.timer = node.create_timer(core.dt, self._tick) if self.inputs is None else None
         node.add_on_set_parameters_callback(self._refuse_changes)
 
     # ------------------------------------------------------------------ callbacks
     def _callback(self, channel: str, msg: Any) -> None:
         self._publish(self.core.on_message(channel, msg, time.monotonic()))
+
+    def on_raw(self, messages: list[tuple[int, bytes]]) -> bool:
+        """The messages of one wake-up of the wait loop, in stamp order; True: a forecast."""
+        now = time.monotonic()
+        read: list[tuple[int, int, int, Any]] = []
+        for i, data in messages:
+            channel = self.channels[i]
+            try:
+                msg = cdr.read_stamped(data, TYPES[channel])
+            except ValueError as e:
+                self.core.reject(channel, str(e))
+                continue
+            stamp = msg.header.stamp
+            read.append((stamp.sec, stamp.nanosec, i, msg))
+        if len(read) > 1:
+            read.sort(key=lambda r: r[:3])  # as the topics were stamped (pose first on ties)
+        outs = []
+        for *_, i, msg in read:
+            outs += self.core.on_message(self.channels[i], msg, now)
+        self._publish(outs)
+        return bool(outs)
 
     def _tick(self) -> None:
         self._publish(self.core.tick(time.monotonic()))
@@ -287,6 +336,10 @@ class Ros2Node:
         self.pub_diag.publish(arr)
 
 
+def _never(_msg: Any) -> None:
+    """The callback of a subscription the wait loop takes itself (never called)."""
+
+
 #: GIL switch interval of the node's process (s), as the ROS 1 node's.
 GIL_SWITCH_S = 2e-4
 
@@ -338,10 +391,14 @@ def run(
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         try:
-            executor.spin()
+            if adapter.inputs is not None:
+                ros2_loop.spin(adapter.inputs, executor, adapter.on_raw, adapter._tick, core.dt)
+            else:
+                executor.spin()
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
-        adapter.timer.cancel()
+        if adapter.timer is not None:
+            adapter.timer.cancel()
         return core
     finally:
         if node is not None:

@@ -56,6 +56,7 @@ def publish_trial(
     min_subscribers: int = 1,
     settle_s: float = 1.0,
     on_publish: Callable[[ReplayMessage, float], None] | None = None,
+    idle: Callable[[float], None] | None = None,
 ) -> int:
     """Publish a recorded trial paced by its own header stamps (125 Hz for the logs).
 
@@ -68,6 +69,8 @@ def publish_trial(
         min_subscribers: Subscriptions to wait for on every topic (the node, a recorder).
         settle_s: Wait after they are matched, before the first message (s).
         on_publish: Called with each message and its publish time (``time.perf_counter``).
+        idle: Called instead of sleeping between messages (see
+            :func:`~phri_intent.runtime.ros_replay.publish_at_stamps`).
 
     Returns:
         Messages published.
@@ -92,6 +95,7 @@ def publish_trial(
         lambda channel, msg: pubs[channel].publish(msg),
         rate_scale=rate_scale,
         on_publish=on_publish,
+        idle=idle,
     )
     for p in pubs.values():
         node.destroy_publisher(p)

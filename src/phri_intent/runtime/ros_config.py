@@ -21,6 +21,8 @@ from phri_intent.data.wrench import WrenchConfig
 
 #: Inference backends of the node.
 BACKENDS: tuple[str, ...] = ("torch", "onnx")
+#: How the ROS 2 node waits for its inputs (``NodeConfig.executor``).
+EXECUTORS: tuple[str, ...] = ("wait-set", "single-threaded")
 
 
 @dataclass(frozen=True)
@@ -57,6 +59,10 @@ class NodeConfig:
         wrench: Wrench conditioning (tare, deadband, low-pass, frame check).
         input_depth: ROS 2 only: history depth of the input subscriptions (1: the last
             sample only; see :mod:`phri_intent.runtime.ros2`).
+        executor: ROS 2 only: ``wait-set`` (the node's own loop on rclpy's wait set: every
+            ready input message taken at once, as raw CDR; see
+            :mod:`phri_intent.runtime.ros2_loop`) or ``single-threaded`` (rclpy's
+            ``SingleThreadedExecutor`` for everything).
     """
 
     model: str
@@ -78,6 +84,7 @@ class NodeConfig:
     input_frame: str | None = None
     wrench: WrenchConfig = field(default_factory=WrenchConfig)
     input_depth: int = 1
+    executor: str = "wait-set"
 
     def __post_init__(self) -> None:
         def bad(name: str, want: str) -> ValueError:
@@ -124,6 +131,8 @@ class NodeConfig:
             or self.input_depth < 1
         ):
             raise bad("input_depth", "an int >= 1 (messages)")
+        if self.executor not in EXECUTORS:
+            raise bad("executor", f"one of {list(EXECUTORS)}")
         if self.input_frame is not None and not isinstance(self.input_frame, str):
             raise bad("input_frame", "a frame name or none")
 

@@ -166,6 +166,11 @@ class NodeCore:
         self._event(f"tare requested: bias measured over the next {n} wrench samples")
 
     # ------------------------------------------------------------------ input
+    def reject(self, channel: str, why: str) -> None:
+        """Count a message of ``channel`` that could not even be read (``bad_message``)."""
+        self.stats.bad_message += 1
+        self._event(f"{self.topic(channel)}: unusable message dropped: {why}")
+
     def on_message(self, channel: str, msg: Any, now: float) -> list[NodeOutput]:
         """Take one message of channel ``x``, ``xd``, ``u_h`` or ``x_ref_r``.
 

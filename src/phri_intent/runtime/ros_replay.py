@@ -92,6 +92,7 @@ def publish_at_stamps(
     *,
     rate_scale: float = 1.0,
     on_publish: Callable[[ReplayMessage, float], None] | None = None,
+    idle: Callable[[float], None] | None = None,
 ) -> int:
     """Publish a replay's messages spaced as their header stamps (both ROS nodes' replays).
 
@@ -100,6 +101,8 @@ def publish_at_stamps(
         publish: Sends one ROS message on a channel (``x``, ``xd``, ``u_h``, ``x_ref_r``).
         rate_scale: Faster (> 1) or slower (< 1) than recorded.
         on_publish: Called with each message and its ``time.perf_counter()`` once sent.
+        idle: Called, instead of sleeping, with the time left (s) before the next message
+            is due; it must return within that time (a receiver's poll in this thread).
 
     Returns:
         Messages published.
@@ -112,7 +115,10 @@ def publish_at_stamps(
     for m, msg in built:
         due = start + (float(m.stamp[0]) + 1e-9 * m.stamp[1] - t0) / rate_scale
         while (wait := due - time.perf_counter()) > 0:
-            time.sleep(min(wait, 0.002) if wait > 0.0005 else 0)
+            if idle is not None:
+                idle(wait)
+            else:
+                time.sleep(min(wait, 0.002) if wait > 0.0005 else 0)
         publish(m.channel, msg)
         if on_publish is not None:
             on_publish(m, time.perf_counter())

@@ -18,7 +18,8 @@ from phri_intent.sim.robots import SimRobot
 RECORD_KEYS = [
     "trajectories", "subjects", "scales", "intermittent_fraction", "intermittency",
     "burst_s", "wide_fraction", "wide_obstacle", "pace_fraction", "pace",
-    "round_trip_fraction", "sensor_lowpass_hz", "motor_noise_hz_scale", "episodes",
+    "round_trip_fraction", "sensor_lowpass_hz", "motor_noise_hz_scale", "sensor_rate_hz",
+    "episodes",
     "sim_val_fraction", "preset", "pretrain_epochs", "pretrain_stride", "finetune_epochs",
     "finetune_lr", "finetune_all_lr", "scratch_epochs", "real_stride", "val_fraction",
     "val_blocks", "eval_stride", "memory_k", "memory_tau", "memory_radii", "memory_stride",

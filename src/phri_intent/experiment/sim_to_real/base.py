@@ -90,12 +90,21 @@ def simulate_base(
 
 
 def _sensed(person: str | SubjectProfile, config: SimDataConfig) -> str | SubjectProfile:
-    """The subject with the config's sensor low-pass and motor-noise corner (as is if 0, 1)."""
-    if config.sensor_lowpass_hz == 0 and config.motor_noise_hz_scale == 1:
+    """The subject with the config's sensor low-pass, rate and motor-noise corner.
+
+    As is when they are 0, 0 and 1.
+    """
+    c = config
+    if c.sensor_lowpass_hz == 0 and c.motor_noise_hz_scale == 1 and c.sensor_rate_hz == 0:
         return person
     profile = person if isinstance(person, SubjectProfile) else get_subject(person)
-    hz = float(np.clip(profile.motor_noise_hz * config.motor_noise_hz_scale, 0.01, 50.0))
-    return replace(profile, sensor_lowpass_hz=float(config.sensor_lowpass_hz), motor_noise_hz=hz)
+    hz = float(np.clip(profile.motor_noise_hz * c.motor_noise_hz_scale, 0.01, 50.0))
+    return replace(
+        profile,
+        sensor_lowpass_hz=float(c.sensor_lowpass_hz),
+        motor_noise_hz=hz,
+        sensor_rate_hz=float(c.sensor_rate_hz),
+    )
 
 
 def scale_episode(episode: Episode, scale: float) -> Episode:

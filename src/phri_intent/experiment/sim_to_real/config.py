@@ -103,6 +103,13 @@ class SimDataConfig:
             rollout / constant-velocity ratios at H5-H50 within 1-3 % of the centre of
             davide's and adriano's (1: the subjects as they are; their ratio is then 7 %
             above it at H5).
+        sensor_rate_hz: Rate (Hz) of every base subject's F/T sensor, held into the 125
+            Hz loop between its samples (``SubjectProfile.sensor_rate_hz``; 0: a fresh
+            sample every step). 100 Hz: the shared logs repeat the wrench on every fifth
+            sample (20.0 % and 21.5 % of the samples in contact, davide and adriano); so
+            does sim-base with it (20.0 %, 0 without), and its rollout ratios come a
+            little closer to the real ones (mean |sim / real - 1| 0.0579, 0.0597 without;
+            ``bench/sensor_rate.py --calibration``).
         episodes: Episodes per (trajectory, subject, robot).
     """
 
@@ -120,6 +127,7 @@ class SimDataConfig:
     round_trip_fraction: float = 0.0
     sensor_lowpass_hz: float = 12.7
     motor_noise_hz_scale: float = 0.5
+    sensor_rate_hz: float = 100.0
     episodes: int = 1
 
     def __post_init__(self) -> None:
@@ -135,6 +143,11 @@ class SimDataConfig:
                 f"got {f_c!r}"
             )
         _check_positive(self, ("motor_noise_hz_scale",))
+        if not _number(self.sensor_rate_hz) or not 0 <= self.sensor_rate_hz <= 10000:
+            raise ValueError(
+                "SimDataConfig.sensor_rate_hz must be in [0, 10000] Hz (0: a fresh sample "
+                f"every step), got {self.sensor_rate_hz!r}"
+            )
         for name in (
             "intermittent_fraction",
             "wide_fraction",
