@@ -131,6 +131,7 @@ class Client:
         ref_future: ArrayLike | None = None,
         *,
         want_effort: bool = False,
+        wrench_stream: bool = False,
     ) -> wire.ForecastMsg:
         """Send one sample (arrays (dof,), SI units) and return the forecast.
 
@@ -138,7 +139,9 @@ class Client:
         (the server hands them to it); anything numpy reads as float64 will do. With
         ``want_effort`` the reply's ``effort`` holds the server's controller's u_r (N) for
         this sample (a server started with ``--controller``; else a ServerError), and its
-        ``effort_limited`` / ``effort_safe`` what the server's effort guard did.
+        ``effort_limited`` / ``effort_safe`` what the server's effort guard did. With
+        ``wrench_stream`` the server takes u_h from the samples sent by :meth:`wrench`,
+        aligned onto ``t`` (``u_h`` is sent but not used).
 
         Raises:
             ServerError: The server rejected the sample (the message says why; with
@@ -148,9 +151,29 @@ class Client:
         x, xd, u_h, x_ref_r = (np.asarray(a, dtype=np.float64) for a in (x, xd, u_h, x_ref_r))
         rf = None if ref_future is None else np.asarray(ref_future, dtype=np.float64)
         frame = wire.encode_sample(
-            self._next_seq(), t, x, xd, u_h, x_ref_r, rf, want_effort=want_effort
+            self._next_seq(),
+            t,
+            x,
+            xd,
+            u_h,
+            x_ref_r,
+            rf,
+            want_effort=want_effort,
+            wrench_stream=wrench_stream,
         )
         return wire.decode_forecast(self._checked(frame, wire.MsgType.FORECAST))
+
+    def wrench(self, t: ArrayLike, u_h: ArrayLike) -> None:
+        """Send force-sensor samples at their own rate: ``t`` (n,) s, ``u_h`` (n, dof) N.
+
+        A later :meth:`step` with ``wrench_stream=True`` uses them. Samples the server
+        cannot use (not finite, stamps not increasing) are dropped and counted there
+        (``info()["wrench_stream"]``).
+        """
+        ts = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        u = np.asarray(u_h, dtype=np.float64)
+        u = u.reshape(1, -1) if u.ndim == 1 and ts.size == 1 else u
+        self._checked(wire.encode_wrench(self._next_seq(), ts, u), wire.MsgType.OK)
 
     def reset(self) -> None:
         """End the episode (the server resets its history and flushes a recording)."""

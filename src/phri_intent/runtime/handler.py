@@ -11,7 +11,7 @@ gets the safe effort, flagged, also in an ERROR reply (:mod:`phri_intent.runtime
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -20,6 +20,7 @@ from phri_intent.runtime import protocol as wire
 from phri_intent.runtime.assist import OnlineAssist
 from phri_intent.runtime.online import OnlineInputError, OnlinePredictor, TimeError
 from phri_intent.runtime.recorder import Recorder
+from phri_intent.runtime.topic_sync import WrenchStream
 from phri_intent.runtime.view import ForecastView, controller_alpha
 
 log = logging.getLogger("phri_intent.runtime.server")
@@ -47,6 +48,8 @@ class ServeSummary:
     efforts: int = 0
     efforts_limited: int = 0
     efforts_safe: int = 0
+    wrench_samples: int = 0
+    wrench_dropped: int = 0
 
 
 class ForecastServer:
@@ -60,6 +63,8 @@ class ForecastServer:
         assist: The controller whose effort a sample may ask for (``serve --controller``),
             or None.
         view: A live view (:mod:`.view`) given each answered sample, or None.
+        wrench_stale_s: A sample that takes u_h from the WRENCH stream gets NaN (the
+            counted fallback) when the stream's latest sample is older than this (s).
     """
 
     def __init__(
@@ -71,8 +76,14 @@ class ForecastServer:
         model_name: str = "",
         assist: OnlineAssist | None = None,
         view: ForecastView | None = None,
+        wrench_stale_s: float = 0.05,
     ) -> None:
         self.online = online
+        self.wrench = (
+            WrenchStream(online.layout.dof, stale_after_s=wrench_stale_s)
+            if online is not None
+            else None
+        )
         self.assist = assist
         self.view = view
         self.load_error = load_error
@@ -90,6 +101,11 @@ class ForecastServer:
             d["reference_index"] = self.online.reference_index
             d["fallback"] = self.online.fallback_name
         d["controller"] = None if self.assist is None else self.assist.controller.name
+        d["wrench_stream"] = {
+            "samples": self.summary.wrench_samples,
+            "dropped": self.summary.wrench_dropped,
+            "stale_after_s": None if self.wrench is None else self.wrench.stale_after_s,
+        }
         if self.assist is not None:
             g = self.assist.controller.guard.config
             d["effort_guard"] = {
@@ -112,17 +128,22 @@ class ForecastServer:
             seq = h.seq
             if h.type == wire.MsgType.INFO:
                 return wire.encode_info_reply(seq, self.info())
-            if h.type not in (wire.MsgType.SAMPLE, wire.MsgType.RESET):
+            if h.type not in (wire.MsgType.SAMPLE, wire.MsgType.RESET, wire.MsgType.WRENCH):
                 raise wire.ProtocolError(
-                    f"unknown request type {h.type}; expected SAMPLE (1), RESET (2) or INFO (3)"
+                    f"unknown request type {h.type}; expected SAMPLE (1), RESET (2), INFO (3) "
+                    "or WRENCH (4)"
                 )
             if self.online is None:
                 return self._error(
                     seq, wire.ErrorCode.MODEL, f"model not loaded: {self.load_error}"
                 )
+            if h.type == wire.MsgType.WRENCH:
+                return self._wrench(frame, h)
             if h.type == wire.MsgType.RESET:
                 self._end_episode()
                 self.online.reset()
+                assert self.wrench is not None
+                self.wrench.reset()
                 if self.assist is not None:
                     self.assist.reset()
                 return wire.encode_ok(seq)
@@ -132,6 +153,21 @@ class ForecastServer:
         except Exception as exc:  # the server must stay up whatever happens
             log.exception("internal error on request %d", seq)
             return self._error(seq, wire.ErrorCode.INTERNAL, f"{type(exc).__name__}: {exc}")
+
+    def _wrench(self, frame: bytes, h: wire.Header) -> bytes:
+        assert self.online is not None and self.wrench is not None
+        if h.dof != self.online.layout.dof:
+            raise wire.ProtocolError(
+                f"WRENCH has dof={h.dof}, the model expects dof={self.online.layout.dof}",
+                wire.ErrorCode.DOF,
+            )
+        msg = wire.decode_wrench(frame, h)
+        note = self.wrench.push(msg.t, msg.u_h)
+        self.summary.wrench_samples = self.wrench.accepted
+        self.summary.wrench_dropped = self.wrench.dropped
+        if note:
+            log.warning("%s", note)
+        return wire.encode_ok(h.seq)
 
     def _sample(self, frame: bytes, h: wire.Header) -> bytes:
         assert self.online is not None
@@ -169,6 +205,11 @@ class ForecastServer:
                 f"ref_future has {h.n} rows; expected 0 (none) or N = {layout.horizon}"
             )
         msg = wire.decode_sample(frame, h)
+        note = ""
+        if msg.wrench_stream:  # u_h from the WRENCH stream, aligned onto t
+            assert self.wrench is not None
+            u_h, note = self.wrench.value_at(msg.t)
+            msg = replace(msg, u_h=u_h)
         fc = self.online.step(msg.t, msg.x, msg.xd, msg.u_h, msg.x_ref_r, msg.ref_future)
         if self.recorder is not None:
             if fc.accepted:
@@ -178,7 +219,7 @@ class ForecastServer:
                 self.recorder.dropped()
         effort = None
         limited = safe = False
-        reason = fc.reason
+        reason = "; ".join(r for r in (note, fc.reason) if r)
         if msg.want_effort and self.assist is not None:
             if not fc.accepted:
                 effort = self.assist.safe("sample not accepted")

@@ -13,13 +13,15 @@ offset type   field
 4      uint8  version (:data:`VERSION`)
 5      uint8  message type (:class:`MsgType`)
 6      uint8  dof
-7      uint8  flags: SAMPLE bit 1 = asks for the controller's effort (:data:`FLAG_EFFORT`);
+7      uint8  flags: SAMPLE bit 1 = asks for the controller's effort (:data:`FLAG_EFFORT`),
+              bit 2 = u_h from the WRENCH stream (:data:`FLAG_WRENCH_STREAM`);
               FORECAST bit 0 = fallback forecast, bit 1 = carries the effort, bit 2 =
               the effort was limited by the guard (:data:`FLAG_EFFORT_LIMITED`), bit 3 =
               the effort is the safe effort (:data:`FLAG_EFFORT_SAFE`); ERROR bits 1 and
               3 = carries the safe effort
 8      uint32 seq: chosen by the client, echoed in the reply
-12     uint16 n: SAMPLE: rows of ref_future (0 or N); FORECAST: horizon N; else 0
+12     uint16 n: SAMPLE: rows of ref_future (0 or N); FORECAST: horizon N; WRENCH: rows;
+              else 0
 14     uint16 code: ERROR: :class:`ErrorCode`; else 0
 ====== ====== ==========================================================================
 
@@ -30,7 +32,16 @@ Payloads:
   Size ``8 * (1 + 4*dof + n*dof)``. Flag bit 1 asks for the controller's effort in the
   reply; a server started without a controller answers such a sample with an ``INPUT``
   error.
-* ``RESET`` (client -> server): empty. Ends the episode (the recorder flushes it).
+* ``WRENCH`` (client -> server): a force sensor's own samples, at its own rate (100 Hz to
+  1 kHz, not in step with the samples): ``n`` rows of ``t, u_h[dof]`` (s, N), stamps
+  increasing. Reply ``OK``. A SAMPLE with flag bit 2 (:data:`FLAG_WRENCH_STREAM`) takes
+  its u_h from this stream instead of its own u_h values (ignored): interpolated at the
+  sample's ``t`` between the stream's samples around it, as the log readers align a
+  topic (:func:`phri_intent.data.alignment.align_onto`), or the latest one held when none
+  has come at or after ``t`` yet (NaN, so the counted fallback, when that is older than
+  the server's ``wrench_stale_s``). A client without the flag is served as before.
+* ``RESET`` (client -> server): empty. Ends the episode (the recorder flushes it) and
+  clears the wrench stream.
 * ``INFO`` (client -> server): empty. The reply is ``INFO`` with a UTF-8 JSON payload
   (protocol version, model name, layout).
 * ``FORECAST`` (server -> client): ``t`` (s, echoed), ``latency_s`` (server-side step
@@ -75,6 +86,8 @@ FLAG_EFFORT = 0x02
 FLAG_EFFORT_LIMITED = 0x04
 #: FORECAST / ERROR: the effort is the safe effort, not one computed from the sample.
 FLAG_EFFORT_SAFE = 0x08
+#: SAMPLE: take u_h from the WRENCH stream at the sample's time (its own u_h is ignored).
+FLAG_WRENCH_STREAM = 0x04
 
 #: Default endpoint: TCP on the loopback interface (works on every OS; ``ipc://`` is a
 #: little faster on Linux).
@@ -134,6 +147,7 @@ class MsgType(enum.IntEnum):
     SAMPLE = 1
     RESET = 2
     INFO = 3
+    WRENCH = 4
     FORECAST = 0x81
     OK = 0x82
     INFO_REPLY = 0x83
@@ -185,6 +199,16 @@ class SampleMsg:
     x_ref_r: np.ndarray
     ref_future: np.ndarray | None
     want_effort: bool = False
+    wrench_stream: bool = False
+
+
+@dataclass(frozen=True, eq=False)
+class WrenchMsg:
+    """A decoded WRENCH request: ``t`` (n,) s and ``u_h`` (n, dof) N."""
+
+    seq: int
+    t: np.ndarray
+    u_h: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -249,10 +273,13 @@ def encode_sample(
     ref_future: np.ndarray | None = None,
     *,
     want_effort: bool = False,
+    wrench_stream: bool = False,
 ) -> bytes:
     """Encode a SAMPLE request (arrays (dof,), ``ref_future`` (n, dof)).
 
-    ``want_effort`` asks for the controller's effort in the reply (flag bit 1).
+    ``want_effort`` asks for the controller's effort in the reply (flag bit 1);
+    ``wrench_stream`` for u_h from the WRENCH stream (flag bit 2; ``u_h`` is then sent
+    but not used).
     """
     parts = [np.asarray(a, dtype="<f8").ravel() for a in (x, xd, u_h, x_ref_r)]
     dof = parts[0].size
@@ -267,8 +294,37 @@ def encode_sample(
             raise ProtocolError(f"ref_future must have shape (n, {dof}), got {rf.shape}")
         n = rf.shape[0]
         body.append(rf.ravel())
-    flags = FLAG_EFFORT if want_effort else 0
+    flags = (FLAG_EFFORT if want_effort else 0) | (FLAG_WRENCH_STREAM if wrench_stream else 0)
     return _header(MsgType.SAMPLE, dof, seq, flags=flags, n=n) + np.concatenate(body).tobytes()
+
+
+def encode_wrench(seq: int, t: np.ndarray, u_h: np.ndarray) -> bytes:
+    """Encode a WRENCH request: ``t`` (n,) s, ``u_h`` (n, dof) N, n in [1, 65535]."""
+    t = np.asarray(t, dtype="<f8").ravel()
+    u = np.asarray(u_h, dtype="<f8")
+    if not 1 <= t.size <= 0xFFFF:
+        raise ProtocolError(f"WRENCH carries 1 to 65535 samples, got {t.size}")
+    if u.ndim != 2 or u.shape[0] != t.size:
+        raise ProtocolError(f"u_h must have shape ({t.size}, dof), got {u.shape}")
+    rows = np.concatenate([t[:, None], u], axis=1)
+    return _header(MsgType.WRENCH, u.shape[1], seq, n=t.size) + rows.tobytes()
+
+
+def decode_wrench(frame: bytes, h: Header) -> WrenchMsg:
+    """Decode a WRENCH request.
+
+    Raises:
+        ProtocolError: No rows, or a payload size that does not match dof and n.
+    """
+    d, n = h.dof, h.n
+    want = 8 * n * (1 + d)
+    if d < 1 or n < 1 or len(frame) - HEADER_SIZE != want:
+        raise ProtocolError(
+            f"WRENCH payload is {len(frame) - HEADER_SIZE} bytes for dof={d}, n={n}: expected "
+            f"{want} = 8 * n * (1 + dof), n >= 1 rows of t, u_h"
+        )
+    rows = _floats(frame, HEADER_SIZE, n * (1 + d)).reshape(n, 1 + d)
+    return WrenchMsg(seq=h.seq, t=rows[:, 0].copy(), u_h=rows[:, 1:].copy())
 
 
 def encode_reset(seq: int = 0, dof: int = 0) -> bytes:
@@ -311,6 +367,7 @@ def decode_sample(frame: bytes, h: Header | None = None) -> SampleMsg:
         x_ref_r=v[1 + 3 * d : 1 + 4 * d],
         ref_future=ref,
         want_effort=bool(h.flags & FLAG_EFFORT),
+        wrench_stream=bool(h.flags & FLAG_WRENCH_STREAM),
     )
 
 

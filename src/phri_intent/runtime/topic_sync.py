@@ -21,6 +21,9 @@ streams):
   has arrived (so a stream slower than the pose makes a step wait up to one of its own
   periods, within the caller's timeout); forced before that, it holds the latest value,
   or gives NaN when that is older than ``stale_after_s``.
+* :class:`WrenchStream`: ``serve``'s force-sensor stream (WRENCH requests,
+  :mod:`phri_intent.runtime.protocol`): a TopicBuffer whose value at a sample's time never
+  waits (a request gets its reply at once).
 """
 
 from __future__ import annotations
@@ -189,10 +192,64 @@ class TopicBuffer:
             hist.popleft()
 
 
+class WrenchStream:
+    """A force sensor's samples at its own rate, put onto the sample times (``serve``).
+
+    Args:
+        dof: Axes per sample.
+        stale_after_s: The latest sample older than this at a sample's time gives NaN
+            (the online predictor's counted fallback), as a silent wrench topic does in
+            the ROS nodes.
+        history: Most samples kept.
+    """
+
+    def __init__(self, dof: int, *, stale_after_s: float = 0.05, history: int = 1000) -> None:
+        if not stale_after_s > 0:
+            raise ValueError(f"stale_after_s must be > 0 s, got {stale_after_s!r}")
+        self.buffer = TopicBuffer("the WRENCH stream", dof, history)
+        self.stale_after_s = stale_after_s
+        self.accepted = 0
+        self.dropped = 0
+
+    def push(self, t: np.ndarray, u_h: np.ndarray) -> str:
+        """Take samples ``t`` (n,) s, ``u_h`` (n, dof) N; '' or why some were dropped.
+
+        A sample with a non-finite value, or a stamp not after the last accepted one, is
+        dropped and counted (``dropped``); the others are kept.
+        """
+        bad = []
+        hist = self.buffer.messages
+        for ti, ui in zip(t, u_h, strict=True):
+            last = hist[-1].t if hist else -np.inf
+            if not (np.isfinite(ti) and np.all(np.isfinite(ui))) or ti <= last:
+                bad.append(float(ti))
+                continue
+            self.buffer.push(Stamped(float(ti), np.array(ui, dtype=np.float64), 0.0))
+        self.accepted += len(t) - len(bad)
+        self.dropped += len(bad)
+        if not bad:
+            return ""
+        return (
+            f"{len(bad)} WRENCH sample(s) dropped (not finite, or a stamp not after the "
+            f"last one: {', '.join(f'{x:.4f}' for x in bad[:3])} s)"
+        )
+
+    def value_at(self, t: float) -> tuple[np.ndarray, str]:
+        """(dof,) u_h at sample time ``t`` (interpolated, held or NaN) and a note ('')."""
+        _, value, note = self.buffer.value_at(t, force=True, stale_after_s=self.stale_after_s)
+        self.buffer.prune(t)
+        assert value is not None
+        return value, note
+
+    def reset(self) -> None:
+        """Forget the samples (a new episode)."""
+        self.buffer.replace([])
+
+
 def _interp(t: float, a: Stamped, b: Stamped) -> np.ndarray:
     """np.interp between two messages: the readers' arithmetic, so values agree bit for bit."""
     ts = np.array([a.t, b.t])
     return np.array([np.interp(t, ts, [x, y]) for x, y in zip(a.value, b.value, strict=True)])
 
 
-__all__ = ["StampGate", "Stamped", "TopicBuffer", "Verdict"]
+__all__ = ["StampGate", "Stamped", "TopicBuffer", "Verdict", "WrenchStream"]
