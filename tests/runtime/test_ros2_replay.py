@@ -236,3 +236,98 @@ def test_ros2_tare_service_topic_and_diagnostics(ros2_python, checkpoint, execut
         assert key in diag["values"], diag
     assert diag["values"]["taring"] == "True"
     assert "stopped" in out["log"], out["log"][-2000:]  # Ctrl-C ends either loop
+
+
+_BAD_INPUT = r"""
+import json, math, signal, subprocess, sys, threading, time
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
+
+node = subprocess.Popen(
+    [sys.executable, "-m", "phri_intent.cli", "ros2", "--model", sys.argv[1],
+     "--ros-args", "-p", "input_frame:=world", "-p", "executor:=" + sys.argv[2]],
+    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+)
+rclpy.init()
+me = rclpy.create_node("phri_bad_input_check")
+diags = []
+me.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 100)
+executor = SingleThreadedExecutor()
+executor.add_node(me)
+threading.Thread(target=executor.spin, daemon=True).start()
+pubs = {
+    "x": me.create_publisher(PoseStamped, "/current_pose", 10),
+    "xd": me.create_publisher(TwistStamped, "/current_velocity", 10),
+    "u_h": me.create_publisher(WrenchStamped, "/human_wrench", 10),
+    "x_ref_r": me.create_publisher(PoseStamped, "/robot_ref_pos", 10),
+}
+deadline = time.time() + 40
+while any(p.get_subscription_count() == 0 for p in pubs.values()) and time.time() < deadline:
+    time.sleep(0.1)
+time.sleep(1.0)
+T = {"x": PoseStamped, "xd": TwistStamped, "u_h": WrenchStamped, "x_ref_r": PoseStamped}
+
+def send(ch, t, frame="world", value=0.1):
+    m = T[ch]()
+    m.header.stamp = Time(sec=100 + int(math.floor(t)), nanosec=int(round((t % 1) * 1e9)))
+    m.header.frame_id = frame
+    if ch == "u_h":
+        m.wrench.force.x = value
+    elif ch == "xd":
+        m.twist.linear.x = value
+    else:
+        m.pose.position.x = value
+        m.pose.orientation.w = 1.0
+    pubs[ch].publish(m)
+    time.sleep(0.004)
+
+for i in range(40):
+    t = 0.008 * i
+    if i == 20:
+        send("x", -5.0)  # a stamp far back: held, then dropped when the stream goes on
+    if i == 25:
+        send("x", t, frame="tool0")  # the wrong frame: dropped
+    send("x", t) if i != 25 else None
+    send("xd", t)
+    send("u_h", t, value=float("nan") if i == 30 else 0.1)  # NaN: dropped
+    send("x_ref_r", t)
+time.sleep(2.5)
+out = {"diags": [{kv.key: kv.value for kv in d.status[0].values} for d in diags if d.status]}
+node.send_signal(signal.SIGINT)
+out["log"] = node.communicate(timeout=20)[0]
+print("RESULT" + json.dumps(out))
+sys.stdout.flush()
+executor.shutdown()
+me.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+@pytest.mark.parametrize("executor", ["wait-set", "single-threaded"])
+def test_ros2_nan_backwards_and_wrong_frame_are_dropped_and_counted_on_diagnostics(
+    ros2_python, checkpoint, executor
+) -> None:
+    import json
+
+    proc = subprocess.run(
+        [ros2_python, "-c", _BAD_INPUT, str(checkpoint), executor],
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    line = [x for x in proc.stdout.splitlines() if x.startswith("RESULT")]
+    assert line, (proc.stdout + proc.stderr)[-3000:]
+    out = json.loads(line[-1][len("RESULT") :])
+    assert out["diags"], out["log"][-2000:]
+    last = out["diags"][-1]
+    assert int(last["wrong_frame"]) == 1, last
+    assert int(last["non_finite"]) == 1, last
+    assert int(last["bad_stamp"]) == 1, last
+    assert int(last["forecasts"]) >= 35, last  # the stream went on around the faults
+    log = out["log"]
+    assert "expected input_frame 'world': dropped" in log
+    assert "non-finite value" in log and "out of sequence" in log

@@ -37,7 +37,13 @@ import torch
 import phri_intent
 from phri_intent.data.csv_logs import read_trial
 from phri_intent.data.layout import FeatureLayout
-from phri_intent.experiment.ros_latency import MODEL, TOPICS, bench_model, step_latencies
+from phri_intent.experiment.ros_latency import (
+    MODEL,
+    TOPICS,
+    bench_model,
+    scheduling,
+    step_latencies,
+)
 from phri_intent.predict.checkpoint import save_checkpoint
 from phri_intent.runtime.ros2_cdr import read_pose_array
 from phri_intent.runtime.ros_replay import trial_messages
@@ -325,20 +331,12 @@ def run_ros2_latency(
         + ", loopback",
         "input_qos": f"KEEP_LAST {input_depth}, BEST_EFFORT",
         "executor": executor,
-        "scheduling": _scheduling(),
+        "scheduling": scheduling(),
         "rclpy": _rclpy_version(),
         "cpu_cores": os.cpu_count(),
         "load_avg_1min": os.getloadavg()[0],
         "node_log_tail": run["node_log"][-600:],
     }
-
-
-def _scheduling() -> str:
-    """This process's scheduling policy (the node inherits it), e.g. ``SCHED_FIFO 10``."""
-    policy = os.sched_getscheduler(0)
-    names = {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_FIFO: "SCHED_FIFO", os.SCHED_RR: "SCHED_RR"}
-    prio = os.sched_getparam(0).sched_priority
-    return names.get(policy, str(policy)) + (f" {prio}" if prio else "")
 
 
 def _rclpy_version() -> str:

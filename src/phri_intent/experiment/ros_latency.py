@@ -88,6 +88,14 @@ def start_master(tmp: Path) -> subprocess.Popen[bytes] | None:
     return proc
 
 
+def scheduling() -> str:
+    """This process's scheduling policy (the node inherits it), e.g. ``SCHED_FIFO 10``."""
+    names = {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_FIFO: "SCHED_FIFO", os.SCHED_RR: "SCHED_RR"}
+    policy = os.sched_getscheduler(0)
+    prio = os.sched_getparam(0).sched_priority
+    return names.get(policy, str(policy)) + (f" {prio}" if prio else "")
+
+
 def bench_model(layout: FeatureLayout) -> StreamingLSTMPredictor:
     """The paper-size streaming model with random weights (from the torch random state)."""
     norm = Normalizer(
@@ -220,5 +228,6 @@ def run_ros_latency(trial: Path, *, seed: int = 0, src: Path | None = None) -> d
         "model": MODEL,
         "cpu_cores": os.cpu_count(),
         "load_avg_1min": os.getloadavg()[0],
+        "scheduling": scheduling(),
         "node_log_tail": log[-600:],
     }
