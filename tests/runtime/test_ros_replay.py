@@ -201,7 +201,8 @@ def test_replay_equals_offline_forecasts_and_bag_round_trips(
         )
         assert n == len(msgs) == 4 * len(poses)
         deadline = time.monotonic() + 10
-        while len(got) < len(poses) and time.monotonic() < deadline:
+        stamps = {m.stamp for m in poses}
+        while len(stamps & set(got)) < len(poses) and time.monotonic() < deadline:
             time.sleep(0.1)
     finally:
         log = _stop(node)
@@ -214,8 +215,12 @@ def test_replay_equals_offline_forecasts_and_bag_round_trips(
     while not bag.exists() and time.monotonic() < deadline:
         time.sleep(0.1)
 
-    # One forecast per control period, each equal to the offline one to 1e-6 m.
-    assert len(got) == len(poses), log[-2000:]
+    # One forecast per control period, each equal to the offline one to 1e-6 m. Others
+    # can only be the watchdog's hold forecasts, once the replay has ended and the stop
+    # took longer than stale_after_s on a loaded machine.
+    at_poses = {m.stamp for m in poses} & set(got)
+    assert len(at_poses) == len(poses), log[-2000:]
+    assert all(s > poses[-1].stamp for s in set(got) - at_poses), log[-2000:]
     diffs = []
     for step, p in zip(steps, pred, strict=True):
         stamp = poses[int(step)].stamp

@@ -55,7 +55,7 @@ from typing import Any
 from phri_intent.runtime import ros2_cdr as cdr
 from phri_intent.runtime import ros2_loop
 from phri_intent.runtime.ros_config import NodeConfig
-from phri_intent.runtime.ros_core import NodeCore, build_core
+from phri_intent.runtime.ros_core import NodeCore, build_core, freeze_heap
 from phri_intent.runtime.ros_output import NodeOutput, output_poses
 from phri_intent.runtime.view import ForecastView
 
@@ -390,6 +390,7 @@ def run(
 
         executor = SingleThreadedExecutor()
         executor.add_node(node)
+        freeze_heap()
         try:
             if adapter.inputs is not None:
                 ros2_loop.spin(adapter.inputs, executor, adapter.on_raw, adapter._tick, core.dt)

@@ -45,6 +45,7 @@ Everything that does not need a ROS client library lives here, so that the ROS 1
 
 from __future__ import annotations
 
+import gc
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -444,6 +445,18 @@ class NodeCore:
 
 
 # ------------------------------------------------------------------------ building
+def freeze_heap() -> None:
+    """Collect once, then keep every object alive now out of the garbage collector's scans.
+
+    Called by the ROS 2 node once started: a full collection of that heap (~300k objects:
+    model, ONNX Runtime, ROS) costs ~145 ms here. Frozen (:func:`gc.freeze`), only what the
+    node allocates while it runs is scanned: in the core's replay of a trial the p99.9
+    step went from 2.1 to 0.74 ms and the slowest from 7.0 to 1.8 ms.
+    """
+    gc.collect()
+    gc.freeze()
+
+
 def build_core(config: NodeConfig, view: ForecastView | None = None) -> NodeCore:
     """Load the model of ``config`` and build the core (the node's start-up, ROS-free).
 
@@ -483,4 +496,4 @@ def build_core(config: NodeConfig, view: ForecastView | None = None) -> NodeCore
     return NodeCore(online, config, view)
 
 
-__all__ = ["CONFIRM_JUMP", "MODES", "NodeCore", "build_core"]
+__all__ = ["CONFIRM_JUMP", "MODES", "NodeCore", "build_core", "freeze_heap"]
