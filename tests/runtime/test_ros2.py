@@ -131,6 +131,7 @@ def test_ros2_parameters_build_the_node_config(tmp_path) -> None:
         ({"model": "m.pt", "gap_factor": 0.5}, "gap_factor"),
         ({"model": "m.pt", "stale_after": 1.0}, "stale_after"),
         ({"model": "m.pt", "input_depth": 0}, "input_depth"),
+        ({"model": "m.pt", "executor": "events"}, "executor"),
         ({"model": "m.pt", "wrench.cutoff_hz": 99.0}, "cutoff_hz"),
         ({"model": "m.pt", "alpha": 1, "alpha.x": 2}, "alpha"),
         ({"backend": "onnx"}, "model"),
@@ -174,7 +175,7 @@ def test_the_shipped_ros2_parameters_file_is_a_valid_node_config() -> None:
 
     cfg = config_from_node(_node(**flat(params)), {"model": "m.pt"})
     assert cfg.backend == "onnx" and cfg.alpha is None and cfg.wrench.cutoff_hz is None
-    assert cfg.input_depth == 1 and cfg.stale_after_s == 0.05
+    assert cfg.input_depth == 1 and cfg.stale_after_s == 0.05 and cfg.executor == "wait-set"
     compile((ros / "phri_intent_ros2.launch.py").read_text(), "launch.py", "exec")
 
 

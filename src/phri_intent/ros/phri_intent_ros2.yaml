@@ -16,6 +16,7 @@ phri_intent:
     stale_after_s: 0.05
     sync_timeout_s: 0.02
     input_depth: 1
+    executor: wait-set  # or single-threaded: rclpy's SingleThreadedExecutor for everything
     target_topic: /human_target
     point_topic: /human_target_point
     alpha_topic: /alpha
