@@ -1,7 +1,7 @@
 """Does the online alpha earn its place? Fixed alphas against the policy, on faulty forecasts.
 
 The MPC at fixed alphas and with the policy, on good and on deliberately biased forecasts
-(phri_intent.experiment.alpha_robustness).
+(phri_intent.experiment.protocols.alpha_robustness).
 
     python bench/alpha_robustness.py --json bench/results/alpha_robustness.json
     python bench/alpha_robustness.py --model runs/reproduce/stages/case_II/TL_cautious.pt
@@ -19,8 +19,8 @@ import torch
 
 from phri_intent.control.arbitration import INTENTION_ARBITRATION
 from phri_intent.data.layout import FeatureLayout
-from phri_intent.experiment.alpha_robustness import run_alpha_robustness
-from phri_intent.experiment.mpc_comparison import COMPARISON_ARBITRATION
+from phri_intent.experiment.paper.mpc_comparison import COMPARISON_ARBITRATION
+from phri_intent.experiment.protocols.alpha_robustness import run_alpha_robustness
 from phri_intent.predict.baselines import make_baseline
 from phri_intent.predict.intention import IntentionBaseline
 from phri_intent.predict.load import load_predictor

@@ -1,6 +1,6 @@
 """Calibrate the simulated operator against the real UR5 recordings.
 
-A thin driver: the protocol is :mod:`phri_intent.experiment.calibration` (``calibrate``,
+A thin driver: the protocol is :mod:`phri_intent.experiment.protocols.calibration` (``calibrate``,
 ``rollout_comparison``), the pages are :mod:`phri_intent.report.calibration`.
 
 Usage::
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import torch
 
-from phri_intent.experiment.calibration import calibrate, rollout_comparison
+from phri_intent.experiment.protocols.calibration import calibrate, rollout_comparison
 from phri_intent.records import write_record
 from phri_intent.report.calibration import (
     ROLLOUT_BEGIN,

@@ -1,7 +1,7 @@
 """How far fine-tuning a sim-pretrained model can go on a real trial: fitted on the trial itself.
 
 A reference point for the sim-to-real bench (docs/results-sim-to-real.md), the protocol of
-:func:`phri_intent.experiment.headroom.finetune_headroom`: the bench's fine-tuning recipes
+:func:`phri_intent.experiment.protocols.headroom.finetune_headroom`: the bench's fine-tuning recipes
 and its real-only model trained and scored **on the same trial** (in-sample). They bound
 what more or better fine-tuning data could buy; they are not results.
 
@@ -19,8 +19,8 @@ from typing import Any
 import torch
 
 from phri_intent.data.io import load_episodes
-from phri_intent.experiment.headroom import FINETUNE_ROWS, finetune_headroom
-from phri_intent.experiment.sim_to_real import SimToRealConfig, load_base
+from phri_intent.experiment.protocols.headroom import FINETUNE_ROWS, finetune_headroom
+from phri_intent.experiment.protocols.sim_to_real import SimToRealConfig, load_base
 from phri_intent.records import write_record
 from shared_data import person_means, real_data_dir
 

@@ -2,7 +2,7 @@
 
 CGT and MPC at fixed alphas with every forecast (no forecast, constant velocity, the
 impedance rollout, the authors' held target x + K F, learned checkpoints, the intention
-oracle), guard off and on, on the same trials (phri_intent.experiment.forecast_value).
+oracle), guard off and on, on the same trials (phri_intent.experiment.paper.forecast_value).
 
     python bench/forecast_value.py --path-lstm RUN/stages/case_II/TL_cautious.pt \
         --json bench/results/forecast_value.json
@@ -24,14 +24,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from phri_intent.experiment.forecast_value import (
+from phri_intent.experiment.paper.forecast_value import (
     ALPHAS,
     BASELINE_FORECASTS,
     ForecastValueConfig,
     make_forecast,
     run_forecast_value,
 )
-from phri_intent.experiment.forecast_value_stats import summarize
+from phri_intent.experiment.paper.forecast_value_stats import summarize
 from phri_intent.predict.base import Predictor
 from phri_intent.records import write_record
 from phri_intent.report.forecast_value import render_page

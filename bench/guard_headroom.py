@@ -5,7 +5,7 @@ Usage::
     nice -n 10 python bench/guard_headroom.py --json bench/results/guard_headroom.json
 
 The protocol (207 seeded configurations, each simulated with the default guard and with
-bounds that never bite) is :mod:`phri_intent.experiment.guard_headroom`. ``--json FILE``
+bounds that never bite) is :mod:`phri_intent.experiment.protocols.guard_headroom`. ``--json FILE``
 writes ``episodes_differing`` (the target: 0), the largest effort and change of effort
 per step and their headroom to the bounds, with the record's provenance.
 """
@@ -16,7 +16,7 @@ import argparse
 import json
 from typing import Any
 
-from phri_intent.experiment.guard_headroom import guard_headroom
+from phri_intent.experiment.protocols.guard_headroom import guard_headroom
 from phri_intent.records import write_record
 
 

@@ -5,7 +5,7 @@ Usage::
     nice -n 10 python bench/kill9.py --runs 20 --json bench/results/kill9.json
 
 The protocol (calibration runs, kill delays, what is checked after each kill and after the
-next run) is :mod:`phri_intent.experiment.kill9`. ``--json FILE`` writes the counts and
+next run) is :mod:`phri_intent.experiment.protocols.kill9`. ``--json FILE`` writes the counts and
 every run's details (with the provenance header of :func:`phri_intent.records.write_record`);
 ``--only simulate|serve|train`` reruns one part and keeps the others of an existing
 ``--json`` file.
@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from phri_intent.experiment.kill9 import run_kill9
+from phri_intent.experiment.protocols.kill9 import run_kill9
 from phri_intent.records import write_record
 
 

@@ -4,8 +4,8 @@ Usage::
 
     python bench/latency.py --json OUT [--steps 5000] [--roundtrip-steps 2000]
 
-The protocol (modes, models, statistics) is :mod:`phri_intent.experiment.latency` and, for
-the ``controller-*`` rows, :mod:`phri_intent.experiment.controller_latency`;
+The protocol (modes, models, statistics) is :mod:`phri_intent.experiment.protocols.latency` and, for
+the ``controller-*`` rows, :mod:`phri_intent.experiment.protocols.controller_latency`;
 ``--controllers-only`` times just those. ``--docs FILE`` regenerates the latency section
 of FILE (:func:`phri_intent.report.bench_pages.latency_section`).
 """
@@ -19,8 +19,8 @@ from pathlib import Path
 
 import torch
 
-from phri_intent.experiment.controller_latency import QP_SCENARIO, controller_rows
-from phri_intent.experiment.latency import PERIOD_MS, run_latency
+from phri_intent.experiment.protocols.controller_latency import QP_SCENARIO, controller_rows
+from phri_intent.experiment.protocols.latency import PERIOD_MS, run_latency
 from phri_intent.records import write_record
 from phri_intent.report.bench_pages import LATENCY_BEGIN, LATENCY_END, latency_section
 from phri_intent.report.sections import replace_section

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import argparse
 
-from phri_intent.experiment.paper_estimate import estimate_paper
+from phri_intent.experiment.protocols.paper_estimate import estimate_paper
 from phri_intent.records import write_record
 
 

@@ -27,7 +27,7 @@ from typing import Any
 import torch
 
 from phri_intent.data.io import load_episodes
-from phri_intent.experiment.real_data import (
+from phri_intent.experiment.protocols.real_data import (
     OverrideError,
     TrialCVConfig,
     run_trial_cv,
@@ -54,7 +54,7 @@ def _print_fold(fold: dict[str, Any], per_trial: dict[str, list[dict[str, Any]]]
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    """Cross-validate by trial (:mod:`phri_intent.experiment.real_data`); the JSON record."""
+    """Cross-validate by trial (:mod:`~phri_intent.experiment.protocols.real_data`); the record."""
     torch.set_num_threads(args.threads)
     data = real_data_dir(args.data)
     if not data.is_dir():

@@ -1,7 +1,7 @@
 """How much of each real person's motion a linear model of their own history predicts.
 
 A reference point for the sim-to-real bench (docs/results-sim-to-real.md), the protocol of
-:func:`phri_intent.experiment.headroom.ridge_headroom`: ridge regression of the 50 future
+:func:`phri_intent.experiment.protocols.headroom.ridge_headroom`: ridge regression of the 50 future
 positions, as a correction to constant velocity, fitted leave-one-trial-out inside each
 person, for each ``--history`` length.
 
@@ -15,7 +15,7 @@ import sys
 from typing import Any
 
 from phri_intent.data.io import load_episodes
-from phri_intent.experiment.headroom import ridge_headroom, ridge_summary
+from phri_intent.experiment.protocols.headroom import ridge_headroom, ridge_summary
 from phri_intent.records import write_record
 from shared_data import real_data_dir
 

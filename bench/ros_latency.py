@@ -4,7 +4,7 @@ Usage::
 
     python bench/ros_latency.py --json OUT [--trial DIR]
 
-The protocol is :mod:`phri_intent.experiment.ros_latency`: the node with the paper-size
+The protocol is :mod:`phri_intent.experiment.protocols.ros_latency`: the node with the paper-size
 streaming model (random weights) in its own process, a shared real trial (default
 ``davide/trial_2``) replayed at 125 Hz, the time from publishing a step's last input to
 receiving its ``/human_target``.
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import torch
 
-from phri_intent.experiment.ros_latency import run_ros_latency
+from phri_intent.experiment.protocols.ros_latency import run_ros_latency
 
 REPO = Path(__file__).resolve().parents[1]
 

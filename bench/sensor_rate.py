@@ -4,7 +4,7 @@ Usage::
 
     python bench/sensor_rate.py --json OUT [--rate-hz 100] [--data DIR]
 
-The protocol is :mod:`phri_intent.experiment.sensor_rate`. Writes the repeated-sample
+The protocol is :mod:`phri_intent.experiment.protocols.sensor_rate`. Writes the repeated-sample
 fractions (all samples and in contact) and periods of the logs and of the simulation,
 with its provenance (:func:`phri_intent.records.write_record`).
 """
@@ -16,7 +16,7 @@ import os
 import sys
 from pathlib import Path
 
-from phri_intent.experiment.sensor_rate import sensor_rate_comparison
+from phri_intent.experiment.protocols.sensor_rate import sensor_rate_comparison
 from phri_intent.records import write_record
 
 

@@ -6,7 +6,7 @@ Usage::
 
 The protocol (a real server on loopback per controller, valid samples of a smooth motion
 mixed with fuzzed values, times, frames and controls, what is checked in each reply) is
-:mod:`phri_intent.experiment.server_fuzz`. Defaults: ``--valid`` 5,000 and ``--fuzzed``
+:mod:`phri_intent.experiment.protocols.server_fuzz`. Defaults: ``--valid`` 5,000 and ``--fuzzed``
 10,000 messages per controller (cgt, imp, mg, mpc). ``--json FILE`` writes the per-controller
 tallies and their totals (``non_finite``, ``out_of_bound``, ``unanswered``, ``missing_effort``
 must be 0) with the record's provenance.
@@ -22,7 +22,7 @@ from typing import Any
 import torch
 
 from phri_intent.control import CONTROLLERS
-from phri_intent.experiment.server_fuzz import run_server_fuzz
+from phri_intent.experiment.protocols.server_fuzz import run_server_fuzz
 from phri_intent.records import write_record
 
 

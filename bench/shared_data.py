@@ -1,4 +1,4 @@
-"""What the real-data benches share (drivers over :mod:`phri_intent.experiment.shared_data`)."""
+"""What the real-data benches share (over :mod:`phri_intent.experiment.protocols.shared_data`)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from phri_intent.experiment import shared_data
+from phri_intent.experiment.protocols import shared_data
 
 #: The shared data folder beside the repository (``../shared/data``).
 SHARED_BESIDE_REPO = Path(__file__).resolve().parents[2] / "shared" / "data"

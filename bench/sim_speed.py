@@ -1,7 +1,7 @@
 """Simulator throughput: simulated seconds per wall-clock second.
 
 Runs a batch of episodes (CGT on the linear trajectory, no predictor, the ``base`` subject)
-a few times and reports the median (:func:`phri_intent.experiment.sim_speed.measure`).
+a few times and reports the median (:func:`phri_intent.experiment.protocols.sim_speed.measure`).
 
     python bench/sim_speed.py --json bench_sim.json
 """
@@ -12,7 +12,7 @@ import argparse
 import json
 from pathlib import Path
 
-from phri_intent.experiment.sim_speed import measure
+from phri_intent.experiment.protocols.sim_speed import measure
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -6,7 +6,7 @@ held out in turn compares, on the held-out trial: the pre-trained model fine-tun
 person's other trials (LSTM frozen, FC only), the same with every layer fine-tuned, the
 same architecture trained on those real trials alone, the pre-trained model without
 fine-tuning, and constant velocity. The protocol is
-:func:`phri_intent.experiment.sim_to_real.run_sim_to_real`; the page is rendered by
+:func:`phri_intent.experiment.protocols.sim_to_real.run_sim_to_real`; the page is rendered by
 :mod:`phri_intent.report.sim_to_real`.
 
     python bench/sim_to_real.py --json /tmp/sim_to_real.json --md docs/results-sim-to-real.md
@@ -27,7 +27,7 @@ from pathlib import Path
 import torch
 
 from phri_intent.data.io import load_episodes
-from phri_intent.experiment.sim_to_real import (
+from phri_intent.experiment.protocols.sim_to_real import (
     ROBOT_SETS,
     ROWS,
     FoldConfig,

@@ -4,7 +4,8 @@ Usage::
 
     nice -n 10 python bench/soak.py --json bench/results/soak.json [--steps 1000000]
 
-The protocol (streams, faults, interleaving, statistics) is :mod:`phri_intent.experiment.soak`.
+The protocol (streams, faults, interleaving, statistics) is
+:mod:`phri_intent.experiment.protocols.soak`.
 Defaults: ``--steps`` 1,000,000 baseline samples, ``--stream-steps`` 50,000 through the
 tiny streaming LSTM, ``--server-steps`` 20,000 requests, ``--fault-rate`` 1 %, one torch
 thread; run ``nice -n 10`` (the machine is shared). The faults include the time faults of
@@ -29,7 +30,7 @@ from typing import Any
 
 import torch
 
-from phri_intent.experiment.soak import run_soak
+from phri_intent.experiment.protocols.soak import run_soak
 from phri_intent.records import write_record
 
 

@@ -5,7 +5,7 @@ Usage::
     python bench/streaming_vs_window.py --json OUT [--docs docs/runtime.md] [--epochs 8]
 
 The protocol (data sets, splits, training, scores, the recommendation rule) is
-:mod:`phri_intent.experiment.streaming_vs_window`; the real data set is the UR5 recordings
+:mod:`phri_intent.experiment.protocols.streaming_vs_window`; the real data set is the UR5 recordings
 in ``$PHRI_SHARED_DATA`` (default ``../shared/data``) ``/real``.
 
 With ``--docs`` the section between the markers ``<!-- streaming-vs-window:begin -->``
@@ -22,7 +22,7 @@ from pathlib import Path
 import torch
 
 from phri_intent.data.layout import FeatureLayout
-from phri_intent.experiment.streaming_vs_window import (
+from phri_intent.experiment.protocols.streaming_vs_window import (
     real_split,
     recommend,
     run_dataset,

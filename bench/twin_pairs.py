@@ -3,8 +3,8 @@
 The ``sim+twin`` row of the sim-to-real bench (docs/results-sim-to-real.md) cannot pick its
 epoch on the validation blocks of its training trials, because its twins run those very
 paths. Its recipe (number of twins, epochs, learning rate) is chosen here instead, by
-:func:`phri_intent.experiment.sim_to_real.run_twin_pairs`: for every ordered pair (j, i) of
-one person's trials, each learned row is trained on trial j alone (the twin row on trial j
+:func:`phri_intent.experiment.protocols.sim_to_real.run_twin_pairs`: for every ordered pair
+(j, i) of one person's trials, each learned row is trained on trial j alone (the twin row on trial j
 plus its twins), with the last epoch kept, and scored on trial i.
 
     python bench/twin_pairs.py --base base.pt --json bench/results/twin_pairs.json
@@ -20,7 +20,7 @@ from typing import Any
 import torch
 
 from phri_intent.data.io import load_episodes
-from phri_intent.experiment.sim_to_real import (
+from phri_intent.experiment.protocols.sim_to_real import (
     SimToRealConfig,
     TwinConfig,
     load_base,

@@ -1,6 +1,6 @@
 r"""Predictions on unseen trials: folds of new path shapes, new persons and single trials.
 
-Runs :func:`phri_intent.experiment.real_cv.run_protocol` over the real recordings with the
+Runs :func:`phri_intent.experiment.protocols.real_cv.run_protocol` over the real recordings with the
 physical baselines, the linear residual, the LSTM trained on real trials only and, per
 pre-trained base given with ``--base LABEL=PATH`` (e.g. from ``phri-intent sim-base``), its
 two fine-tunings; picks the learned row with the lowest validation error on the new-shape
@@ -25,14 +25,14 @@ from typing import Any
 import torch
 
 from phri_intent.data.io import load_episodes
-from phri_intent.experiment.real_cv import (
+from phri_intent.experiment.protocols.real_cv import (
     FOLD_KINDS,
     CVConfig,
     default_recipes,
     protocol_record,
     run_protocol,
 )
-from phri_intent.experiment.sim_to_real import load_base
+from phri_intent.experiment.protocols.sim_to_real import load_base
 from phri_intent.records import write_record
 from phri_intent.report.cv import render_unseen
 from phri_intent.report.notes import NOTES_MARK, preserved_notes

@@ -135,7 +135,7 @@ def test_guard_defaults_apply_to_controllers_first_used_in_the_block() -> None:
 
 @pytest.mark.parametrize("controller", ["cgt", "mpc"])
 def test_the_default_guard_never_bites_in_a_seeded_simulation(controller: str) -> None:
-    from phri_intent.experiment.guard_headroom import LOOSE
+    from phri_intent.experiment.protocols.guard_headroom import LOOSE
     from phri_intent.metrics import f_rms
     from phri_intent.predict.baselines import make_baseline
     from phri_intent.sim import SimConfig, simulate

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from phri_intent.data.layout import FeatureLayout
-from phri_intent.experiment.alpha_robustness import BiasedForecast, run_alpha_robustness
+from phri_intent.experiment.protocols.alpha_robustness import BiasedForecast, run_alpha_robustness
 from phri_intent.predict.baselines import make_baseline
 
 

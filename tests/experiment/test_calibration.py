@@ -1,4 +1,4 @@
-"""The calibration protocol (phri_intent.experiment.calibration) from Python, in seconds."""
+"""The calibration protocol (experiment.protocols.calibration) from Python, in seconds."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from phri_intent.control.fitted import FittedAdmittance
-from phri_intent.experiment import calibration as cal
+from phri_intent.experiment.protocols import calibration as cal
 from phri_intent.operator import OperatorBatch, get_subject
 from phri_intent.report.calibration import markdown
 from phri_intent.robot import ImpedanceRobot

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from phri_intent.experiment.claims import kept_epoch_note
+from phri_intent.experiment.paper.claims import kept_epoch_note
 
 
 def testkept_epoch_note_says_when_transfer_kept_the_base_weights() -> None:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from phri_intent.experiment.config import ExperimentConfig, experiment_preset, with_overrides
+from phri_intent.experiment.paper.config import ExperimentConfig, experiment_preset, with_overrides
 
 TINY = Path(__file__).with_name("tiny.toml")
 
@@ -83,7 +83,7 @@ def test_with_overrides_applies_every_value_and_refuses_none() -> None:
 
 
 def test_configure_applies_what_is_given_and_caps_min_iterations() -> None:
-    from phri_intent.experiment.config import configure, experiment_preset
+    from phri_intent.experiment.paper.config import configure, experiment_preset
 
     quick = experiment_preset("quick")
     assert configure("quick") == quick

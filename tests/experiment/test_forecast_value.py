@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from phri_intent.experiment.forecast_value import (
+from phri_intent.experiment.paper.forecast_value import (
     ForecastError,
     ForecastValueConfig,
     controller_config,
     make_forecast,
     run_forecast_value,
 )
-from phri_intent.experiment.forecast_value_stats import gap_closed, guard_cost, summarize
+from phri_intent.experiment.paper.forecast_value_stats import gap_closed, guard_cost, summarize
 from phri_intent.predict.baselines import HumanTargetEstimate
 from phri_intent.predict.intention import IntentionBaseline
 from phri_intent.sim.loop import IntentionOracle
@@ -78,7 +78,7 @@ def test_a_small_grid_pairs_trials_and_the_oracle_helps() -> None:
 
 
 def test_the_intention_claim_reads_the_baseline_where_no_model_was_learned() -> None:
-    from phri_intent.experiment.forecast_value_claims import forecast_value_claims
+    from phri_intent.experiment.paper.forecast_value_claims import forecast_value_claims
 
     cfg = ForecastValueConfig(
         trajectories=("linear",), trials=2, alphas=(0.8,), controllers=("cgt",)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from phri_intent.data.episode import Episode, EpisodeMeta
-from phri_intent.experiment.headroom import (
+from phri_intent.experiment.protocols.headroom import (
     WINDOW,
     N,
     e_rms_h50_mm,

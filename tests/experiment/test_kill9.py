@@ -6,7 +6,7 @@ import numpy as np
 
 from phri_intent.data.episode import Episode, EpisodeMeta
 from phri_intent.data.storage import save_dataset
-from phri_intent.experiment.kill9 import (
+from phri_intent.experiment.protocols.kill9 import (
     dataset_state,
     hidden,
     recording_ok,
@@ -14,7 +14,7 @@ from phri_intent.experiment.kill9 import (
     summarise,
     temporaries_of,
 )
-from phri_intent.experiment.kill9.disk import kill9
+from phri_intent.experiment.protocols.kill9.disk import kill9
 
 
 def _episode(eid: str, n: int = 20) -> Episode:
@@ -107,7 +107,7 @@ def test_kill9_reaps_the_process() -> None:
 
 
 def test_checkpoint_state(tmp_path: Path) -> None:
-    from phri_intent.experiment.kill9 import checkpoint_state
+    from phri_intent.experiment.protocols.kill9 import checkpoint_state
 
     assert checkpoint_state(tmp_path / "m.pt") == {
         "exists": False,
@@ -124,7 +124,7 @@ def test_checkpoint_state(tmp_path: Path) -> None:
 def test_run_kill9_names_its_parts(tmp_path: Path) -> None:
     import pytest
 
-    from phri_intent.experiment.kill9 import run_kill9
+    from phri_intent.experiment.protocols.kill9 import run_kill9
 
     with pytest.raises(ValueError, match="'train'"):
         run_kill9(1, tmp_path, only="everything")

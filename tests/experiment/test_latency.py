@@ -2,14 +2,14 @@ import numpy as np
 import pytest
 
 from phri_intent.data.layout import FeatureLayout
-from phri_intent.experiment.controller_latency import (
+from phri_intent.experiment.protocols.controller_latency import (
     QP_SCENARIO,
     WARM,
     latency_row,
     qp_config,
     time_controller,
 )
-from phri_intent.experiment.latency import (
+from phri_intent.experiment.protocols.latency import (
     add_speedups,
     memory_of,
     predictor_rows,

@@ -6,7 +6,7 @@ import pytest
 
 pytest.importorskip("torch")
 
-from phri_intent.experiment.paper_estimate import estimate_paper  # noqa: E402
+from phri_intent.experiment.protocols.paper_estimate import estimate_paper  # noqa: E402
 
 
 @pytest.mark.slow

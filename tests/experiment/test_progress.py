@@ -6,9 +6,9 @@ import time
 
 import pytest
 
-from phri_intent.experiment.progress import Hooks, PartTimer
-from phri_intent.experiment.results import profile_summary
-from phri_intent.experiment.stages import union_wall_s
+from phri_intent.experiment.paper.progress import Hooks, PartTimer
+from phri_intent.experiment.paper.results import profile_summary
+from phri_intent.experiment.paper.stages import union_wall_s
 
 
 class _Bar:

@@ -11,7 +11,7 @@ import torch
 
 from phri_intent.data.episode import Episode, EpisodeMeta
 from phri_intent.data.layout import FeatureLayout
-from phri_intent.experiment.real_cv import (
+from phri_intent.experiment.protocols.real_cv import (
     BaselineRecipe,
     CVConfig,
     RidgeRecipe,

@@ -10,7 +10,7 @@ import pytest
 import torch
 from test_real_cv import LAY, _trials
 
-from phri_intent.experiment.real_data import (
+from phri_intent.experiment.protocols.real_data import (
     OverrideError,
     TrialCVConfig,
     run_trial_cv,

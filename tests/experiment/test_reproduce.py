@@ -9,8 +9,8 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from phri_intent.experiment.config import experiment_preset, with_overrides  # noqa: E402
-from phri_intent.experiment.reproduce import run_reproduce  # noqa: E402
+from phri_intent.experiment.paper.config import experiment_preset, with_overrides  # noqa: E402
+from phri_intent.experiment.paper.reproduce import run_reproduce  # noqa: E402
 from phri_intent.report.render import write_report  # noqa: E402
 
 #: The test-only preset: the whole procedure in well under a minute.

@@ -1,6 +1,6 @@
 import numpy as np
 
-from phri_intent.experiment.ros_latency import TOPICS, step_latencies
+from phri_intent.experiment.protocols.ros_latency import TOPICS, step_latencies
 
 
 def test_step_latencies_leave_out_the_warm_up() -> None:

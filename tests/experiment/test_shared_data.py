@@ -2,7 +2,7 @@ from pathlib import Path
 
 import pytest
 
-from phri_intent.experiment.shared_data import person_means, real_data_dir
+from phri_intent.experiment.protocols.shared_data import person_means, real_data_dir
 
 
 def test_real_data_dir_prefers_the_argument_then_the_environment(

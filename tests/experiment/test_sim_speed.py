@@ -1,4 +1,4 @@
-from phri_intent.experiment.sim_speed import measure
+from phri_intent.experiment.protocols.sim_speed import measure
 
 
 def test_measure_reports_simulated_time_per_wall_time() -> None:

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from phri_intent.data.layout import FeatureLayout
-from phri_intent.experiment.soak import (
+from phri_intent.experiment.protocols.soak import (
     FAULTS,
     FaultStream,
     Tally,

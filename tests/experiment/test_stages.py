@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from phri_intent.experiment.config import experiment_preset
-from phri_intent.experiment.stages import ReproduceError, prepare_out_dir
+from phri_intent.experiment.paper.config import experiment_preset
+from phri_intent.experiment.paper.stages import ReproduceError, prepare_out_dir
 
 TINY = Path(__file__).with_name("tiny.toml")
 

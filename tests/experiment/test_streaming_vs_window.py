@@ -5,7 +5,7 @@ import pytest
 
 from phri_intent.data.episode import Episode, EpisodeMeta
 from phri_intent.data.layout import FeatureLayout
-from phri_intent.experiment.streaming_vs_window import (
+from phri_intent.experiment.protocols.streaming_vs_window import (
     equal_time_epochs,
     real_split,
     recommend,

@@ -481,7 +481,7 @@ def test_profile_is_frozen():
 @pytest.mark.slow
 def test_base_subject_stays_calibrated_to_davide(real_data_dir):
     from phri_intent.data.io import load_episodes
-    from phri_intent.experiment import calibration as cal
+    from phri_intent.experiment.protocols import calibration as cal
 
     davide = [e for e in load_episodes(real_data_dir) if e.meta.subject == "davide"]
     fit = cal.admittance_fit(davide)

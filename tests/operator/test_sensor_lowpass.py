@@ -6,7 +6,11 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from phri_intent.experiment.sim_to_real import SimDataConfig, SimToRealConfig, simulate_base
+from phri_intent.experiment.protocols.sim_to_real import (
+    SimDataConfig,
+    SimToRealConfig,
+    simulate_base,
+)
 from phri_intent.operator import SUBJECTS, OperatorBatch, SubjectProfile, get_subject
 from phri_intent.sim import SimConfig, simulate
 from phri_intent.sim.robots import SimRobot

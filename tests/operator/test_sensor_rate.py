@@ -86,7 +86,7 @@ def test_simulated_repeats_match_the_logs_within_two_points() -> None:
 
 
 def test_the_comparison_protocol_reports_logs_and_simulation(tmp_path) -> None:
-    from phri_intent.experiment.sensor_rate import sensor_rate_comparison
+    from phri_intent.experiment.protocols.sensor_rate import sensor_rate_comparison
 
     root = Path(os.environ.get("PHRI_SHARED_DATA", REPO.parent / "shared" / "data")) / "real"
     if not any(root.glob("*/trial_*")):

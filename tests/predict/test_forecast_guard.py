@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from phri_intent.data.layout import FeatureLayout
-from phri_intent.experiment.forecast_value import controller_config
+from phri_intent.experiment.paper.forecast_value import controller_config
 from phri_intent.metrics import f_rms
 from phri_intent.predict.baselines import make_baseline
 from phri_intent.predict.guard import ForecastGuard, GuardConfig

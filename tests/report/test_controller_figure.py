@@ -12,9 +12,9 @@ pytest.importorskip("torch")
 
 from test_render import _stages  # noqa: E402  (the hand-made results of test_render.py)
 
-from phri_intent.experiment.claims import check_claims  # noqa: E402
-from phri_intent.experiment.config import experiment_preset  # noqa: E402
-from phri_intent.experiment.results import assemble_results  # noqa: E402
+from phri_intent.experiment.paper.claims import check_claims  # noqa: E402
+from phri_intent.experiment.paper.config import experiment_preset  # noqa: E402
+from phri_intent.experiment.paper.results import assemble_results  # noqa: E402
 from phri_intent.report.render import build_figures, write_report  # noqa: E402
 
 TINY = Path(__file__).parents[1] / "experiment" / "tiny.toml"

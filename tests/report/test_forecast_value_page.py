@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from phri_intent.experiment.forecast_value_claims import forecast_value_claims
-from phri_intent.experiment.forecast_value_stats import gap_closed, summarize
+from phri_intent.experiment.paper.forecast_value_claims import forecast_value_claims
+from phri_intent.experiment.paper.forecast_value_stats import gap_closed, summarize
 from phri_intent.report.forecast_value import fig_forecast_value, render_page
 
 

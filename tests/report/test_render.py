@@ -11,9 +11,9 @@ import pytest
 
 pytest.importorskip("torch")
 
-from phri_intent.experiment.claims import check_claims  # noqa: E402
-from phri_intent.experiment.config import experiment_preset  # noqa: E402
-from phri_intent.experiment.results import assemble_results  # noqa: E402
+from phri_intent.experiment.paper.claims import check_claims  # noqa: E402
+from phri_intent.experiment.paper.config import experiment_preset  # noqa: E402
+from phri_intent.experiment.paper.results import assemble_results  # noqa: E402
 from phri_intent.report.render import write_report  # noqa: E402
 
 #: The test-only experiment preset (tests/experiment/tiny.toml).

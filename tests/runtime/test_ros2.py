@@ -138,7 +138,7 @@ def test_core_step_times_cover_every_model_step(tmp_path, small_lstm) -> None:
     import os
     from pathlib import Path
 
-    from phri_intent.experiment.ros2_latency import core_step_times
+    from phri_intent.experiment.protocols.ros2_latency import core_step_times
     from phri_intent.predict.checkpoint import save_checkpoint
 
     trial = Path(os.environ.get("PHRI_SHARED_DATA", "/work/shared/data")) / "real/davide/trial_2"

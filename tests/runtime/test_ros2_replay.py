@@ -92,7 +92,7 @@ def test_ros2_replay_equals_offline_forecasts_and_bag_round_trips(
     got_npz, bag = tmp_path / "ros2.npz", tmp_path / "replay_bag"
     code = (
         "import sys; from pathlib import Path; "
-        "from phri_intent.experiment.ros2_latency import replay_to_npz; "
+        "from phri_intent.experiment.protocols.ros2_latency import replay_to_npz; "
         "replay_to_npz(Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3]), "
         "backend='torch', input_depth=1000, bag=Path(sys.argv[4]))"
     )

@@ -1,5 +1,5 @@
 """``serve --controller`` under fuzz, for every controller: every effort finite and bounded,
-every message answered (the protocol is :mod:`phri_intent.experiment.server_fuzz`; the
+every message answered (the protocol is :mod:`phri_intent.experiment.protocols.server_fuzz`; the
 bench runs it at 10,000 fuzzed + 5,000 valid messages per controller)."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import pytest
 from phri_intent.control import CONTROLLERS
 from phri_intent.control.guard import DEFAULT_GUARD
 from phri_intent.data.layout import FeatureLayout
-from phri_intent.experiment.server_fuzz import fuzz_one
+from phri_intent.experiment.protocols.server_fuzz import fuzz_one
 from phri_intent.predict.baselines import make_baseline
 from phri_intent.runtime import protocol as wire
 from phri_intent.runtime.assist import build_assist

@@ -302,8 +302,8 @@ def test_the_latency_protocol_times_both_servers_and_the_view_alone(
     tmp_path: Path, small_streaming, small_layout
 ) -> None:
     pytest.importorskip("onnxruntime")
-    from phri_intent.experiment.controller_latency import WARM
-    from phri_intent.experiment.latency import time_serve_view
+    from phri_intent.experiment.protocols.controller_latency import WARM
+    from phri_intent.experiment.protocols.latency import time_serve_view
 
     plain, viewed, own = time_serve_view(small_streaming, small_layout, 30, tmp_path / "b.rrd")
     assert plain.shape == viewed.shape == own.shape == (30,)  # after the warm-up

@@ -8,7 +8,7 @@ import pytest
 from phri_intent.control.base import HorizonInput
 from phri_intent.control.mpc import MPCController
 from phri_intent.data.layout import FeatureLayout
-from phri_intent.experiment.forecast_value import COMPARISON_MPC
+from phri_intent.experiment.paper.forecast_value import COMPARISON_MPC
 from phri_intent.operator import OperatorBatch, get_subject
 from phri_intent.sim import SimConfig
 from phri_intent.sim.loop import IntentionOracle, OracleError, closed_loop

@@ -64,7 +64,7 @@ def _fixed_alpha(a: argparse.Namespace) -> Any:
         raise CLIError("--alpha fixes the assistance level and --alpha-policy moves it; give one")
     if not 0 < a.alpha < 1:
         raise CLIError(f"--alpha must be in the open interval (0, 1), got {a.alpha!r}")
-    from phri_intent.experiment.forecast_value import controller_config
+    from phri_intent.experiment.paper.forecast_value import controller_config
 
     try:
         return controller_config(a.controller, a.alpha)
@@ -82,7 +82,7 @@ def _forecast(a: argparse.Namespace) -> Any:
         if not a.model:
             return None
         return load_model("--model", a.model)
-    from phri_intent.experiment.forecast_value import ForecastError, make_forecast
+    from phri_intent.experiment.paper.forecast_value import ForecastError, make_forecast
 
     try:
         return make_forecast(a.forecast)

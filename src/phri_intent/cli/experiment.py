@@ -36,7 +36,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
 def _experiment_config(a: argparse.Namespace) -> Any:
-    from phri_intent.experiment.config import configure
+    from phri_intent.experiment.paper.config import configure
 
     processes = getattr(a, "processes", None)
     if processes is not None and processes < 1:
@@ -61,7 +61,11 @@ def _experiment_config(a: argparse.Namespace) -> Any:
 def cmd_sim_base(a: argparse.Namespace) -> None:
     """Simulate the domain-randomised base dataset and pre-train the model on it."""
     from phri_intent.data.storage import save_dataset
-    from phri_intent.experiment.sim_to_real import SimToRealConfig, pretrain, simulate_base
+    from phri_intent.experiment.protocols.sim_to_real import (
+        SimToRealConfig,
+        pretrain,
+        simulate_base,
+    )
     from phri_intent.predict.checkpoint import save_checkpoint
 
     set_threads(a.threads)
@@ -108,7 +112,7 @@ def cmd_sim_base(a: argparse.Namespace) -> None:
 def cmd_iterate(a: argparse.Namespace) -> None:
     """Algorithm 1: iterative training with the model in the loop."""
     from phri_intent.data.storage.paths import atomic_write_text
-    from phri_intent.experiment.iterate import run_iterations
+    from phri_intent.experiment.paper.iterate import run_iterations
     from phri_intent.predict.checkpoint import save_checkpoint
 
     out = check_out_folder("--out", a.out)
@@ -132,7 +136,7 @@ def cmd_iterate(a: argparse.Namespace) -> None:
 
 def cmd_reproduce(a: argparse.Namespace) -> None:
     """Run the paper's experiments end to end and write the report."""
-    from phri_intent.experiment.reproduce import record_report_time, run_reproduce
+    from phri_intent.experiment.paper.reproduce import record_report_time, run_reproduce
     from phri_intent.report.render import write_report
 
     out = check_out_folder("--out", a.out)

@@ -1,6 +1,6 @@
 """What a long command shows while it runs: stage lines, bars with the time left, heartbeats.
 
-:class:`Reporter` makes the library's :class:`~phri_intent.experiment.progress.Hooks`: on a
+:class:`Reporter` makes the library's :class:`~phri_intent.experiment.paper.progress.Hooks`: on a
 terminal every task is a tqdm bar (elapsed and time left); in a log that is not a terminal
 each task prints a line with its count, elapsed time and time left whenever
 ``interval_s`` has passed, and a heartbeat thread prints one at least every ``interval_s``
@@ -145,7 +145,7 @@ class Reporter:
 
     def hooks(self) -> Any:
         """The library's hooks, reporting here."""
-        from phri_intent.experiment.progress import Hooks
+        from phri_intent.experiment.paper.progress import Hooks
 
         return Hooks(on_stage=self.on_stage, bar=self.bar)
 

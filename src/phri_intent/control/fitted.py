@@ -5,7 +5,7 @@
 towards the nominal reference (R^2 ~ 1); the project's CGT has no weights that give this
 pair of gains. :class:`FittedAdmittance` is that robot, so that
 :func:`phri_intent.sim.loop.closed_loop` runs it like any other controller
-(:func:`phri_intent.experiment.calibration.replay_fitted_robot`). It is not in the
+(:func:`phri_intent.experiment.protocols.calibration.replay_fitted_robot`). It is not in the
 controller registry: it exists to replay a fit, not to be chosen by name.
 """
 

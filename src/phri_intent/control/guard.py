@@ -85,7 +85,7 @@ def guard_defaults(config: EffortGuardConfig) -> Iterator[EffortGuardConfig]:
     """Within the block, controllers first used get ``config`` instead of the defaults.
 
     For measurements that compare a run with and without the bounds biting (the guard's
-    headroom, :mod:`phri_intent.experiment.guard_headroom`); on a robot give the bounds to
+    headroom, :mod:`phri_intent.experiment.protocols.guard_headroom`); on a robot give the bounds to
     :meth:`Controller.set_guard` or ``serve --max-force``. Bounds are always finite.
     """
     if not isinstance(config, EffortGuardConfig):

@@ -23,7 +23,7 @@ the forecast that keeps the loop stable at every alpha measured (``docs/forecast
 for the constant-velocity forecast itself the guard is the identity.
 
 The guard is measured, not assumed: the forecast-value protocol runs every cell with and
-without it (:mod:`phri_intent.experiment.forecast_value`), and :attr:`ForecastGuard.stats`
+without it (:mod:`phri_intent.experiment.paper.forecast_value`), and :attr:`ForecastGuard.stats`
 counts its fallbacks.
 """
 

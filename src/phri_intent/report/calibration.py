@@ -1,7 +1,8 @@
 """The calibration pages of ``docs/calibration.md``, from the results alone.
 
-:func:`markdown` renders :func:`phri_intent.experiment.calibration.calibrate`'s record,
-:func:`rollout_markdown` that of :func:`~phri_intent.experiment.calibration.rollout_comparison`;
+:func:`markdown` renders the record of
+:func:`phri_intent.experiment.protocols.calibration.calibrate`, :func:`rollout_markdown` that of
+:func:`~phri_intent.experiment.protocols.calibration.rollout_comparison`;
 :func:`write_section` puts one of them between its markers in the page.
 """
 
@@ -10,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from phri_intent.experiment.calibration import QUANTITIES
+from phri_intent.experiment.protocols.calibration import QUANTITIES
 from phri_intent.metrics import HORIZONS
 
 

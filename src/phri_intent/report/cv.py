@@ -1,4 +1,4 @@
-"""Markdown of the unseen-trials protocol (:mod:`phri_intent.experiment.real_cv`), from its record.
+"""Markdown of the unseen-trials protocol (:mod:`~phri_intent.experiment.protocols.real_cv`).
 
 Computing never draws: this module reads only the JSON record the bench writes
 (``bench/unseen_trials.py``), so a page can be re-rendered from a committed record.

@@ -1,6 +1,6 @@
 """Markdown of the trial cross-validation on real recordings, from its JSON record alone.
 
-The record is :func:`phri_intent.experiment.real_data.trial_cv_record`'s (as
+The record is :func:`phri_intent.experiment.protocols.real_data.trial_cv_record`'s (as
 ``bench/real_data.py`` writes it), so a page can be re-rendered from a committed record.
 """
 

@@ -15,7 +15,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 from matplotlib.figure import Figure
 
-from phri_intent.experiment.traces import load_trace
+from phri_intent.experiment.paper.traces import load_trace
 from phri_intent.report import figures
 from phri_intent.report.tables import Table, all_tables
 

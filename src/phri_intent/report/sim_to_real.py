@@ -1,9 +1,9 @@
 """The sim-to-real results page (``docs/results-sim-to-real.md``), from its record alone.
 
-The record is what :func:`phri_intent.experiment.sim_to_real.run_sim_to_real` returns plus
+The record is what :func:`phri_intent.experiment.protocols.sim_to_real.run_sim_to_real` returns plus
 the bench's context (``command``, ``created_utc``, ``threads``, ``total_wall_s``). Rows are
 keyed as in the record and shown by their descriptive names
-(:data:`~phri_intent.experiment.sim_to_real.ROW_LABELS`).
+(:data:`~phri_intent.experiment.protocols.sim_to_real.ROW_LABELS`).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from phri_intent.experiment.sim_to_real.recipes import ROW_LABELS, ROWS
+from phri_intent.experiment.protocols.sim_to_real.recipes import ROW_LABELS, ROWS
 from phri_intent.metrics import HORIZONS
 from phri_intent.report.notes import NOTES_MARK, preserved_notes
 

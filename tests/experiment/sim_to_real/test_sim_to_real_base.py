@@ -7,7 +7,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from phri_intent.experiment.sim_to_real import SimDataConfig, SimToRealConfig, simulate_base
+from phri_intent.experiment.protocols.sim_to_real import (
+    SimDataConfig,
+    SimToRealConfig,
+    simulate_base,
+)
 from phri_intent.sim.robots import SimRobot
 
 

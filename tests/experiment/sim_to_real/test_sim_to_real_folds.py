@@ -11,7 +11,7 @@ import torch
 from s2r_synth import TINY, TINY_PRESET, synthetic_trial
 
 from phri_intent.data.windows import split_validation
-from phri_intent.experiment.sim_to_real import (
+from phri_intent.experiment.protocols.sim_to_real import (
     MEMORY_ROWS,
     ROW_LABELS,
     ROWS,

@@ -10,7 +10,7 @@ import pytest
 import torch
 from s2r_synth import TINY_PRESET, synthetic_trial
 
-from phri_intent.experiment.sim_to_real import (
+from phri_intent.experiment.protocols.sim_to_real import (
     ROWS,
     TWIN_PAIR_ROWS,
     FoldConfig,

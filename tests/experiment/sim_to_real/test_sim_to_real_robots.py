@@ -7,7 +7,7 @@ import pytest
 from s2r_synth import synthetic_trial
 
 from phri_intent.control import CGTController
-from phri_intent.experiment.sim_to_real import RANDOM_ROBOTS
+from phri_intent.experiment.protocols.sim_to_real import RANDOM_ROBOTS
 from phri_intent.sim.config import SimConfig
 from phri_intent.sim.robots import RobotRanges, SimRobot, random_robots
 

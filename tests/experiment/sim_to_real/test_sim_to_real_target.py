@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from phri_intent.experiment.sim_to_real import (
+from phri_intent.experiment.protocols.sim_to_real import (
     PretrainConfig,
     SimDataConfig,
     SimToRealConfig,

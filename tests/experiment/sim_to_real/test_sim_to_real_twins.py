@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from phri_intent.data.episode import EpisodeMeta
-from phri_intent.experiment.sim_to_real import SimToRealConfig, TwinConfig, simulate_twins
+from phri_intent.experiment.protocols.sim_to_real import SimToRealConfig, TwinConfig, simulate_twins
 from phri_intent.sim.batch import simulate
 from phri_intent.sim.config import SimConfig
 
