@@ -11,8 +11,14 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from phri_intent.experiment.protocols.calibration import QUANTITIES
 from phri_intent.metrics import HORIZONS
+
+#: The record's quantities (its keys), each with its column label and unit, in table order.
+QUANTITIES: dict[str, tuple[str, str]] = {
+    "force": ("force", "N"),
+    "speed": ("speed", "m/s"),
+    "deviation": ("deviation", "m"),
+}
 
 
 def _fmt(v: float, unit: str) -> str:

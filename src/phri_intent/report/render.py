@@ -13,16 +13,23 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib.pyplot as plt
+import numpy as np
 from matplotlib.figure import Figure
 
-from phri_intent.experiment.paper.traces import load_trace
 from phri_intent.report import figures
 from phri_intent.report.tables import Table, all_tables
 
 
-def _load_trace(path: Path) -> dict[str, Any] | None:
-    """A saved horizon trace, or None where the run saved none."""
-    return load_trace(path) if path.exists() else None
+def _load_trace(path: Path) -> dict[str, np.ndarray] | None:
+    """A saved horizon trace, or None where the run saved none.
+
+    The ``.npz`` of :func:`phri_intent.experiment.paper.traces.save_trace`: ``x``,
+    ``x_ref_r``, ``x_ref_h`` (T, dof), ``steps`` (n,), ``pred`` (n, N, dof).
+    """
+    if not path.exists():
+        return None
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
 
 
 def build_figures(results: dict[str, Any], out: Path) -> list[tuple[str, str, Figure]]:

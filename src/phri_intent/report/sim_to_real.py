@@ -1,9 +1,9 @@
 """The sim-to-real results page (``docs/results-sim-to-real.md``), from its record alone.
 
-The record is what :func:`phri_intent.experiment.protocols.sim_to_real.run_sim_to_real` returns plus
-the bench's context (``command``, ``created_utc``, ``threads``, ``total_wall_s``). Rows are
-keyed as in the record and shown by their descriptive names
-(:data:`~phri_intent.experiment.protocols.sim_to_real.ROW_LABELS`).
+The record is what :func:`phri_intent.experiment.protocols.sim_to_real.run_sim_to_real`
+returns plus the bench's context (``command``, ``created_utc``, ``threads``,
+``total_wall_s``). Rows are keyed as in the record and shown by their descriptive names
+(:data:`ROW_LABELS`, in table order); nothing of the protocol is imported.
 """
 
 from __future__ import annotations
@@ -13,9 +13,25 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from phri_intent.experiment.protocols.sim_to_real.recipes import ROW_LABELS, ROWS
 from phri_intent.metrics import HORIZONS
 from phri_intent.report.notes import NOTES_MARK, preserved_notes
+
+#: A descriptive name of every row the record may hold (its keys), in table order.
+ROW_LABELS: dict[str, str] = {
+    "sim+ft-fc": "sim + fine-tune FC",
+    "sim+ft-all": "sim + fine-tune all",
+    "sim+twin": "sim + twins + fine-tune all",
+    "real-only": "real trials only",
+    "sim-only": "sim only",
+    "constant-velocity": "constant velocity",
+    "constant-acceleration": "constant acceleration",
+    "impedance": "impedance rollout (no learned parameter)",
+    "sim+ft-fc+mem": "sim + fine-tune FC + task memory",
+    "real-only+mem": "real trials only + task memory",
+    "constant-velocity+mem": "constant velocity + task memory",
+}
+#: The rows in table order.
+_ROWS: tuple[str, ...] = tuple(ROW_LABELS)
 
 #: Short names of the learned rows, for compact prose.
 FT_FC, FT_ALL, TWIN = ROW_LABELS["sim+ft-fc"], ROW_LABELS["sim+ft-all"], ROW_LABELS["sim+twin"]
@@ -29,7 +45,7 @@ def _fmt(v: dict[str, float], metric: str) -> str:
 def _table(group: dict[str, Any], metric: str) -> list[str]:
     head = ["row", *(f"H{h} ({h * 8} ms)" for h in HORIZONS), "val H50"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for row in (r for r in ROWS if r in group["rows"]):  # older records: fewer rows
+    for row in (r for r in _ROWS if r in group["rows"]):  # older records: fewer rows
         hz = group["rows"][row]
         cells = [ROW_LABELS[row], *(_fmt(hz[str(h)], metric) for h in HORIZONS)]
         cells.append(f"{group['val_e_rms_h50_mm'][row]:.2f}")
@@ -218,7 +234,7 @@ def render_markdown(record: Mapping[str, Any], notes: str) -> str:
     ]
     for g, group in record["summary"].items():
         out += _group(g, group)
-    rows = [r for r in ROWS if all(r in f["e_rms_mm"] for f in record["folds"])]
+    rows = [r for r in _ROWS if all(r in f["e_rms_mm"] for f in record["folds"])]
     out += [
         "## Per held-out trial, e_RMS at H50 (mm)",
         "",
@@ -257,7 +273,7 @@ def summary_line(group: str, summary: Mapping[str, Any]) -> str:
     gain = summary["gain_h50"]
     return (
         f"{group}: H50 "
-        + ", ".join(f"{r} {summary['rows'][r]['50']['e_rms_mm']:.2f}" for r in ROWS)
+        + ", ".join(f"{r} {summary['rows'][r]['50']['e_rms_mm']:.2f}" for r in _ROWS)
         + f" mm; {FT_FC} vs real-only {gain['vs_real_only']:+.1%}, vs constant velocity "
         f"{gain['vs_constant_velocity']:+.1%}; {TWIN} {gain['twin_vs_real_only']:+.1%}, "
         f"{gain['twin_vs_constant_velocity']:+.1%}"

@@ -13,7 +13,6 @@ from s2r_synth import TINY, TINY_PRESET, synthetic_trial
 from phri_intent.data.windows import split_validation
 from phri_intent.experiment.protocols.sim_to_real import (
     MEMORY_ROWS,
-    ROW_LABELS,
     ROWS,
     FoldConfig,
     MemoryConfig,
@@ -31,6 +30,7 @@ from phri_intent.predict.config import ModelConfig
 from phri_intent.predict.evaluate import evaluate
 from phri_intent.predict.normalizer import Normalizer
 from phri_intent.predict.window import LSTMPredictor
+from phri_intent.report.sim_to_real import ROW_LABELS
 
 
 def test_person_folds_hold_out_each_trial_within_its_person() -> None:
@@ -85,7 +85,7 @@ def test_recipes_are_named_and_read_their_schedules() -> None:
     assert got["sim+twin"].with_twins and (got["sim+twin"].epochs, got["sim+twin"].lr) == (5, 4e-4)
     assert got["real-only"].start == "scratch" and got["real-only"].lr is None
     assert got["real-only"].epochs == 7
-    # every row has a descriptive name, and none is a letter of a docs table
+    # the page names every row the protocol writes, and no name is a letter of a docs table
     assert set(ROW_LABELS) == set(ROWS)
     assert not any("(" in label[:1] for label in ROW_LABELS.values())
 

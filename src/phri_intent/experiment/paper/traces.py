@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -33,16 +32,10 @@ def horizon_trace(
 
 
 def save_trace(path: Path, trace: dict[str, np.ndarray]) -> None:
-    """Write a trace (:func:`horizon_trace`) as ``.npz`` atomically."""
+    """Write a trace (:func:`horizon_trace`) as ``.npz`` atomically.
+
+    The report reads it back with ``numpy.load`` (:mod:`phri_intent.report.render`).
+    """
     tmp = path.with_name(path.stem + ".tmp.npz")
     np.savez_compressed(tmp, **trace)  # type: ignore[arg-type]
     tmp.replace(path)
-
-
-def load_trace(path: Path) -> dict[str, np.ndarray]:
-    """Read a saved horizon trace (see :func:`horizon_trace`)."""
-    with np.load(path) as z:
-        return {k: z[k] for k in z.files}
-
-
-TraceLoader = Callable[[Path], dict[str, np.ndarray]]

@@ -63,12 +63,8 @@ from phri_intent.tasks.instance import pad_task
 
 #: Percentiles reported for each quantity.
 PERCENTILES = (5, 50, 95, 100)
-#: Quantities compared: key -> (label, unit).
-QUANTITIES: dict[str, tuple[str, str]] = {
-    "force": ("force", "N"),
-    "speed": ("speed", "m/s"),
-    "deviation": ("deviation", "m"),
-}
+#: Quantities compared (the record's keys): |u_h| (N), |xd| (m/s), |x - x_ref_r| (m).
+QUANTITIES: tuple[str, ...] = ("force", "speed", "deviation")
 
 
 def motion_mask(ep: Episode, after: float = 1.0) -> np.ndarray:

@@ -63,7 +63,6 @@ from phri_intent.experiment.protocols.sim_to_real.protocol import (
 from phri_intent.experiment.protocols.sim_to_real.recipes import (
     BASELINE_ROWS,
     MEMORY_ROWS,
-    ROW_LABELS,
     ROWS,
     Recipe,
     fit_learned_rows,
@@ -93,7 +92,6 @@ __all__ = [
     "RANDOM_ROBOTS",
     "ROBOT_SETS",
     "ROWS",
-    "ROW_LABELS",
     "SIM_CONTROLLERS",
     "TWIN_PAIR_ROWS",
     "WINS",

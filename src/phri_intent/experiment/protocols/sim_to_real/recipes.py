@@ -44,21 +44,6 @@ MEMORY_ROWS: tuple[str, ...] = ("sim+ft-fc", "real-only", "constant-velocity")
 #: The physical baselines scored beside the learned rows (no learned parameter).
 BASELINE_ROWS: tuple[str, ...] = ("constant-velocity", "constant-acceleration", "impedance")
 
-#: A descriptive name of every row, for tables and prose.
-ROW_LABELS: dict[str, str] = {
-    "sim+ft-fc": "sim + fine-tune FC",
-    "sim+ft-all": "sim + fine-tune all",
-    "sim+twin": "sim + twins + fine-tune all",
-    "real-only": "real trials only",
-    "sim-only": "sim only",
-    "constant-velocity": "constant velocity",
-    "constant-acceleration": "constant acceleration",
-    "impedance": "impedance rollout (no learned parameter)",
-    "sim+ft-fc+mem": "sim + fine-tune FC + task memory",
-    "real-only+mem": "real trials only + task memory",
-    "constant-velocity+mem": "constant velocity + task memory",
-}
-
 
 @dataclass(frozen=True)
 class Recipe:
@@ -82,11 +67,6 @@ class Recipe:
     lr: float | None = None
     freeze: Literal["lstm", "none"] = "none"
     with_twins: bool = False
-
-    @property
-    def label(self) -> str:
-        """The row's descriptive name."""
-        return ROW_LABELS[self.row]
 
 
 def recipes(config: SimToRealConfig) -> tuple[Recipe, ...]:
