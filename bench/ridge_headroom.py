@@ -1,8 +1,8 @@
 """How much of each real person's motion a linear model of their own history predicts.
 
 A reference point for the sim-to-real bench (docs/results-sim-to-real.md), the protocol of
-:func:`phri_intent.experiment.protocols.headroom.ridge_headroom`: ridge regression of the 50 future
-positions, as a correction to constant velocity, fitted leave-one-trial-out inside each
+:func:`phri_intent.experiment.protocols.headroom.ridge_headroom`: the library's linear
+residual (``predict.ridge``) over constant velocity, fitted leave-one-trial-out inside each
 person, for each ``--history`` length.
 
     python bench/ridge_headroom.py --json bench/results/ridge_headroom.json
@@ -15,7 +15,7 @@ import sys
 from typing import Any
 
 from phri_intent.data.io import load_episodes
-from phri_intent.experiment.protocols.headroom import ridge_headroom, ridge_summary
+from phri_intent.experiment.protocols.headroom import ridge_config, ridge_headroom, ridge_summary
 from phri_intent.records import write_record
 from shared_data import real_data_dir
 
@@ -49,7 +49,8 @@ def main(argv: list[str] | None = None) -> int:
                 f"ridge {s['ridge_mm']:.2f} mm ({s['gain']:+.1%}); per trial "
                 + " / ".join(f"{t['ridge_mm']:.2f}" for t in mine)
             )
-        record["runs"].append({"history": h, "trials": trials, "summary": summary})
+        config = ridge_config(h, args.ridge).to_dict()
+        record["runs"].append({"history": h, "ridge": config, "trials": trials, "summary": summary})
     if args.json:
         write_record(args.json, record)
     return 0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from phri_intent.control.fitted import FittedAdmittance
+from phri_intent.control.fitted import FittedAdmittance, admittance_fit
 from phri_intent.experiment.protocols import calibration as cal
 from phri_intent.operator import OperatorBatch, get_subject
 from phri_intent.report.calibration import markdown
@@ -64,7 +64,7 @@ def test_fitted_admittance_pulls_with_its_gains_and_reads_no_human_reference():
 
 def test_admittance_fit_recovers_the_robot_a_replay_ran_on():
     eps, _ = cal.replay_fitted_robot([("linear", "base", 2), ("sine", "base", 1)], FIT, seed=0)
-    fit = cal.admittance_fit(eps)
+    fit = admittance_fit(eps)
     assert fit["r2"] > 0.98
     assert fit["M"] == pytest.approx(FIT["M"], rel=0.15)
     assert fit["C"] == pytest.approx(FIT["C"], rel=0.05)

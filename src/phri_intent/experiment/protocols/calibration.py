@@ -5,9 +5,9 @@ Compares the distributions (p5 / p50 / p95 / max) of the measured human force ma
 ``|x - x_ref_r|`` (m) of the real trials in ``shared/data/real`` with simulated ones, and the
 largest deviation of each trial (the detour) (:func:`calibrate`). It also fits the real logs
 with the admittance law ``u_h = M xdd + C xd - k_p (x_ref_r - x) - k_v (xd_ref_r - xd)`` to
-see which robot produced them (:func:`admittance_fit`), and replays simulated people on that
-robot (:func:`replay_fitted_robot`: :class:`phri_intent.control.fitted.FittedAdmittance` in
-:func:`phri_intent.sim.loop.closed_loop`).
+see which robot produced them (:func:`phri_intent.control.fitted.admittance_fit`), and
+replays simulated people on that robot (:func:`replay_fitted_robot`:
+:class:`phri_intent.control.fitted.FittedAdmittance` in :func:`phri_intent.sim.loop.closed_loop`).
 
 Rows compared:
 
@@ -40,9 +40,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import scipy.signal
 
-from phri_intent.control.fitted import FittedAdmittance
+from phri_intent.control.fitted import FittedAdmittance, admittance_fit
 from phri_intent.data.episode import Episode, EpisodeMeta
 from phri_intent.data.io import load_episodes
 from phri_intent.data.layout import FeatureLayout
@@ -121,47 +120,6 @@ def _pname(p: int) -> str:
     return "max" if p == 100 else f"p{p}"
 
 
-def admittance_fit(episodes: Sequence[Episode]) -> dict[str, float]:
-    """Least-squares fit of the real logs by the admittance law with a pull to the reference.
-
-    ``u_h = M xdd + C xd - k_p (x_ref_r - x) - k_v (xd_ref_r - xd)``, both axes pooled, on the
-    samples where the person pushes (``|u_h| > 0.5 N``); xdd and xd_ref_r by a
-    Savitzky-Golay derivative (15 samples, order 2).
-
-    Returns:
-        ``M`` (kg), ``C`` (N s/m), ``k_p`` (N/m), ``k_v`` (N s/m), ``r2``.
-    """
-    rows, ys = [], []
-    for ep in episodes:
-        dt = float(np.median(np.diff(ep.t)))
-        acc = scipy.signal.savgol_filter(ep.xd, 15, 2, deriv=1, delta=dt, axis=0)
-        vref = scipy.signal.savgol_filter(ep.x_ref_r, 15, 2, deriv=1, delta=dt, axis=0)
-        m = np.linalg.norm(ep.u_h, axis=1) > 0.5
-        for j in range(min(ep.dof, 2)):
-            rows.append(
-                np.stack(
-                    [
-                        acc[m, j],
-                        ep.xd[m, j],
-                        -(ep.x_ref_r[m, j] - ep.x[m, j]),
-                        -(vref[m, j] - ep.xd[m, j]),
-                    ],
-                    axis=1,
-                )
-            )
-            ys.append(ep.u_h[m, j])
-    x, y = np.concatenate(rows), np.concatenate(ys)
-    coef, *_ = np.linalg.lstsq(x, y, rcond=None)
-    r2 = 1.0 - float(np.mean((y - x @ coef) ** 2) / np.var(y))
-    return {
-        "M": float(coef[0]),
-        "C": float(coef[1]),
-        "k_p": float(coef[2]),
-        "k_v": float(coef[3]),
-        "r2": r2,
-    }
-
-
 def simulate_group(runs: Sequence[tuple[str, str, int]], seed: int) -> tuple[list[Episode], float]:
     """Simulate ``(trajectory, subject, episodes)`` batches under the paper's CGT, no model.
 
@@ -187,7 +145,7 @@ def simulate_group(runs: Sequence[tuple[str, str, int]], seed: int) -> tuple[lis
 def replay_fitted_robot(
     runs: Sequence[tuple[str, str, int]], fit: dict[str, float], seed: int
 ) -> tuple[list[Episode], float]:
-    """Simulated people on the robot fitted to the real logs (see :func:`admittance_fit`).
+    """Simulated people on the robot fitted to the real logs (see :func:`.admittance_fit`).
 
     The closed loop of :func:`phri_intent.sim.simulate` with no model, but the robot is the
     fitted admittance ``M xdd + C xd = u_h + u_r`` with ``u_r = k_p (x_ref_r - x) +

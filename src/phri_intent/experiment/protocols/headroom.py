@@ -2,12 +2,12 @@
 
 Two protocols, neither a result (the held-out rows of the sim-to-real bench are):
 
-* **ridge headroom** (``bench/ridge_headroom.py``): ridge regression of the 50 future
-  positions, as a correction to constant velocity, on the last ``history`` samples (every
-  5th) of velocity, force, position relative to the current one and the nominal
-  reference, fitted leave-one-trial-out inside each person (:func:`ridge_headroom`). It is
-  not a predictor the library ships; it says how far a model that only sees one person's
-  few trials gets on their held-out trial.
+* **ridge headroom** (``bench/ridge_headroom.py``): the library's linear residual
+  (:mod:`phri_intent.predict.ridge`) over constant velocity, on the last ``history``
+  samples (every 5th) of position and nominal reference relative to the current position,
+  velocity and force, fitted leave-one-trial-out inside each person
+  (:func:`ridge_headroom`). It says how far a model that only sees one person's few trials
+  gets on their held-out trial.
 * **fine-tuning headroom** (``bench/finetune_headroom.py``): the sim-to-real bench's
   fine-tuning recipes (FC head only, all layers) and its real-only model trained **on the
   very trial they are scored on** (in-sample, last epoch kept; :func:`finetune_headroom`).
@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from phri_intent.data.episode import Episode
+from phri_intent.data.layout import FeatureLayout
 from phri_intent.experiment.protocols.sim_to_real import (
     SimToRealConfig,
     fit_learned_rows,
@@ -30,69 +31,63 @@ from phri_intent.experiment.protocols.sim_to_real import (
 )
 from phri_intent.predict.baselines import make_baseline
 from phri_intent.predict.evaluate import evaluate
+from phri_intent.predict.ridge import RidgeConfig, fit_ridge
 from phri_intent.predict.window import LSTMPredictor
-
-#: Future steps (0.4 s at 8 ms) and the window the library's models see.
-N = 50
-WINDOW = 125
 
 #: The sim-to-real bench's learned rows, and their names in the fine-tuning headroom.
 IN_SAMPLE = {"sim+ft-fc": "ft-fc", "sim+ft-all": "ft-all", "real-only": "real-only"}
 FINETUNE_ROWS = ("in-sample ft-fc", "in-sample ft-all", "in-sample real-only", "sim-only", "cv")
 
+#: Subsampling of the ridge's history (samples): every 5th, or every sample of a shorter one.
+RIDGE_EVERY = 5
+#: Step between the ridge's training windows (samples).
+RIDGE_STRIDE = 4
 
-def ridge_features(ep: Episode, history: int, stride: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(X, Y)``: history features and the future's correction to constant velocity (m)."""
-    dt = float(np.median(np.diff(ep.t)))
-    idx = np.arange(WINDOW, len(ep) - N, stride)
-    past = idx[:, None] + np.arange(-history + 1, 1, 5)[None, :]
-    x0 = ep.x[idx]
-    rows = len(idx)
-    x = np.concatenate(
-        [
-            ep.xd[past].reshape(rows, -1),
-            ep.u_h[past].reshape(rows, -1) / 50.0,
-            ((ep.x[past] - x0[:, None]) * 10.0).reshape(rows, -1),
-            (ep.x_ref_r[idx] - x0) * 10.0,
-            ((ep.x_ref_r[past] - ep.x_ref_r[idx][:, None]) * 10.0).reshape(rows, -1),
-            np.ones((rows, 1)),
-        ],
-        axis=1,
+
+def ridge_config(history: int, ridge: float) -> RidgeConfig:
+    """The ridge of the headroom: the library's linear residual over constant velocity.
+
+    Args:
+        history: Samples of history the model reads (every :data:`RIDGE_EVERY`-th).
+        ridge: Ridge weight per training sample (normalised columns).
+    """
+    return RidgeConfig(
+        base="constant-velocity", history=history, every=min(RIDGE_EVERY, history), alpha=ridge
     )
-    steps = np.arange(1, N + 1)
-    future = ep.x[idx[:, None] + steps[None, :]]
-    cv = x0[:, None] + ep.xd[idx][:, None, :] * (steps * dt)[None, :, None]
-    return x, (future - cv).reshape(rows, -1)
 
 
-def e_rms_h50_mm(residual: np.ndarray) -> float:
-    """Eq. 14 at H = 50 from (windows, N * dof) position errors (m)."""
-    r = residual.reshape(len(residual), N, -1)
-    return float(np.mean(np.sqrt(np.mean(np.sum(r**2, axis=-1), axis=1))) * 1000.0)
-
-
-def ridge_headroom(real: Sequence[Episode], history: int, ridge: float) -> list[dict[str, Any]]:
+def ridge_headroom(
+    real: Sequence[Episode],
+    history: int,
+    ridge: float,
+    layout: FeatureLayout | None = None,
+) -> list[dict[str, Any]]:
     """One record per held-out trial: constant velocity and ridge e_RMS at H50 (mm).
+
+    The ridge is :func:`phri_intent.predict.ridge.fit_ridge` with :func:`ridge_config`,
+    constant velocity :class:`phri_intent.predict.baselines.ConstantVelocity`; both are
+    scored by :func:`phri_intent.predict.evaluate.evaluate` on every window of the held-out
+    trial.
 
     Args:
         real: The real trials (folds:
             :func:`~phri_intent.experiment.protocols.sim_to_real.person_folds`).
-        history: Samples of history the features see (every 5th is used).
+        history: Samples of history the model reads.
         ridge: Ridge weight per training sample.
+        layout: Feature layout (default: the paper's, k = 125, N = 50).
     """
+    layout = layout if layout is not None else FeatureLayout()
+    cv = make_baseline("constant-velocity", layout)
+    config = ridge_config(history, ridge)
     out = []
     for train, test in person_folds(real):
-        pairs = [ridge_features(ep, history, stride=4) for ep in train]
-        x = np.vstack([p[0] for p in pairs])
-        y = np.vstack([p[1] for p in pairs])
-        w = np.linalg.solve(x.T @ x + ridge * len(x) * np.eye(x.shape[1]), x.T @ y)
-        xt, yt = ridge_features(test, history, stride=1)
+        model = fit_ridge(train, config=config, layout=layout, stride=RIDGE_STRIDE).predictor
         out.append(
             {
                 "person": test.meta.subject,
                 "test": test.meta.episode_id,
-                "constant_velocity_mm": e_rms_h50_mm(yt),
-                "ridge_mm": e_rms_h50_mm(yt - xt @ w),
+                "constant_velocity_mm": float(evaluate(cv, [test]).e_rms(50)[0]),
+                "ridge_mm": float(evaluate(model, [test]).e_rms(50)[0]),
             }
         )
     return out
