@@ -13,7 +13,6 @@ of FILE (:func:`phri_intent.report.bench_pages.latency_section`).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -49,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.controllers_only:
         rows = controller_rows(args.steps)
         out = {"period_ms": PERIOD_MS, "threads": 1, "qp_scenario": QP_SCENARIO, "results": rows}
-        args.json.write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
+        write_record(args.json, out)
         for r in rows:
             print(
                 f"{r['mode']:24s} p50 {r['p50_ms']:7.3f} ms  p99 {r['p99_ms']:7.3f} ms  "

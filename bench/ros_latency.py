@@ -15,7 +15,6 @@ Writes ``{"steps", "p50_ms", "p99_ms", "max_ms", "max_abs_diff_m"}`` plus contex
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from pathlib import Path
@@ -23,6 +22,7 @@ from pathlib import Path
 import torch
 
 from phri_intent.experiment.protocols.ros_latency import run_ros_latency
+from phri_intent.records import write_record
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -39,8 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     report = run_ros_latency(args.trial, seed=0, src=REPO / "src")
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    write_record(args.json, report)
     print(
         f"{report['steps']} steps: p50 {report['p50_ms']:.3f} ms  p99 {report['p99_ms']:.3f} ms  "
         f"max {report['max_ms']:.3f} ms  max |diff| {report['max_abs_diff_m']:.2e} m; "

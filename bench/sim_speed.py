@@ -3,7 +3,7 @@
 Runs a batch of episodes (CGT on the linear trajectory, no predictor, the ``base`` subject)
 a few times and reports the median (:func:`phri_intent.experiment.protocols.sim_speed.measure`).
 
-    python bench/sim_speed.py --json bench_sim.json
+    python bench/sim_speed.py --json bench/results/sim_speed.json
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import json
 from pathlib import Path
 
 from phri_intent.experiment.protocols.sim_speed import measure
+from phri_intent.records import write_record
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -26,10 +27,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args(argv)
     rec = measure(a.episodes, a.repeats, a.trajectory, a.controller, a.seed)
-    text = json.dumps(rec, indent=2)
     if a.json is not None:
-        a.json.write_text(text + "\n", encoding="utf-8")
-    print(text)
+        write_record(a.json, rec)
+    print(json.dumps(rec, indent=2))
     return 0
 
 

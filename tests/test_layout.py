@@ -259,3 +259,20 @@ def test_the_cycle_check_sees_a_cycle() -> None:
 def test_no_library_file_is_a_god_module(path: Path) -> None:
     n = len(path.read_text().splitlines())
     assert n <= MAX_LINES, f"{path.relative_to(ROOT)} has {n} lines (at most {MAX_LINES})"
+
+
+BENCH = ROOT.parents[1] / "bench"
+
+
+@pytest.mark.parametrize(
+    "path",
+    sorted(p for p in BENCH.glob("*.py") if '"--json"' in p.read_text()),
+    ids=lambda p: p.name,
+)
+def test_every_bench_record_is_written_with_its_provenance(path: Path) -> None:
+    # A driver that writes a record writes it through records.write_record (commit, date,
+    # machine, command, versions), never as bare JSON.
+    text = path.read_text(encoding="utf-8")
+    assert "write_record(" in text, f"bench/{path.name} takes --json but never calls write_record"
+    bare = re.findall(r"json\.dump\(|write_text\(json\.dumps", text)
+    assert not bare, f"bench/{path.name} writes JSON without write_record: {bare}"
