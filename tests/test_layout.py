@@ -215,6 +215,39 @@ def test_the_import_reader_tells_module_level_from_lazy_imports() -> None:
     assert _top_level_imports(ast.parse("from .b import x\n"), known) == {"."}
 
 
+def _unknown_imports(tree: ast.Module, known: set[str]) -> list[str]:
+    """``phri_intent`` modules imported anywhere in ``tree`` that ``known`` does not hold."""
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names = [node.module] if node.module.split(".")[0] == PACKAGE else []
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names if a.name.split(".")[0] == PACKAGE]
+        else:
+            continue
+        out += [f"line {node.lineno}: {n}" for n in names if n not in known]
+    return out
+
+
+@pytest.mark.parametrize(
+    "path",
+    sorted(p for d in ("src", "tests", "bench") for p in (ROOT.parents[1] / d).rglob("*.py")),
+    ids=lambda p: str(p.relative_to(ROOT.parents[1])),
+)
+def test_every_import_names_a_module_of_the_package(path: Path) -> None:
+    # An old path (a module that moved) fails here by name, not at run time in one test.
+    known = {_module(p) for p in ROOT.rglob("*.py")}
+    bad = _unknown_imports(ast.parse(path.read_text(encoding="utf-8")), known)
+    assert not bad, f"{path.name} imports modules that do not exist: {bad}"
+
+
+def test_the_unknown_import_check_sees_an_old_path() -> None:
+    tree = ast.parse(
+        "import os\nfrom phri_intent.a import x\ndef f():\n    from phri_intent.gone import y\n"
+    )
+    assert _unknown_imports(tree, {"phri_intent.a"}) == ["line 4: phri_intent.gone"]
+
+
 # -- cycles and sizes ------------------------------------------------------------------------
 
 
