@@ -10,7 +10,7 @@ from phri_intent.data.layout import FeatureLayout
 from phri_intent.data.windows import make_windows
 from phri_intent.experiment.paper.traces import horizon_trace, save_trace
 from phri_intent.predict.baselines import ConstantVelocity
-from phri_intent.report.render import _load_trace
+from phri_intent.report.render import load_trace
 
 
 def test_a_trace_holds_the_path_and_one_forecast_every_few_steps(make_episode) -> None:
@@ -40,8 +40,8 @@ def test_a_saved_trace_reads_back_in_the_report_and_leaves_no_temporary(
     path = tmp_path / "trace_M0.npz"
     save_trace(path, tr)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["trace_M0.npz"]
-    back = _load_trace(path)
+    back = load_trace(path)
     assert back is not None and set(back) == set(tr)
     for k, v in tr.items():
         np.testing.assert_array_equal(back[k], v)
-    assert _load_trace(tmp_path / "trace_M1.npz") is None  # a run that saved none
+    assert load_trace(tmp_path / "trace_M1.npz") is None  # a run that saved none

@@ -20,7 +20,7 @@ from phri_intent.report import figures
 from phri_intent.report.tables import Table, all_tables
 
 
-def _load_trace(path: Path) -> dict[str, np.ndarray] | None:
+def load_trace(path: Path) -> dict[str, np.ndarray] | None:
     """A saved horizon trace, or None where the run saved none.
 
     The ``.npz`` of :func:`phri_intent.experiment.paper.traces.save_trace`: ``x``,
@@ -44,7 +44,7 @@ def build_figures(results: dict[str, Any], out: Path) -> list[tuple[str, str, Fi
     stages = out / "stages"
     traces = {}
     for it in results["iterations"]:
-        tr = _load_trace(stages / "iterations" / f"trace_{it['model']}.npz")
+        tr = load_trace(stages / "iterations" / f"trace_{it['model']}.npz")
         if tr is not None:
             traces[it["model"]] = tr
     if traces:
@@ -55,8 +55,8 @@ def build_figures(results: dict[str, Any], out: Path) -> list[tuple[str, str, Fi
                 figures.fig_horizons(traces, "Fig. 6: predictions at each model iteration"),
             )
         )
-    before = _load_trace(stages / "case_III" / "trace_before.npz")
-    after = _load_trace(stages / "case_III" / "trace_after.npz")
+    before = load_trace(stages / "case_III" / "trace_before.npz")
+    after = load_trace(stages / "case_III" / "trace_after.npz")
     if before is not None and after is not None:
         figs.append(
             (

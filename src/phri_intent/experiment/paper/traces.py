@@ -34,7 +34,7 @@ def horizon_trace(
 def save_trace(path: Path, trace: dict[str, np.ndarray]) -> None:
     """Write a trace (:func:`horizon_trace`) as ``.npz`` atomically.
 
-    The report reads it back with ``numpy.load`` (:mod:`phri_intent.report.render`).
+    The report reads it back (:func:`phri_intent.report.render.load_trace`).
     """
     tmp = path.with_name(path.stem + ".tmp.npz")
     np.savez_compressed(tmp, **trace)  # type: ignore[arg-type]
