@@ -4,8 +4,8 @@ Usage::
 
     python bench/latency.py --json OUT [--steps 5000] [--roundtrip-steps 2000]
 
-The protocol (modes, models, statistics) is :mod:`phri_intent.experiment.latency` and, for
-the ``controller-*`` rows, :mod:`phri_intent.experiment.controller_latency`;
+The protocol (modes, models, statistics) is :mod:`phri_intent.experiment.protocols.latency` and, for
+the ``controller-*`` rows, :mod:`phri_intent.experiment.protocols.controller_latency`;
 ``--controllers-only`` times just those. ``--docs FILE`` regenerates the latency section
 of FILE (:func:`phri_intent.report.bench_pages.latency_section`).
 """
@@ -13,14 +13,13 @@ of FILE (:func:`phri_intent.report.bench_pages.latency_section`).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 import torch
 
-from phri_intent.experiment.controller_latency import QP_SCENARIO, controller_rows
-from phri_intent.experiment.latency import PERIOD_MS, run_latency
+from phri_intent.experiment.protocols.controller_latency import QP_SCENARIO, controller_rows
+from phri_intent.experiment.protocols.latency import PERIOD_MS, run_latency
 from phri_intent.records import write_record
 from phri_intent.report.bench_pages import LATENCY_BEGIN, LATENCY_END, latency_section
 from phri_intent.report.sections import replace_section
@@ -49,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.controllers_only:
         rows = controller_rows(args.steps)
         out = {"period_ms": PERIOD_MS, "threads": 1, "qp_scenario": QP_SCENARIO, "results": rows}
-        args.json.write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
+        write_record(args.json, out)
         for r in rows:
             print(
                 f"{r['mode']:24s} p50 {r['p50_ms']:7.3f} ms  p99 {r['p99_ms']:7.3f} ms  "

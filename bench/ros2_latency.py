@@ -7,7 +7,7 @@ Usage (with a Python that has rclpy: a sourced ROS 2, or ``.ci/ros2.sh``'s venv)
     chrt -f 10 python bench/ros2_latency.py --json OUT   # real-time priority, as a
                                                         # controller runs (the node inherits it)
 
-The protocol is :mod:`phri_intent.experiment.ros2_latency`: the node with the paper-size
+The protocol is :mod:`phri_intent.experiment.protocols.ros2_latency`: the node with the paper-size
 streaming model (random weights) in its own process, a shared real trial (default
 ``davide/trial_2``) replayed at 125 Hz, the time from publishing a step's last input to
 receiving its ``/human_target``.
@@ -25,7 +25,7 @@ from pathlib import Path
 
 import torch
 
-from phri_intent.experiment.ros2_latency import run_ros2_latency
+from phri_intent.experiment.protocols.ros2_latency import run_ros2_latency
 from phri_intent.records import write_record
 
 REPO = Path(__file__).resolve().parents[1]

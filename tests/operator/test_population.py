@@ -6,7 +6,7 @@ from dataclasses import fields
 
 import pytest
 
-from phri_intent.experiment.forecast_value import ForecastValueConfig
+from phri_intent.experiment.paper.forecast_value import ForecastValueConfig
 from phri_intent.operator import SUBJECTS
 from phri_intent.operator.population import draw_people, is_drawn, person
 from phri_intent.sim import SimConfig, simulate

@@ -86,7 +86,7 @@ def test_simulated_repeats_match_the_logs_within_two_points() -> None:
 
 
 def test_the_comparison_protocol_reports_logs_and_simulation(tmp_path) -> None:
-    from phri_intent.experiment.sensor_rate import sensor_rate_comparison
+    from phri_intent.experiment.protocols.sensor_rate import sensor_rate_comparison
 
     root = Path(os.environ.get("PHRI_SHARED_DATA", REPO.parent / "shared" / "data")) / "real"
     if not any(root.glob("*/trial_*")):
@@ -101,9 +101,9 @@ def test_the_comparison_protocol_reports_logs_and_simulation(tmp_path) -> None:
 
 
 def test_sim_base_holds_a_100_hz_sensor_by_default() -> None:
-    from phri_intent.experiment.sim_to_real.base import simulate_base
-    from phri_intent.experiment.sim_to_real.config import SimDataConfig, SimToRealConfig
-    from phri_intent.experiment.sim_to_real.robot_sets import RANDOM_ROBOTS
+    from phri_intent.experiment.protocols.sim_to_real.base import simulate_base
+    from phri_intent.experiment.protocols.sim_to_real.config import SimDataConfig, SimToRealConfig
+    from phri_intent.experiment.protocols.sim_to_real.robot_sets import RANDOM_ROBOTS
 
     assert SimDataConfig().sensor_rate_hz == 100.0
     with pytest.raises(ValueError, match=r"sensor_rate_hz must be in \[0, 10000\] Hz"):

@@ -30,7 +30,7 @@ person drawn aside 15 N where the estimate gives 2.9 N. For the intention estima
 the guard is the identity.
 
 The guard is measured, not assumed: the forecast-value protocol runs every cell with and
-without it (:mod:`phri_intent.experiment.forecast_value`), and :attr:`ForecastGuard.stats`
+without it (:mod:`phri_intent.experiment.paper.forecast_value`), and :attr:`ForecastGuard.stats`
 counts its fallbacks.
 """
 

@@ -13,16 +13,23 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib.pyplot as plt
+import numpy as np
 from matplotlib.figure import Figure
 
-from phri_intent.experiment.traces import load_trace
 from phri_intent.report import figures
 from phri_intent.report.tables import Table, all_tables
 
 
-def _load_trace(path: Path) -> dict[str, Any] | None:
-    """A saved horizon trace, or None where the run saved none."""
-    return load_trace(path) if path.exists() else None
+def load_trace(path: Path) -> dict[str, np.ndarray] | None:
+    """A saved horizon trace, or None where the run saved none.
+
+    The ``.npz`` of :func:`phri_intent.experiment.paper.traces.save_trace`: ``x``,
+    ``x_ref_r``, ``x_ref_h`` (T, dof), ``steps`` (n,), ``pred`` (n, N, dof).
+    """
+    if not path.exists():
+        return None
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
 
 
 def build_figures(results: dict[str, Any], out: Path) -> list[tuple[str, str, Figure]]:
@@ -37,7 +44,7 @@ def build_figures(results: dict[str, Any], out: Path) -> list[tuple[str, str, Fi
     stages = out / "stages"
     traces = {}
     for it in results["iterations"]:
-        tr = _load_trace(stages / "iterations" / f"trace_{it['model']}.npz")
+        tr = load_trace(stages / "iterations" / f"trace_{it['model']}.npz")
         if tr is not None:
             traces[it["model"]] = tr
     if traces:
@@ -48,8 +55,8 @@ def build_figures(results: dict[str, Any], out: Path) -> list[tuple[str, str, Fi
                 figures.fig_horizons(traces, "Fig. 6: predictions at each model iteration"),
             )
         )
-    before = _load_trace(stages / "case_III" / "trace_before.npz")
-    after = _load_trace(stages / "case_III" / "trace_after.npz")
+    before = load_trace(stages / "case_III" / "trace_before.npz")
+    after = load_trace(stages / "case_III" / "trace_after.npz")
     if before is not None and after is not None:
         figs.append(
             (
