@@ -12,6 +12,7 @@ oracle), guard off and on, on the same trials (phri_intent.experiment.paper.fore
         --intention intention.pt --json bench/results/forecast_value_aside.json
     python bench/forecast_value.py --render bench/results/forecast_value.json \
         --render bench/results/forecast_value_subjects.json \
+        --render bench/results/forecast_value_aside.json \
         --page docs/forecast-value.md      # the docs page from the committed record alone
 """
 

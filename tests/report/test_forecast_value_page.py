@@ -97,3 +97,14 @@ def test_the_page_tells_the_gap_the_guard_costs_and_who_diverges_with_cv() -> No
     assert "MPC 0.99 path-lstm aside-1-0 +6.9 %" in page
     assert "even with constant velocity" in page and "aside-1-0 (1 trials)" in page
     assert "drawn at random from the box" in page
+
+
+def test_the_gap_is_measured_from_constant_velocity_as_it_is() -> None:
+    """Guarded, a constant-velocity forecast that runs away is handed the intention
+    estimate: the gap is measured from its unguarded cell."""
+    rec = _record()
+    for c in rec["cells"]:
+        if c["forecast"] == "constant-velocity" and c["guard"]:
+            c["f_rms_n"] = [1.4, 1.4, 1.4]
+    g = gap_closed(rec["cells"], "mpc", 0.99, "intention", ["cautious"], guard=True)
+    assert g is not None and abs(g - (1.9 - 1.25) / (1.9 - 1.05)) < 1e-9

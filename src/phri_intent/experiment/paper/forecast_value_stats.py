@@ -99,10 +99,15 @@ def gap_closed(
     """Share of the constant-velocity -> oracle gap in mean f_RMS a forecast closes.
 
     1: as good as the oracle; 0: as constant velocity; None where a cell is missing or the
-    oracle is no better than constant velocity.
+    oracle is no better than constant velocity. Constant velocity is its unguarded cell
+    where the record has one: guarded, a constant-velocity forecast that runs away is
+    replaced by the guard's fallback (the intention estimate), so it is no longer constant
+    velocity.
     """
     f = mean_f(cells, controller, alpha, forecast, subjects, guard)
-    f_cv = mean_f(cells, controller, alpha, CV, subjects, guard)
+    f_cv = mean_f(cells, controller, alpha, CV, subjects, False)
+    if f_cv is None:
+        f_cv = mean_f(cells, controller, alpha, CV, subjects, guard)
     f_or = mean_f(cells, controller, alpha, ORACLE, subjects, guard)
     if f is None or f_cv is None or f_or is None or f_cv - f_or <= 0:
         return None
