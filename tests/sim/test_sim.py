@@ -483,3 +483,41 @@ def test_a_given_task_refuses_the_fields_that_only_draw_tasks():
         obstacle_size=(0.02, 0.04),
         round_trip=False,
     )
+
+
+def test_padding_after_an_episode_is_not_forecast() -> None:
+    """With ``lengths`` the predictor skips finished episodes; kept steps are unchanged."""
+    from phri_intent.operator import OperatorBatch, get_subject
+    from phri_intent.predict.baselines import ConstantVelocity
+    from phri_intent.sim.loop import closed_loop
+    from phri_intent.tasks.draw import make_task
+    from phri_intent.tasks.instance import pad_task
+
+    class Counting(ConstantVelocity):
+        rows: list[int]
+
+        def predict(self, features: np.ndarray, ref_future: np.ndarray | None = None) -> np.ndarray:
+            self.rows.append(features.shape[0])
+            return super().predict(features, ref_future)
+
+    tasks = [make_task("linear", np.random.default_rng(s)) for s in (3, 4, 5)]
+    lengths = [len(t) for t in tasks]
+    T = max(lengths)
+    assert min(lengths) < T  # some padding to skip
+    padded = [pad_task(t, T) for t in tasks]
+    ctrl = SimConfig(trajectory="linear", subject="base", controller="cgt").make_controller()
+    lay = FeatureLayout()
+    traces, calls = [], []
+    for given in (None, lengths):
+        ops = OperatorBatch.create(
+            [get_subject("base")] * 3, padded, [np.random.default_rng(s) for s in (1, 2, 6)], None
+        )
+        pred = Counting(lay)
+        pred.rows = []
+        traces.append(closed_loop(ctrl, ops, padded, predictor=pred, lengths=given))
+        calls.append(pred.rows)
+    assert sum(calls[1]) == sum(max(0, n - lay.window + 1) for n in lengths)
+    assert sum(calls[1]) < sum(calls[0]) == 3 * (T - lay.window + 1)
+    for b, n in enumerate(lengths):  # a row-wise predictor: the kept steps are identical
+        np.testing.assert_array_equal(traces[1].x[:n, b], traces[0].x[:n, b])
+        np.testing.assert_array_equal(traces[1].u_r[:n, b], traces[0].u_r[:n, b])

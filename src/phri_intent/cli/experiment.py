@@ -167,7 +167,7 @@ def add_sim_base_parser(sub: Any) -> None:
         "--epochs",
         type=int_in(1, MAX_EPOCHS),
         default=None,
-        help=f"pre-training epochs, 1 to {MAX_EPOCHS:,} (default 40)",
+        help=f"pre-training epochs, 1 to {MAX_EPOCHS:,} (default 30)",
     )
     sb.add_argument("--preset", default="quick", help="model / training preset: quick or paper")
     sb.add_argument(

@@ -350,14 +350,16 @@ class LSTMPredictor:
         features = check_windows(self.name, self.layout, features)
         out = np.empty((features.shape[0], self.layout.horizon, self.layout.dof))
         was_training = self.module.training
-        self.module.eval()
+        if was_training:  # train()/eval() walk every submodule: 10 % of a loop step's forecast
+            self.module.eval()
         try:
             with torch.no_grad():
                 for i in range(0, features.shape[0], batch):
                     ft = torch.as_tensor(np.asarray(features[i : i + batch], dtype=np.float32))
                     out[i : i + batch] = self.module(ft).numpy()
         finally:
-            self.module.train(was_training)
+            if was_training:
+                self.module.train(True)
         return out
 
     def n_parameters(self, *, trainable_only: bool = False) -> int:

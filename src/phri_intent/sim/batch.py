@@ -228,6 +228,7 @@ def _run(
             reference_index=config.reference_index,
             progress=progress,
             guard=guard,
+            lengths=lengths,
         )
     rec_x, rec_xd, rec_uh, rec_ur = trace.x, trace.xd, trace.u_h, trace.u_r
 

@@ -97,6 +97,7 @@ def closed_loop(
     reference_index: int = 19,
     progress: Callable[[int, int], None] | None = None,
     guard: ForecastGuard | None = None,
+    lengths: Sequence[int] | None = None,
 ) -> LoopTrace:
     """Step B episodes of the closed loop together, from rest on the nominal reference.
 
@@ -119,6 +120,11 @@ def closed_loop(
         progress: Called with (steps done, total steps) every 100 steps and at the end.
         guard: Checks each forecast before the controller reads it (reset here for the B
             episodes; its counters say how often it fell back), or None.
+        lengths: Each episode's own length (samples, at most T), or None (all T). The
+            steps after it are padding that the caller drops: without a guard the
+            predictor is not run on them (the nominal reference ahead stands in for its
+            forecast), which changes nothing that is kept. With a guard every step is
+            forecast as before, since the guard's counters count every step.
 
     Returns:
         The recorded states and forces.
@@ -160,6 +166,11 @@ def closed_loop(
     guard_nominal = guard is not None and predictor is None and ctrl.uses_human_reference
     if guard is not None:
         guard.reset(B)
+    # Steps up to which each episode is live (its own length); the predictor skips the rest.
+    live_until = np.full(B, T) if lengths is None else np.asarray(lengths, dtype=int)
+    if live_until.shape != (B,) or np.any(live_until > T):
+        raise ValueError(f"lengths must be B = {B} lengths of at most T = {T} samples")
+    skip_padding = guard is None and bool(np.any(live_until < T))
     if use_pred:
         # Every sample's features, (B, T, 4d) float32 as the training windows are: the window
         # ending at step i is the view feats[:, i-k+1:i+1] (no copying of history).
@@ -194,10 +205,27 @@ def closed_loop(
                 else:
                     # A contiguous copy (B*k*4d floats): torch's LSTM runs several times
                     # slower on the strided view of the (B, T, 4d) history.
-                    past = np.ascontiguousarray(feats[:, i - k + 1 : i + 1])
-                    pred = predictor.predict(  # type: ignore[union-attr]
-                        past, ref_ahead[:, i + 1 : i + N + 1]
-                    )
+                    live = np.flatnonzero(live_until > i) if skip_padding else None
+                    if live is None or live.size == B:
+                        past = np.ascontiguousarray(feats[:, i - k + 1 : i + 1])
+                        pred = predictor.predict(  # type: ignore[union-attr]
+                            past, ref_ahead[:, i + 1 : i + N + 1]
+                        )
+                    else:
+                        # Finished episodes' steps are padding: the nominal path ahead
+                        # stands in for their forecast (nothing of them is kept).
+                        pred = ref_ahead[:, i + 1 : i + N + 1].copy()
+                        if live.size:
+                            past = np.ascontiguousarray(feats[live, i - k + 1 : i + 1])
+                            sub = predictor.predict(  # type: ignore[union-attr]
+                                past, ref_ahead[live, i + 1 : i + N + 1]
+                            )
+                            if np.shape(sub) != (live.size, N, d):
+                                raise ValueError(
+                                    f"predictor {pred_name!r} returned shape {np.shape(sub)}, "
+                                    f"expected (B, N, dof) = {(live.size, N, d)}"
+                                )
+                            pred[live] = sub
                 if np.shape(pred) != (B, N, d):
                     raise ValueError(
                         f"predictor {pred_name!r} returned shape {np.shape(pred)}, expected "

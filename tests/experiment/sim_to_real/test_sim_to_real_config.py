@@ -19,7 +19,8 @@ RECORD_KEYS = [
     "trajectories", "subjects", "scales", "intermittent_fraction", "intermittency",
     "burst_s", "wide_fraction", "wide_obstacle", "pace_fraction", "pace",
     "round_trip_fraction", "sensor_lowpass_hz", "motor_noise_hz_scale", "episodes",
-    "sim_val_fraction", "preset", "pretrain_epochs", "pretrain_stride", "finetune_epochs",
+    "sim_val_fraction", "preset", "pretrain_epochs", "pretrain_stride",
+    "pretrain_val_stride", "pretrain_lr_decay_fraction", "finetune_epochs",
     "finetune_lr", "finetune_all_lr", "scratch_epochs", "real_stride", "val_fraction",
     "val_blocks", "eval_stride", "memory_k", "memory_tau", "memory_radii", "memory_stride",
     "twins", "twin_lead_s", "twin_force_ratio", "twin_epochs", "twin_lr", "seed", "robots",
@@ -45,10 +46,19 @@ def test_config_rejects_bad_values_naming_them() -> None:
         ValueError, match=r"PretrainConfig.val_fraction must be in \(0, 0.5\), got 0.5"
     ):
         PretrainConfig(val_fraction=0.5)
+    with pytest.raises(ValueError, match=r"PretrainConfig.lr_decay_fraction must be in \(0, 1\]"):
+        PretrainConfig(lr_decay_fraction=0.0)
     with pytest.raises(ValueError, match="SimToRealConfig.twins must be a TwinConfig"):
         SimToRealConfig(twins=3)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="SimToRealConfig.seed"):
         SimToRealConfig(seed=-1)
+
+
+def test_pretrain_decay_keeps_its_share_of_the_epochs() -> None:
+    # 0.75 of 40 epochs is the quick preset's 30 decay epochs; of 30 epochs, 22.
+    assert PretrainConfig(epochs=40).lr_decay_epochs == 30
+    assert PretrainConfig().lr_decay_epochs == 22
+    assert PretrainConfig(epochs=1, lr_decay_fraction=0.1).lr_decay_epochs == 1
 
 
 def test_record_keeps_its_flat_keys_and_round_trips() -> None:

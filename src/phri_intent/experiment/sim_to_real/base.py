@@ -153,8 +153,13 @@ def pretrain(
         EpisodeError: ``intention`` on an episode that does not hold it (named).
     """
     model_config, train_config = config.configs()
+    pre = config.pretrain
     train_config = replace(
-        train_config, epochs=config.pretrain.epochs, stride=config.pretrain.stride
+        train_config,
+        epochs=pre.epochs,
+        stride=pre.stride,
+        val_stride=pre.val_stride,
+        lr_decay_epochs=pre.lr_decay_epochs,
     )
     tr, va, _ = split_by_episode(
         len(episodes), val_fraction=config.pretrain.val_fraction, seed=config.seed

@@ -184,17 +184,36 @@ class PretrainConfig:
 
     Attributes:
         val_fraction: Fraction of the simulated episodes held out to pick the epoch.
-        epochs: Pre-training epochs (overrides the preset).
+        epochs: Pre-training epochs (overrides the preset). 30 (was 40; issue 23: the
+            model fine-tuned from it scores as before on the unseen real trials, see
+            docs/speed.md).
         stride: Step between pre-training windows (samples).
+        val_stride: Step between the held-out episodes' windows scored after every epoch
+            (samples). The preset's 4 made validation a third of each epoch's time; at
+            the training stride it is a twentieth.
+        lr_decay_fraction: Share of the epochs over which the learning rate decays to the
+            preset's final factor (``train.lr_decay_epochs = round(fraction * epochs)``),
+            so a shorter schedule keeps its shape: 0.75 is the quick preset's 30 decay
+            epochs of the former 40.
     """
 
     val_fraction: float = 0.15
-    epochs: int = 40
+    epochs: int = 30
     stride: int = 24
+    val_stride: int = 24
+    lr_decay_fraction: float = 0.75
 
     def __post_init__(self) -> None:
         _check_fraction(self, "val_fraction", open_half=True)
-        _check_counts(self, ("epochs", "stride"))
+        _check_counts(self, ("epochs", "stride", "val_stride"))
+        f = self.lr_decay_fraction
+        if not _number(f) or not 0 < f <= 1:
+            raise ValueError(f"PretrainConfig.lr_decay_fraction must be in (0, 1], got {f!r}")
+
+    @property
+    def lr_decay_epochs(self) -> int:
+        """Epochs of the learning-rate decay (at least 1)."""
+        return max(1, round(self.lr_decay_fraction * self.epochs))
 
 
 @dataclass(frozen=True)
@@ -310,6 +329,8 @@ FLAT_KEYS: tuple[tuple[str, str, str], ...] = (
     ("preset", "", "preset"),
     ("pretrain_epochs", "pretrain", "epochs"),
     ("pretrain_stride", "pretrain", "stride"),
+    ("pretrain_val_stride", "pretrain", "val_stride"),
+    ("pretrain_lr_decay_fraction", "pretrain", "lr_decay_fraction"),
     ("finetune_epochs", "schedule", "epochs"),
     ("finetune_lr", "schedule", "fc_lr"),
     ("finetune_all_lr", "schedule", "all_lr"),
