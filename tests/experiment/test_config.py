@@ -30,10 +30,11 @@ def test_toml_presets_equal_the_former_constructors() -> None:
     # The fingerprints of the if-chain presets before they became TOML files: a stage
     # cached by an earlier run of the same preset is still recognised.
     # Issue 23: quick runs Case I in a second process, which is not part of the
-    # fingerprint (no result depends on it).
+    # fingerprint (no result depends on it), and trains 6 epochs per model (was the
+    # predictor preset's 12), which is: its stages are new.
     quick = experiment_preset("quick")
-    assert quick == replace(ExperimentConfig(), processes=2)
-    assert quick.fingerprint() == "ca5336b016b084c5"
+    assert quick == replace(ExperimentConfig(), processes=2, epochs=6)
+    assert replace(quick, epochs=None).fingerprint() == "ca5336b016b084c5"
     paper = experiment_preset("paper")
     assert paper.fingerprint() == "faeaf9a6b78bcedc"
     assert paper == ExperimentConfig(

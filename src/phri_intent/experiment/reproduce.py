@@ -13,8 +13,8 @@ interrupted run resumes and two runs' stages never mix):
 The result is one JSON-able dict (``results.json``); the report is drawn from it alone.
 Every stage records its time profile (wall and CPU time per part: simulation with the
 model in the loop, training, evaluation, controller runs) and ``results.json`` gathers them
-under ``profile``. With ``config.processes = 2`` Case I (the heaviest transfer stage: it
-also trains the paper-form M_K) runs in a second process beside Cases II, III and the
+under ``profile``. With ``config.processes = 2`` Case I (which also trains the paper-form
+M_K) and then the forecast value run in a second process beside Cases II and III and the
 controllers; the stages' seeds do not depend on it, so neither do their results.
 """
 
@@ -122,23 +122,41 @@ def run_reproduce(
     m_k_path = stage_dir(out, "iterations") / f"{done['final_model']}.pt"
     m_k = load_lstm(m_k_path)
 
-    # 2-4. Transfer cases; Case I in a second process if there is one.
+    # 2-6. With a second process, Case I (which needs only M_K) runs there from the start,
+    # and the forecast value (which needs Case II's model) follows it; this process runs
+    # Cases II and III and the controllers meanwhile.
     cases = transfer_runs(config)
-    pending: Future[dict[str, Any]] | None = None
     pool: ProcessPoolExecutor | None = None
-    if config.processes > 1 and stage_done(out, "case_I", config) is None:
-        h.on_stage("case_I", "runs in a second process beside Cases II, III and the controllers")
+    aside: dict[str, Future[dict[str, Any]]] = {}
+    if config.processes > 1:
         pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
-        pending = pool.submit(_case_in_process, out, config, m_k_path, "case_I")
+
+    def start_aside(stage: str) -> bool:
+        """Queue ``stage`` in the second process (if there is one and it is not cached)."""
+        if pool is None or stage_done(out, stage, config) is not None:
+            return False
+        h.on_stage(stage, "runs in a second process")
+        aside[stage] = pool.submit(_stage_in_process, out, config, m_k_path, stage)
         torch.set_num_threads(1)  # the two processes share the cores
+        return True
+
     try:
+        for stage in SECOND_PROCESS_STAGES:
+            start_aside(stage)
         for case in cases:
-            if case == "case_I" and pending is not None:
+            if case in aside:
                 continue
             done = stage_done(out, case, config)
             if done is None:
                 done = transfer_stage(out, config, m_k, case, h)
             stage_results[case] = done
+
+        # 6. Forecast value (issue 26): the controller stage's trials with each forecast.
+        if not start_aside("forecast_value"):
+            done = stage_done(out, "forecast_value", config)
+            if done is None:
+                done = forecast_value_stage(out, config, h)
+            stage_results["forecast_value"] = done
 
         # 5. Controllers: the first Case II subject with their own fine-tuned model.
         done = stage_done(out, "controllers", config)
@@ -146,28 +164,11 @@ def run_reproduce(
             done = controllers_stage(out, config, h)
         stage_results["controllers"] = done
 
-        # 6. Forecast value (issue 26): the controller stage's trials with each forecast.
-        done = stage_done(out, "forecast_value", config)
-        if done is None:
-            begin_stage(out, "forecast_value")
-            h.timer = PartTimer()
-            tl_path = stage_dir(out, "case_II") / f"TL_{config.transfer_subjects[0]}.pt"
-            with h.timer.time("controllers"):
-                fv = run_forecast_value_stage(
-                    out,
-                    config,
-                    {"path-lstm": tl_path},
-                    seed=config.seed * 100 + 90,
-                    on_stage=h.on_stage,
-                )
-            done = finish_stage(out, "forecast_value", config, fv, parts=h.timer.to_dict())
-        stage_results["forecast_value"] = done
-
-        if pending is not None:
-            h.on_stage("case_I", "waiting for the second process")
-            bar = h.bar("case_I (second process)", 1, "stage")
+        for stage, pending in aside.items():
+            h.on_stage(stage, "waiting for the second process")
+            bar = h.bar(f"{stage} (second process)", 1, "stage")
             try:
-                stage_results["case_I"] = pending.result()
+                stage_results[stage] = pending.result()
                 bar.update(1)
             finally:
                 bar.close()
@@ -190,10 +191,36 @@ def run_reproduce(
     return results
 
 
-def _case_in_process(out: Path, config: ExperimentConfig, m_k_path: Path, case: str) -> dict:
-    """A transfer stage in a worker process (one torch thread; no progress shown)."""
+#: The stages the second process runs, queued as soon as M_K exists; the forecast value
+#: follows them once Case II's model is written. Case I is the heaviest transfer stage (it
+#: also trains the paper-form M_K): with the forecast value after it, about as much CPU
+#: time as Cases II, III and the controllers in this process (issue 23's profile).
+SECOND_PROCESS_STAGES: tuple[str, ...] = ("case_I",)
+
+
+def _stage_in_process(out: Path, config: ExperimentConfig, m_k_path: Path, stage: str) -> dict:
+    """A stage in the worker process (one torch thread; no progress shown)."""
     torch.set_num_threads(1)
-    return transfer_stage(out, config, load_lstm(m_k_path), case, Hooks())
+    if stage == "forecast_value":
+        return forecast_value_stage(out, config, Hooks())
+    return transfer_stage(out, config, load_lstm(m_k_path), stage, Hooks())
+
+
+def forecast_value_stage(out: Path, config: ExperimentConfig, hooks: Hooks) -> dict[str, Any]:
+    """The forecast-value cells with Case II's first fine-tuned model; cached."""
+    h = hooks
+    begin_stage(out, "forecast_value")
+    h.timer = PartTimer()
+    tl_path = stage_dir(out, "case_II") / f"TL_{config.transfer_subjects[0]}.pt"
+    with h.timer.time("controllers"):
+        fv = run_forecast_value_stage(
+            out,
+            config,
+            {"path-lstm": tl_path},
+            seed=config.seed * 100 + 90,
+            on_stage=h.on_stage,
+        )
+    return finish_stage(out, "forecast_value", config, fv, parts=h.timer.to_dict())
 
 
 def transfer_stage(

@@ -333,7 +333,7 @@ class LSTMPredictor:
         self.provenance: dict[str, Any] = dict(provenance or {})
 
     def predict(
-        self, features: np.ndarray, ref_future: np.ndarray | None = None, *, batch: int = 4096
+        self, features: np.ndarray, ref_future: np.ndarray | None = None, *, batch: int = 256
     ) -> np.ndarray:
         """Forecast absolute future positions.
 
@@ -341,7 +341,8 @@ class LSTMPredictor:
             features: (B, k, 4*dof) windows in the layout's column order (SI).
             ref_future: Unused (the model reads the nominal reference from the window);
                 accepted for the protocol.
-            batch: Windows per forward pass (bounds memory).
+            batch: Windows per forward pass (bounds memory). 256 ran twice as fast per
+                window as 4096 on one core (issue 23: the LSTM's state stays in cache).
 
         Returns:
             (B, N, dof) predicted positions x_{T+1..T+N} (m), float64.
