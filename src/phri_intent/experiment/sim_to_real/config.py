@@ -189,8 +189,8 @@ class PretrainConfig:
             docs/speed.md).
         stride: Step between pre-training windows (samples).
         val_stride: Step between the held-out episodes' windows scored after every epoch
-            (samples). The preset's 4 made validation a third of each epoch's time; at
-            the training stride it is a twentieth.
+            (samples). At the preset's 4 an epoch took 1.3 times as long as at the
+            training stride 24 (docs/speed.md).
         lr_decay_fraction: Share of the epochs over which the learning rate decays to the
             preset's final factor (``train.lr_decay_epochs = round(fraction * epochs)``),
             so a shorter schedule keeps its shape: 0.75 is the quick preset's 30 decay
