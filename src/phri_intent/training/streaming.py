@@ -28,21 +28,8 @@ from phri_intent.predict.streaming import (
     per_step_base,
     stream_inputs,
 )
+from phri_intent.training import loop as tl
 from phri_intent.training.config import TrainConfig
-from phri_intent.training.loop import (
-    EpochStats,
-    TrainResult,
-    augment,
-    check_disjoint,
-    copy_initial,
-    epoch_loop,
-    loop_provenance,
-    make_optimizer,
-    optimizer_step,
-    resolve_init,
-    trainable,
-    validation_horizon,
-)
 
 #: :class:`~phri_intent.training.config.TrainConfig` keys that count windows; the streaming
 #: trainer has none, so whatever they hold has no effect (recorded in the provenance).
@@ -90,7 +77,7 @@ def fit_stream_normalizer(
 
 
 #: What :func:`train_streaming` returns.
-StreamingTrainResult = TrainResult[StreamingLSTMPredictor]
+StreamingTrainResult = tl.TrainResult[StreamingLSTMPredictor]
 
 
 @dataclass(frozen=True, eq=False)
@@ -168,7 +155,7 @@ def train_streaming(
     train_config: TrainConfig,
     layout: FeatureLayout | None = None,
     init: StreamingLSTMPredictor | None = None,
-    on_epoch: Callable[[EpochStats], None] | None = None,
+    on_epoch: Callable[[tl.EpochStats], None] | None = None,
     progress: bool = False,
 ) -> StreamingTrainResult:
     """Train the streaming model over whole episodes with truncated BPTT.
@@ -208,11 +195,11 @@ def train_streaming(
         ValueError: Inconsistent config / layout / init, or no training steps.
     """
     train_eps, val_eps, cfg, start = train_episodes, val_episodes, train_config, init
-    config, layout = resolve_init(
+    config, layout = tl.resolve_init(
         init, StreamingLSTMPredictor, "streaming LSTM+FC", model_config, layout
     )
-    val_h = validation_horizon(cfg, layout)
-    check_disjoint(train_eps, val_eps)
+    val_h = tl.validation_horizon(cfg, layout)
+    tl.check_disjoint(train_eps, val_eps)
     segs = _segments(train_eps, layout, config)
     if not segs:
         raise ValueError(
@@ -225,10 +212,10 @@ def train_streaming(
             config, layout, fit_stream_normalizer(train_eps, layout, config)
         )
     else:
-        predictor = copy_initial(start)
+        predictor = tl.copy_initial(start)
     module = predictor.module
-    params = trainable(module)
-    opt = make_optimizer(params, cfg)
+    params = tl.trainable(module)
+    opt = tl.make_optimizer(params, cfg)
     gen = torch.Generator().manual_seed(cfg.seed)
     n_steps = int(sum(int(s.mask.sum()) for s in segs))
 
@@ -236,7 +223,7 @@ def train_streaming(
         feats, target, mask = _batch(group)  # (B, L, 4d), (B, L, N, d), (B, L)
         b, length = mask.shape
         if train:
-            feats, tf = augment(feats, target.reshape(b, -1, layout.dof), layout, cfg, gen)
+            feats, tf = tl.augment(feats, target.reshape(b, -1, layout.dof), layout, cfg, gen)
             target = tf.reshape(target.shape)
         state: State | None = None
         total, count = 0.0, 0
@@ -252,7 +239,7 @@ def train_streaming(
             err = (y - module.encode_target(f, target[:, c0 : c0 + config.chunk], prev)) ** 2
             loss = (err.mean(dim=(2, 3)) * m).sum() / n_valid
             if train:
-                optimizer_step(opt, loss, params, cfg.grad_clip)
+                tl.optimizer_step(opt, loss, params, cfg.grad_clip)
             total += float(loss.detach()) * n_valid
             count += n_valid
         return total, count
@@ -275,7 +262,7 @@ def train_streaming(
             total, count = total + s, count + c
         return total / max(count, 1)
 
-    loop = epoch_loop(
+    loop = tl.epoch_loop(
         module,
         opt,
         cfg,
@@ -294,6 +281,6 @@ def train_streaming(
         "unused_train_keys": list(IGNORED_TRAIN_KEYS),
         "n_train_steps": n_steps,
         "n_train_segments": len(segs),
-        **loop_provenance(loop, val_h),
+        **tl.loop_provenance(loop, val_h),
     }
     return StreamingTrainResult(predictor, loop.history, loop.best_epoch, loop.wall_s)

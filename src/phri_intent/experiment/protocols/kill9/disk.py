@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +30,67 @@ def temporaries_of(folder: Path, name: str, pid: int) -> list[str]:
     return [
         h for h in hidden(folder) if h.startswith((f".{name}.tmp-{pid}-", f".{name}.old-{pid}-"))
     ]
+
+
+def watch_temporary(
+    proc: subprocess.Popen[bytes], folder: Path, name: str, poll_s: float
+) -> tuple[float | None, float | None, float]:
+    """Poll ``folder`` every ``poll_s`` s until ``proc`` ends, watching its temporary.
+
+    Returns:
+        ``(on, off, end)``: when ``.<name>.tmp-<pid>-*`` first appeared and when it went
+        (None where not seen), and when ``proc`` ended; s after the call.
+    """
+    t0 = time.perf_counter()
+    on = off = None
+    prefix = f".{name}.tmp-{proc.pid}-"
+    while proc.poll() is None:
+        present = any(h.startswith(prefix) for h in hidden(folder))
+        now = time.perf_counter() - t0
+        if present and on is None:
+            on = now
+        if on is not None and not present and off is None:
+            off = now
+        time.sleep(poll_s)
+    return on, off, time.perf_counter() - t0
+
+
+def kill_after(
+    proc: subprocess.Popen[bytes],
+    folder: Path,
+    name: str,
+    delay: float,
+    *,
+    aimed: bool,
+    hung_s: float,
+) -> tuple[float | None, bool]:
+    """SIGKILL ``proc`` ``delay`` s after its temporary appears (``aimed``) or after it starts.
+
+    Polls every 0.5 ms; a run still going ``hung_s`` s after the call is killed anyway.
+
+    Returns:
+        ``(seen_at, completed)``: the ``perf_counter`` time the temporary
+        ``.<name>.tmp-<pid>-*`` was first seen (None where not, or not ``aimed``), and
+        whether ``proc`` had exited before the kill.
+    """
+    start = time.perf_counter()
+    prefix = f".{name}.tmp-{proc.pid}-"
+    seen_at = None
+    while proc.poll() is None:
+        now = time.perf_counter()
+        if aimed:
+            if seen_at is None and any(h.startswith(prefix) for h in hidden(folder)):
+                seen_at = now
+            if seen_at is not None and now - seen_at >= delay:
+                break
+        elif now - start >= delay:
+            break
+        if now - start >= hung_s:
+            break  # a hung run: kill it anyway
+        time.sleep(0.0005)
+    completed = proc.poll() is not None
+    kill9(proc)
+    return seen_at, completed
 
 
 def kill9(proc: subprocess.Popen[bytes]) -> None:

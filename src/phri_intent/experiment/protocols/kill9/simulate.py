@@ -13,9 +13,10 @@ from phri_intent.experiment.protocols.kill9.disk import (
     CLI,
     dataset_state,
     hidden,
-    kill9,
+    kill_after,
     summarise,
     temporaries_of,
+    watch_temporary,
 )
 
 
@@ -31,19 +32,9 @@ def watch_write(
     proc: subprocess.Popen[bytes], folder: Path, name: str
 ) -> tuple[float | None, float | None]:
     """Poll ``folder`` every ms until ``proc`` ends: when its temporary appeared / went (s)."""
-    t0 = time.perf_counter()
-    on = off = None
-    prefix = f".{name}.tmp-{proc.pid}-"
-    while proc.poll() is None:
-        present = any(h.startswith(prefix) for h in hidden(folder))
-        now = time.perf_counter() - t0
-        if present and on is None:
-            on = now
-        if on is not None and not present and off is None:
-            off = now
-        time.sleep(0.001)
+    on, off, end = watch_temporary(proc, folder, name, 0.001)
     if on is not None and off is None:
-        off = time.perf_counter() - t0
+        off = end
     return on, off
 
 
@@ -70,21 +61,8 @@ def run_simulate(runs: int, base: Path, rng: np.random.Generator) -> dict[str, A
         proc = subprocess.Popen(
             simulate_cmd(ds, n_eps, i + 1), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
         )
-        start = time.perf_counter()
-        prefix = f".ds.tmp-{proc.pid}-"
         delay = float(rng.uniform(0, 1.25 * write_s))
-        seen_at = None
-        while proc.poll() is None:
-            now = time.perf_counter()
-            if seen_at is None and any(h.startswith(prefix) for h in hidden(base)):
-                seen_at = now
-            if seen_at is not None and now - seen_at >= delay:
-                break
-            if now - start >= 5 * run_s:
-                break  # a hung run: kill it anyway
-            time.sleep(0.0005)
-        completed = proc.poll() is not None
-        kill9(proc)
+        seen_at, completed = kill_after(proc, base, "ds", delay, aimed=True, hung_s=5 * run_s)
         left = temporaries_of(base, "ds", proc.pid)
         after_kill = dataset_state(ds)
         # The dataset on disk is the previous run's or the killed run's, whole.

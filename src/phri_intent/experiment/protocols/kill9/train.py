@@ -26,7 +26,13 @@ from typing import Any
 
 import numpy as np
 
-from phri_intent.experiment.protocols.kill9.disk import CLI, hidden, kill9, temporaries_of
+from phri_intent.experiment.protocols.kill9.disk import (
+    CLI,
+    hidden,
+    kill_after,
+    temporaries_of,
+    watch_temporary,
+)
 from phri_intent.predict.checkpoint import CheckpointError, read_checkpoint
 
 
@@ -49,20 +55,9 @@ def checkpoint_state(path: Path) -> dict[str, Any]:
 
 def _watch(proc: subprocess.Popen[bytes], folder: Path, name: str) -> tuple[float, float]:
     """Poll until ``proc`` ends: when its temporary appeared and went (s after start)."""
-    t0 = time.perf_counter()
-    on = off = None
-    prefix = f".{name}.tmp-{proc.pid}-"
-    while proc.poll() is None:
-        present = any(h.startswith(prefix) for h in hidden(folder))
-        now = time.perf_counter() - t0
-        if present and on is None:
-            on = now
-        if on is not None and not present and off is None:
-            off = now
-        time.sleep(0.0005)
-    end = time.perf_counter() - t0
+    on, off, end = watch_temporary(proc, folder, name, 0.0005)
     if on is None:
-        on = off = end  # the write was shorter than one poll
+        return end, end  # the write was shorter than one poll
     return on, (end if off is None else off)
 
 
@@ -95,23 +90,9 @@ def run_train(runs: int, base: Path, rng: np.random.Generator) -> dict[str, Any]
         proc = subprocess.Popen(
             train_cmd(data, target), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
         )
-        start = time.perf_counter()
-        prefix = f".{target.name}.tmp-{proc.pid}-"
-        seen_at = None
-        while proc.poll() is None:
-            now = time.perf_counter()
-            if aimed:
-                if seen_at is None and any(h.startswith(prefix) for h in hidden(models)):
-                    seen_at = now
-                if seen_at is not None and now - seen_at >= delay:
-                    break
-            elif now - start >= delay:
-                break
-            if now - start >= 5 * run_s:
-                break  # a hung run: kill it anyway
-            time.sleep(0.0005)
-        completed = proc.poll() is not None
-        kill9(proc)
+        seen_at, completed = kill_after(
+            proc, models, target.name, delay, aimed=aimed, hung_s=5 * run_s
+        )
         left = temporaries_of(models, target.name, proc.pid)
         after_kill = checkpoint_state(target)
         consistent = (not after_kill["exists"] and previous is None) or (
