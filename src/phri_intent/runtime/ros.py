@@ -49,7 +49,12 @@ import numpy as np
 from phri_intent.runtime.ros_config import NodeConfig
 from phri_intent.runtime.ros_core import NodeCore, build_core
 from phri_intent.runtime.ros_output import NodeOutput, output_poses
-from phri_intent.runtime.ros_replay import ReplayMessage, publish_at_stamps
+from phri_intent.runtime.ros_replay import (
+    ReplayMessage,
+    publish_at_stamps,
+    set_field,
+    wait_for_subscribers,
+)
 from phri_intent.runtime.view import ForecastView
 
 
@@ -92,14 +97,6 @@ def import_ros() -> _Ros:
     except ImportError:
         srv = None
     return _Ros(rospy, geo, std, diag, srv)
-
-
-def _set(msg: Any, dotted: str, value: float) -> None:
-    *path, last = dotted.split(".")
-    obj = msg
-    for part in path:
-        obj = getattr(obj, part)
-    setattr(obj, last, value)
 
 
 _TYPES = {
@@ -326,7 +323,7 @@ def replay_message(ros: _Ros, m: ReplayMessage) -> Any:
     msg.header.stamp = ros.rospy.Time(*m.stamp)
     msg.header.frame_id = m.frame_id
     for name, value in m.fields.items():
-        _set(msg, name, value)
+        set_field(msg, name, value)
     return msg
 
 
@@ -364,24 +361,18 @@ def publish_trial(
         )
         for c in _TYPES
     }
-    deadline = time.monotonic() + 30.0
-    while any(p.get_num_connections() < min_subscribers for p in pubs.values()):
-        if time.monotonic() > deadline:
-            raise TimeoutError(
-                f"fewer than {min_subscribers} subscriber(s) on {list(topics.values())} after 30 s"
-            )
-        time.sleep(0.05)
+    wait_for_subscribers(
+        pubs, lambda p: p.get_num_connections(), min_subscribers, "subscriber", topics
+    )
     # A subscriber is counted when its TCP connection is accepted, a little before its
     # handshake completes; messages sent in between are lost. Let them settle.
     time.sleep(settle_s)
-    built = [(m, replay_message(ros, m)) for m in messages]
-    publish_at_stamps(
-        built,
+    return publish_at_stamps(
+        [(m, replay_message(ros, m)) for m in messages],
         lambda channel, msg: pubs[channel].publish(msg),
         rate_scale=rate_scale,
         on_publish=on_publish,
     )
-    return len(built)
 
 
 def pose_array_positions(msg: Any, dof: int) -> np.ndarray:

@@ -17,15 +17,12 @@ from pathlib import Path
 from typing import Any
 
 from phri_intent.runtime.ros2 import TYPES, Ros2
-from phri_intent.runtime.ros_replay import ReplayMessage, publish_at_stamps
-
-
-def _set(msg: Any, dotted: str, value: float) -> None:
-    *path, last = dotted.split(".")
-    obj = msg
-    for part in path:
-        obj = getattr(obj, part)
-    setattr(obj, last, value)
+from phri_intent.runtime.ros_replay import (
+    ReplayMessage,
+    publish_at_stamps,
+    set_field,
+    wait_for_subscribers,
+)
 
 
 def replay_message(ros: Ros2, m: ReplayMessage) -> Any:
@@ -34,7 +31,7 @@ def replay_message(ros: Ros2, m: ReplayMessage) -> Any:
     msg.header.stamp = ros.time.Time(sec=m.stamp[0], nanosec=m.stamp[1])
     msg.header.frame_id = m.frame_id
     for name, value in m.fields.items():
-        _set(msg, name, float(value))
+        set_field(msg, name, float(value))
     return msg
 
 
@@ -80,18 +77,12 @@ def publish_trial(
     """
     qos = replay_qos(ros)
     pubs = {c: node.create_publisher(getattr(ros.geo, TYPES[c]), topics[c], qos) for c in TYPES}
-    deadline = time.monotonic() + 30.0
-    while any(p.get_subscription_count() < min_subscribers for p in pubs.values()):
-        if time.monotonic() > deadline:
-            raise TimeoutError(
-                f"fewer than {min_subscribers} subscription(s) on {list(topics.values())} "
-                "after 30 s"
-            )
-        time.sleep(0.05)
+    wait_for_subscribers(
+        pubs, lambda p: p.get_subscription_count(), min_subscribers, "subscription", topics
+    )
     time.sleep(settle_s)  # let discovery finish on both sides before the first message
-    built = [(m, replay_message(ros, m)) for m in messages]
-    publish_at_stamps(
-        built,
+    sent = publish_at_stamps(
+        [(m, replay_message(ros, m)) for m in messages],
         lambda channel, msg: pubs[channel].publish(msg),
         rate_scale=rate_scale,
         on_publish=on_publish,
@@ -99,7 +90,7 @@ def publish_trial(
     )
     for p in pubs.values():
         node.destroy_publisher(p)
-    return len(built)
+    return sent
 
 
 class BagRecorder:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -84,6 +84,43 @@ def trial_messages(folder: str | Path, mapping: TopicMapping | None = None) -> l
             )
     out.sort(key=lambda r: (r[0], r[1], r[2]))
     return [r[3] for r in out]
+
+
+def set_field(msg: Any, dotted: str, value: float) -> None:
+    """Set the field ``dotted`` (e.g. ``pose.position.x``) of a ROS message to ``value``."""
+    *path, last = dotted.split(".")
+    obj = msg
+    for part in path:
+        obj = getattr(obj, part)
+    setattr(obj, last, value)
+
+
+def wait_for_subscribers(
+    pubs: Mapping[str, Any],
+    count: Callable[[Any], int],
+    min_subscribers: int,
+    what: str,
+    topics: Mapping[str, str],
+) -> None:
+    """Wait (up to 30 s) until each publisher has ``min_subscribers`` (both ROS replays).
+
+    Args:
+        pubs: Publisher per channel.
+        count: The subscribers a publisher has (the client library's own call).
+        min_subscribers: How many to wait for on every topic.
+        what: What is counted, as the error names it (``subscriber`` / ``subscription``).
+        topics: Topic per channel (named in the error).
+
+    Raises:
+        TimeoutError: Fewer than ``min_subscribers`` on some topic after 30 s.
+    """
+    deadline = time.monotonic() + 30.0
+    while any(count(p) < min_subscribers for p in pubs.values()):
+        if time.monotonic() > deadline:
+            raise TimeoutError(
+                f"fewer than {min_subscribers} {what}(s) on {list(topics.values())} after 30 s"
+            )
+        time.sleep(0.05)
 
 
 def publish_at_stamps(

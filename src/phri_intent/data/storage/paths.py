@@ -112,21 +112,7 @@ def check_output_file(path: str | Path, *, what: str = "output", suffix: str | N
     out = Path(path)
     if suffix is not None and out.suffix != suffix:
         raise OutputPathError(f"{what} must end in {suffix}, got {out}")
-    _check_parents(out, what)
-    st = _lstat(out, what)
-    if st is not None:
-        if stat.S_ISLNK(st.st_mode):
-            raise OutputPathError(
-                f"{what} {out} is a symbolic link (to {os.readlink(out)}); refusing to replace "
-                "it: give the real file's path"
-            )
-        if stat.S_ISDIR(st.st_mode):
-            raise OutputPathError(f"{what} {out} is an existing folder; expected a file path")
-        if not stat.S_ISREG(st.st_mode):
-            raise OutputPathError(
-                f"{what} {out} is {_kind_of(st.st_mode)}; only a regular file is ever replaced"
-            )
-    clean_stale_temporaries(out.parent)
+    _check_output(out, what, folder=False)
     return out
 
 
@@ -146,22 +132,32 @@ def check_output_folder(path: str | Path, *, what: str = "output") -> Path:
         ``path`` as a :class:`~pathlib.Path`.
     """
     out = Path(path)
+    _check_output(out, what, folder=True)
+    return out
+
+
+def _check_output(out: Path, what: str, *, folder: bool) -> None:
+    """What :func:`check_output_path` (a file) and :func:`check_output_folder` refuse."""
     _check_parents(out, what)
     st = _lstat(out, what)
     if st is not None:
         if stat.S_ISLNK(st.st_mode):
+            action = "write through it" if folder else "replace it"
             raise OutputPathError(
-                f"{what} {out} is a symbolic link (to {os.readlink(out)}); refusing to write "
-                "through it: give the real folder's path"
+                f"{what} {out} is a symbolic link (to {os.readlink(out)}); refusing to {action}: "
+                f"give the real {'folder' if folder else 'file'}'s path"
             )
-        if stat.S_ISREG(st.st_mode):
-            raise OutputPathError(f"{what} {out} is an existing file; expected a folder")
-        if not stat.S_ISDIR(st.st_mode):
-            raise OutputPathError(
-                f"{what} {out} is {_kind_of(st.st_mode)}; expected a folder to write into"
+        if (stat.S_ISREG if folder else stat.S_ISDIR)(st.st_mode):
+            other, expected = ("file", "a folder") if folder else ("folder", "a file path")
+            raise OutputPathError(f"{what} {out} is an existing {other}; expected {expected}")
+        if not (stat.S_ISDIR if folder else stat.S_ISREG)(st.st_mode):
+            rule = (
+                "expected a folder to write into"
+                if folder
+                else "only a regular file is ever replaced"
             )
+            raise OutputPathError(f"{what} {out} is {_kind_of(st.st_mode)}; {rule}")
     clean_stale_temporaries(out.parent)
-    return out
 
 
 def clean_stale_temporaries(folder: str | Path) -> list[Path]:
