@@ -33,13 +33,9 @@ effort and step seen.
 
 from __future__ import annotations
 
-import shutil
 import struct
-import tempfile
-import threading
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -47,11 +43,9 @@ import numpy as np
 from phri_intent.control import CONTROLLERS
 from phri_intent.control.guard import DEFAULT_GUARD, EffortGuardConfig
 from phri_intent.data.layout import FeatureLayout
-from phri_intent.experiment.protocols.soak import motion, tiny_streaming
-from phri_intent.predict.checkpoint import save_checkpoint
+from phri_intent.experiment.protocols.soak import motion, start_tiny_server
 from phri_intent.runtime import protocol as wire
 from phri_intent.runtime.client import Client
-from phri_intent.runtime.server import serve
 
 #: Samples per episode of the valid stream (a RESET between episodes).
 EPISODE = 1000
@@ -271,22 +265,7 @@ def fuzz_one(
         raise ValueError(f"valid and fuzzed must be >= 0, got {valid}, {fuzzed}")
     g = guard or DEFAULT_GUARD
     layout = FeatureLayout()
-    tmp = Path(tempfile.mkdtemp(prefix="phri-fuzz-"))
-    ckpt = save_checkpoint(tmp / "tiny.pt", tiny_streaming(layout))  # type: ignore[arg-type]
-    endpoint = f"tcp://127.0.0.1:{port}"
-    stop = threading.Event()
-    box: dict[str, Any] = {}
-
-    def target() -> None:
-        try:
-            box["summary"] = serve(
-                ckpt, endpoint, None, stop, poll_ms=20, controller=controller, guard=g
-            )
-        except Exception as exc:  # noqa: BLE001 - reported in the tally
-            box["error"] = f"{type(exc).__name__}: {exc}"
-
-    th = threading.Thread(target=target, daemon=True)
-    th.start()
+    server = start_tiny_server(port, "phri-fuzz-", controller=controller, guard=g)
     rng = np.random.default_rng(seed)
     tally = FuzzTally(controller)
     order = np.zeros(valid + fuzzed, dtype=bool)
@@ -294,7 +273,7 @@ def fuzz_one(
     rng.shuffle(order)
     stream = _Stream(layout, rng)
     checker = _Checker(tally, g, layout.dof)
-    client = Client(endpoint, timeout_s=timeout_s)
+    client = Client(server.endpoint, timeout_s=timeout_s)
     try:
         client.info()  # waits for the start-up
         seq = 0
@@ -333,11 +312,9 @@ def fuzz_one(
                 _check_reply(reply, checker, tally, expect, f"{kind} #{seq}")
     finally:
         client.close()
-        stop.set()
-        th.join(timeout=10)
-        shutil.rmtree(tmp, ignore_errors=True)
-    if "error" in box:
-        tally.examples.append(f"server: {box['error']}")
+        server.close(timeout_s=10)
+    if "error" in server.box:
+        tally.examples.append(f"server: {server.box['error']}")
     return tally
 
 

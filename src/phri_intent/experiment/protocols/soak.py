@@ -34,29 +34,20 @@ count), ``recovery_by_fault`` gives it per fault.
 from __future__ import annotations
 
 import math
-import shutil
-import tempfile
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
 from phri_intent.data.layout import FeatureLayout
-from phri_intent.predict.base import Predictor
+from phri_intent.experiment.protocols.tiny_server import start_tiny_server, tiny_streaming
 from phri_intent.predict.baselines import make_baseline
-from phri_intent.predict.checkpoint import save_checkpoint
-from phri_intent.predict.config import StreamingConfig
-from phri_intent.predict.normalizer import Normalizer
-from phri_intent.predict.streaming import StreamingLSTMPredictor
 from phri_intent.runtime import protocol as wire
 from phri_intent.runtime.client import Client, ServerError
 from phri_intent.runtime.online import OnlineInputError, OnlinePredictor
-from phri_intent.runtime.server import serve
 
 TIME_FAULTS: tuple[str, ...] = (
     "time_absurd",
@@ -245,36 +236,13 @@ def interleave(streams: list[FaultStream], rng: np.random.Generator) -> None:
             streams[j].step()
 
 
-def tiny_streaming(layout: FeatureLayout) -> Predictor:
-    """A 4-unit streaming LSTM with random weights (the stateful path, cheaply)."""
-    torch.manual_seed(0)
-    cfg = StreamingConfig(hidden=4, layers=1, fc=(4,), zero_init_head=False, chunk=30, warmup=5)
-    d = layout.dof
-    norm = Normalizer(np.zeros(4 * d), np.full(4 * d, 0.5), np.zeros(d), np.full(d, 0.01))
-    return StreamingLSTMPredictor(cfg, layout, norm)
-
-
 def run_server(steps: int, rng: np.random.Generator, fault_rate: float, port: int) -> dict:
     """Fault-injected requests to a server on loopback; is it still alive at the end?"""
-    layout = FeatureLayout()
-    tmp = Path(tempfile.mkdtemp(prefix="phri-soak-"))
-    ckpt = save_checkpoint(tmp / "tiny.pt", tiny_streaming(layout))  # type: ignore[arg-type]
-    endpoint = f"tcp://127.0.0.1:{port}"
-    stop = threading.Event()
-    box: dict[str, Any] = {}
-
-    def target() -> None:
-        try:
-            box["summary"] = serve(ckpt, endpoint, None, stop, poll_ms=20)
-        except Exception as exc:  # noqa: BLE001
-            box["error"] = f"{type(exc).__name__}: {exc}"
-
-    th = threading.Thread(target=target, daemon=True)
-    th.start()
+    server = start_tiny_server(port, "phri-soak-")
     time.sleep(0.5)
     out = {"messages": 0, "no_reply": 0, "error_replies": 0, "garbage": 0, "alive": False}
     out["internal_errors"] = 0  # INTERNAL replies: a fault the server did not name
-    client = Client(endpoint, timeout_s=2.0)
+    client = Client(server.endpoint, timeout_s=2.0)
     t_clock, i_ep, phase = 0.0, 0, 0.0
     for s in range(steps):
         if s % EPISODE == 0:
@@ -332,22 +300,20 @@ def run_server(steps: int, rng: np.random.Generator, fault_rate: float, port: in
         except TimeoutError:
             out["no_reply"] += 1
             client.close()
-            client = Client(endpoint, timeout_s=2.0)
+            client = Client(server.endpoint, timeout_s=2.0)
         except wire.ProtocolError:
             out["error_replies"] += 1
         t_clock = (t_clock if keep_clock else max(t, t_clock)) + 0.008
         i_ep += 1
     try:
         info = client.info()
-        out["alive"] = bool(info.get("protocol_version")) and th.is_alive()
+        out["alive"] = bool(info.get("protocol_version")) and server.thread.is_alive()
     except Exception:  # noqa: BLE001
         out["alive"] = False
     client.close()
-    stop.set()
-    th.join(timeout=5)
-    shutil.rmtree(tmp, ignore_errors=True)  # the checkpoint
-    if "error" in box:
-        out["server_error"] = box["error"]
+    server.close(timeout_s=5)
+    if "error" in server.box:
+        out["server_error"] = server.box["error"]
     return out
 
 
