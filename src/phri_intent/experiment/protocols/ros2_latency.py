@@ -41,6 +41,7 @@ from phri_intent.experiment.protocols.ros_latency import (
     MODEL,
     TOPICS,
     bench_model,
+    latency_stats,
     scheduling,
     step_latencies,
 )
@@ -313,11 +314,7 @@ def run_ros2_latency(
     index = {m.stamp: i for i, m in enumerate(run["poses"])}
     ms, diff = step_latencies(run["sent"], run["recv"], index, offline, layout.window)
     return {
-        "steps": int(ms.size),
-        "p50_ms": float(np.percentile(ms, 50)),
-        "p99_ms": float(np.percentile(ms, 99)),
-        "max_ms": float(ms.max()),
-        "max_abs_diff_m": float(max(diff)),
+        **latency_stats(ms, diff),
         "node_work_p50_ms": float(np.percentile(core_ms, 50)),
         "node_work_p99_ms": float(np.percentile(core_ms, 99)),
         "node_work_note": "the node's own work per step (core + ONNX + CDR), no DDS: "

@@ -136,6 +136,21 @@ def step_latencies(
     return np.asarray(lat) * 1e3, diff
 
 
+def latency_stats(ms: np.ndarray, diff: list[float]) -> dict[str, Any]:
+    """The head of both latency benches' records, from :func:`step_latencies`' output.
+
+    Returns:
+        ``{"steps", "p50_ms", "p99_ms", "max_ms", "max_abs_diff_m"}``.
+    """
+    return {
+        "steps": int(ms.size),
+        "p50_ms": float(np.percentile(ms, 50)),
+        "p99_ms": float(np.percentile(ms, 99)),
+        "max_ms": float(ms.max()),
+        "max_abs_diff_m": float(max(diff)),
+    }
+
+
 def _node_cmd(ckpt: Path) -> list[str]:
     return [
         sys.executable, "-m", "phri_intent.cli", "ros", "--model", str(ckpt),
@@ -217,11 +232,7 @@ def run_ros_latency(trial: Path, *, seed: int = 0, src: Path | None = None) -> d
                 core.wait(15)
     ms, diff = step_latencies(sent, recv, index, offline, layout.window)
     return {
-        "steps": int(ms.size),
-        "p50_ms": float(np.percentile(ms, 50)),
-        "p99_ms": float(np.percentile(ms, 99)),
-        "max_ms": float(ms.max()),
-        "max_abs_diff_m": float(max(diff)),
+        **latency_stats(ms, diff),
         "trial": f"{trial.parent.name}/{trial.name}",
         "published_steps": len(poses),
         "forecasts_received": len(recv),
