@@ -94,23 +94,35 @@ def open_storage(
     return open_handle(storage, heartbeat_interval, grace_period, connect_timeout).storage
 
 
-def open_handle(
-    storage: str | None, heartbeat_interval: int, grace_period: int, connect_timeout: int
-) -> StorageHandle:
-    """Open a storage as :func:`open_storage` does, with what the coordination needs."""
+def _spec(storage: str | None) -> str:
+    """The storage spec without ``journal:`` (or ``journal://``), the default for None."""
     spec = DEFAULT_STORAGE if storage is None else str(storage).strip()
     if not spec:
         raise TuneError("storage: empty string; give a database URL or a journal file path")
     if spec.startswith("journal:"):
         spec = spec[len("journal:") :].removeprefix("//")
-    if "://" not in spec:
-        return _open_journal(Path(spec))
+    return spec
+
+
+def _rdb_scheme(spec: str) -> str:
+    """The database scheme of the URL ``spec`` (``sqlite``, ...), else :class:`TuneError`."""
     scheme = urlsplit(spec).scheme.split("+")[0].lower()
     if scheme not in _RDB_SCHEMES:
         raise TuneError(
             f"storage {_mask_url(spec)!r}: unsupported scheme {scheme!r}; give a database URL "
             f"({', '.join(s + '://' for s in _RDB_SCHEMES)}) or a journal file path"
         )
+    return scheme
+
+
+def open_handle(
+    storage: str | None, heartbeat_interval: int, grace_period: int, connect_timeout: int
+) -> StorageHandle:
+    """Open a storage as :func:`open_storage` does, with what the coordination needs."""
+    spec = _spec(storage)
+    if "://" not in spec:
+        return _open_journal(Path(spec))
+    scheme = _rdb_scheme(spec)
     return _open_rdb(spec, scheme, heartbeat_interval, grace_period, connect_timeout)
 
 
@@ -123,11 +135,7 @@ def check_spec(storage: str | None) -> None:
     Raises:
         TuneError: The message names the storage.
     """
-    spec = DEFAULT_STORAGE if storage is None else str(storage).strip()
-    if not spec:
-        raise TuneError("storage: empty string; give a database URL or a journal file path")
-    if spec.startswith("journal:"):
-        spec = spec[len("journal:") :].removeprefix("//")
+    spec = _spec(storage)
     if "://" not in spec:
         path = Path(spec).expanduser()
         if path.is_dir():
@@ -137,12 +145,7 @@ def check_spec(storage: str | None) -> None:
                 f"journal storage {str(path)!r}: folder {str(path.parent)!r} does not exist"
             )
         return
-    scheme = urlsplit(spec).scheme.split("+")[0].lower()
-    if scheme not in _RDB_SCHEMES:
-        raise TuneError(
-            f"storage {_mask_url(spec)!r}: unsupported scheme {scheme!r}; give a database URL "
-            f"({', '.join(s + '://' for s in _RDB_SCHEMES)}) or a journal file path"
-        )
+    _rdb_scheme(spec)
 
 
 def check_readable(storage: str | None, study_name: str) -> None:
