@@ -162,6 +162,59 @@ def add_threads(sp: argparse.ArgumentParser, default: int | None = None) -> None
     )
 
 
+def add_epochs(sp: argparse.ArgumentParser, what: str, default_note: str) -> None:
+    """Add ``--epochs`` (1 to :data:`MAX_EPOCHS`; None: the command's default).
+
+    Args:
+        sp: The subcommand.
+        what: Whose epochs the help names (``training``, ``fine-tuning``, ...).
+        default_note: The default, as the help says it (in brackets).
+    """
+    sp.add_argument(
+        "--epochs",
+        type=int_in(1, MAX_EPOCHS),
+        default=None,
+        help=f"{what} epochs, 1 to {MAX_EPOCHS:,} ({default_note})",
+    )
+
+
+def add_stride(
+    sp: argparse.ArgumentParser, windows: str, default: int | None, note: str | None = None
+) -> None:
+    """Add ``--stride`` (samples between windows, 1 to :data:`MAX_STRIDE`).
+
+    Args:
+        sp: The subcommand.
+        windows: Which windows the help names (``training windows``, ...).
+        default: The default (None: the command's own, e.g. the preset's).
+        note: Said in brackets after the range, if given.
+    """
+    sp.add_argument(
+        "--stride",
+        type=int_in(1, MAX_STRIDE, "samples"),
+        default=default,
+        help=f"step between {windows}, 1 to {MAX_STRIDE:,} samples"
+        + (f" ({note})" if note else ""),
+    )
+
+
+def add_no_calibrate(sp: argparse.ArgumentParser, towards: str, validation: str) -> None:
+    """Add ``--no-calibrate`` (``calibrate`` False: keep the raw residual).
+
+    Args:
+        sp: The subcommand.
+        towards: What the residual is shrunk towards, as the help names it.
+        validation: The validation data that decide it, and any note, as the help says.
+    """
+    sp.add_argument(
+        "--no-calibrate",
+        dest="calibrate",
+        action="store_false",
+        help=f"keep the raw residual (default: shrink it per step towards the {towards} "
+        f"where the validation {validation}",
+    )
+
+
 def add_data_args(sp: argparse.ArgumentParser) -> None:
     """Add ``--data`` and ``--allow-implausible`` to a subcommand."""
     sp.add_argument(

@@ -11,9 +11,9 @@ import numpy as np
 
 from phri_intent.cli.common import (
     MAX_NEIGHBOURS,
-    MAX_STRIDE,
     CLIError,
     add_data_args,
+    add_stride,
     add_threads,
     add_view,
     check_out_file,
@@ -150,12 +150,7 @@ def add_evaluate_parsers(sub: Any) -> None:
         e = sub.add_parser(name, help=helptext)
         _model_or_baseline(e)
         add_data_args(e)
-        e.add_argument(
-            "--stride",
-            type=int_in(1, MAX_STRIDE, "samples"),
-            default=1,
-            help=f"step between scored windows, 1 to {MAX_STRIDE:,} samples (8 ms each)",
-        )
+        add_stride(e, "scored windows", 1, "8 ms each")
         e.add_argument(
             "--memory",
             default=None,
@@ -179,12 +174,7 @@ def add_memory_parser(sub: Any) -> None:
     _model_or_baseline(m)
     add_data_args(m)
     m.add_argument("--out", required=True, help="memory file to write (.npz; required)")
-    m.add_argument(
-        "--stride",
-        type=int_in(1, MAX_STRIDE, "samples"),
-        default=2,
-        help=f"step between stored windows, 1 to {MAX_STRIDE:,} samples",
-    )
+    add_stride(m, "stored windows", 2)
     m.add_argument(
         "--k",
         type=int_in(1, MAX_NEIGHBOURS),

@@ -7,11 +7,12 @@ from typing import Any
 
 from phri_intent.cli.common import (
     MAX_BLOCKS,
-    MAX_EPOCHS,
-    MAX_STRIDE,
     SEED,
     CLIError,
     add_data_args,
+    add_epochs,
+    add_no_calibrate,
+    add_stride,
     add_threads,
     check_out_file,
     data_for,
@@ -88,12 +89,7 @@ def add_finetune_parser(sub: Any) -> None:
     f.add_argument("--model", required=True, help="window LSTM checkpoint (.pt) to fine-tune")
     add_data_args(f)
     f.add_argument("--out", required=True, help="checkpoint file to write (.pt; required)")
-    f.add_argument(
-        "--epochs",
-        type=int_in(1, MAX_EPOCHS),
-        default=None,
-        help=f"fine-tuning epochs, 1 to {MAX_EPOCHS:,} (default 20)",
-    )
+    add_epochs(f, "fine-tuning", "default 20")
     f.add_argument(
         "--lr",
         type=float_in(0.0, 10.0, lo_open=True),
@@ -101,12 +97,7 @@ def add_finetune_parser(sub: Any) -> None:
         help="learning rate, > 0 (default 2e-3 with --freeze lstm, 3e-4 with none)",
     )
     f.add_argument("--preset", default="quick", help="training preset for the optimiser settings")
-    f.add_argument(
-        "--stride",
-        type=int_in(1, MAX_STRIDE, "samples"),
-        default=None,
-        help=f"step between training windows, 1 to {MAX_STRIDE:,} samples (default 8)",
-    )
+    add_stride(f, "training windows", None, "default 8")
     f.add_argument(
         "--freeze",
         choices=("lstm", "none"),
@@ -114,13 +105,7 @@ def add_finetune_parser(sub: Any) -> None:
         help="lstm: the paper's TL (FC layers only); none: every layer (the default, chosen on "
         "the validation blocks of new-shape and new-person folds, docs/results-unseen.md)",
     )
-    f.add_argument(
-        "--no-calibrate",
-        dest="calibrate",
-        action="store_false",
-        help="keep the raw residual (default: shrink it per step towards the impedance "
-        "rollout where the validation blocks say it does not help)",
-    )
+    add_no_calibrate(f, "impedance rollout", "blocks say it does not help)")
     f.add_argument(
         "--validation",
         choices=("auto", "blocks", "episodes"),

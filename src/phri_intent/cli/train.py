@@ -9,15 +9,15 @@ from dataclasses import replace
 from typing import Any
 
 from phri_intent.cli.common import (
-    MAX_EPOCHS,
-    MAX_STRIDE,
     SEED,
     CLIError,
     add_data_args,
+    add_epochs,
+    add_no_calibrate,
+    add_stride,
     add_threads,
     check_out_file,
     float_in,
-    int_in,
     load,
     load_model,
     preset_configs,
@@ -218,19 +218,8 @@ def add_train_parser(sub: Any) -> None:
         default=None,
         help="TOML with [model] and [train] (e.g. from tune --best; default: --preset)",
     )
-    t.add_argument(
-        "--epochs",
-        type=int_in(1, MAX_EPOCHS),
-        default=None,
-        help=f"training epochs, 1 to {MAX_EPOCHS:,} (default: the preset's; quick 12, paper 25)",
-    )
-    t.add_argument(
-        "--stride",
-        type=int_in(1, MAX_STRIDE, "samples"),
-        default=None,
-        help=f"step between training windows, 1 to {MAX_STRIDE:,} samples (8 ms each; "
-        "default: the preset's, 2 for --mode ridge)",
-    )
+    add_epochs(t, "training", "default: the preset's; quick 12, paper 25")
+    add_stride(t, "training windows", None, "8 ms each; default: the preset's, 2 for --mode ridge")
     t.add_argument(
         "--seed",
         type=SEED,
@@ -260,12 +249,6 @@ def add_train_parser(sub: Any) -> None:
         "--split-seed", type=SEED, default=0, help="seed of the train / validation split"
     )
     add_target_arg(t, "path (the default): the measured positions, eq. 14")
-    t.add_argument(
-        "--no-calibrate",
-        dest="calibrate",
-        action="store_false",
-        help="keep the raw residual (default: shrink it per step towards the physical base "
-        "where the validation episodes say it does not help; window and ridge modes)",
-    )
+    add_no_calibrate(t, "physical base", "episodes say it does not help; window and ridge modes)")
     add_threads(t)
     t.set_defaults(func=cmd_train)
