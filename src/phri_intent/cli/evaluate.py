@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 from typing import Any, BinaryIO
 
 import numpy as np
@@ -28,16 +29,21 @@ from phri_intent.metrics import HORIZONS
 from phri_intent.predict.baselines import BASELINES
 
 
+def _out_predictor_data(a: argparse.Namespace) -> tuple[Path, Any, list[Any]]:
+    """Threads set, then ``--out`` (.npz) checked, the predictor and the episodes loaded."""
+    set_threads(a.threads)
+    out = check_out_file("--out", a.out, ".npz")
+    predictor = predictor_of(a)
+    return out, predictor, data_for(predictor, a)
+
+
 def cmd_memory(a: argparse.Namespace) -> None:
     """Fit a task memory: the predictor's errors over a person's own trials."""
     from phri_intent.predict.memory import RADII, fit_memory
     from phri_intent.training.transfer import finetune_blocks
 
-    set_threads(a.threads)
-    out = check_out_file("--out", a.out, ".npz")
-    predictor = predictor_of(a)
+    out, predictor, episodes = _out_predictor_data(a)
     lay = predictor.layout
-    episodes = data_for(predictor, a)
     t0 = time.perf_counter()
     radius: float | None = None
     blocks = None
@@ -98,11 +104,8 @@ def cmd_predict(a: argparse.Namespace) -> None:
     from phri_intent.data.storage.paths import atomic_write
     from phri_intent.data.windows import make_windows
 
-    set_threads(a.threads)
-    out = check_out_file("--out", a.out, ".npz")
-    predictor = predictor_of(a)
+    out, predictor, episodes = _out_predictor_data(a)
     lay = predictor.layout
-    episodes = data_for(predictor, a)
     view = view_of(a, f"predict {predictor.name}")
     arrays: dict[str, np.ndarray] = {}
     for i, ep in enumerate(episodes):

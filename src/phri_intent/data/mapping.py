@@ -74,6 +74,12 @@ class ChannelSpec:
         return self.fields + (self.quaternion or ())
 
 
+def _channel(topic: str, file: str, fields: tuple[str, ...]) -> ChannelSpec:
+    """A :class:`TopicMapping` field defaulting to a new ``ChannelSpec(topic, file, fields)``."""
+    spec: ChannelSpec = field(default_factory=lambda: ChannelSpec(topic, file, fields))
+    return spec
+
+
 @dataclass(frozen=True)
 class TopicMapping:
     """Which topic / file and which fields give x, xd, u_h and x_ref_r.
@@ -90,25 +96,17 @@ class TopicMapping:
             column / the bag's receive time).
     """
 
-    x: ChannelSpec = field(
-        default_factory=lambda: ChannelSpec(
-            "/current_pose", "current_pose.csv", ("pose.position.x", "pose.position.y")
-        )
+    x: ChannelSpec = _channel(
+        "/current_pose", "current_pose.csv", ("pose.position.x", "pose.position.y")
     )
-    xd: ChannelSpec = field(
-        default_factory=lambda: ChannelSpec(
-            "/current_velocity", "current_velocity.csv", ("twist.linear.x", "twist.linear.y")
-        )
+    xd: ChannelSpec = _channel(
+        "/current_velocity", "current_velocity.csv", ("twist.linear.x", "twist.linear.y")
     )
-    u_h: ChannelSpec = field(
-        default_factory=lambda: ChannelSpec(
-            "/human_wrench", "human_wrench.csv", ("wrench.force.x", "wrench.force.y")
-        )
+    u_h: ChannelSpec = _channel(
+        "/human_wrench", "human_wrench.csv", ("wrench.force.x", "wrench.force.y")
     )
-    x_ref_r: ChannelSpec = field(
-        default_factory=lambda: ChannelSpec(
-            "/robot_ref_pos", "robot_ref_pos.csv", ("pose.position.x", "pose.position.y")
-        )
+    x_ref_r: ChannelSpec = _channel(
+        "/robot_ref_pos", "robot_ref_pos.csv", ("pose.position.x", "pose.position.y")
     )
     time_source: str = "header"
 
