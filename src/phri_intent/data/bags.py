@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from phri_intent.data.logs import LogFormatError, LogReader, RawLog
+from phri_intent.data.logs import LogFormatError, LogReader, RawLog, first_not_increasing
 from phri_intent.data.mapping import MAPPED_FIELDS, TopicMapping, channel_values
 
 #: File suffixes read as bags.
@@ -159,13 +159,12 @@ class BagReader(LogReader):
                             f"{path}: topic {topic!r} field {f!r}, message {i}: {v[i]!r}; "
                             f"expected a finite number ({int(bad.sum())} non-finite)"
                         )
-            dt = np.diff(t)
-            if np.any(dt <= 0):
-                i = int(np.argmax(dt <= 0)) + 1
+            j = first_not_increasing(t)
+            if j is not None:
                 raise LogFormatError(
                     f"{path}: topic {topic!r}: {mapping.time_source} time must increase "
-                    f"strictly; message {i} at {t[i]!r} s does not come after message {i - 1} "
-                    f"at {t[i - 1]!r} s"
+                    f"strictly; message {j} at {t[j]!r} s does not come after message {j - 1} "
+                    f"at {t[j - 1]!r} s"
                 )
             raw_channels[name] = (t, channel_values(spec, cols))
 

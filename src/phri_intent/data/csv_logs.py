@@ -24,7 +24,7 @@ import pandas as pd
 
 from phri_intent.data.alignment import AlignmentReport
 from phri_intent.data.episode import Episode
-from phri_intent.data.logs import LogFormatError, LogReader, RawLog
+from phri_intent.data.logs import LogFormatError, LogReader, RawLog, first_not_increasing
 from phri_intent.data.mapping import (
     MAPPED_FIELDS,
     ChannelSpec,
@@ -165,9 +165,8 @@ def _read_topic_csv(
     else:
         t = tcols["Time"]
     cols = {c: _numeric_column(df, c, path, allow_nonfinite) for c in spec.columns}
-    dt = np.diff(t)
-    if np.any(dt <= 0):
-        i = int(np.argmax(dt <= 0)) + 1
+    i = first_not_increasing(t)
+    if i is not None:
         raise LogFormatError(
             f"{path}: {time_source} time must increase strictly; data row {i} (line {i + 2}) "
             f"at {t[i]!r} s does not come after row {i - 1} at {t[i - 1]!r} s"

@@ -120,6 +120,12 @@ class LogReader(ABC):
         )
 
 
+def first_not_increasing(t: np.ndarray) -> int | None:
+    """Index of the first time of ``t`` (s, (T,)) not after the one before it, else None."""
+    bad = np.diff(t) <= 0
+    return int(np.argmax(bad)) + 1 if bool(np.any(bad)) else None
+
+
 def infer_trajectory(x_ref_r: np.ndarray, *, tol: float = 0.005) -> str:
     """Guess the nominal trajectory's name from the robot reference path.
 
