@@ -225,6 +225,21 @@ def add_runtime_parsers(sub: Any) -> None:
     sv.set_defaults(func=cmd_serve)
 
 
+def _add_node_args(sp: argparse.ArgumentParser, name_help: str) -> None:
+    """The flags ``ros`` and ``ros2`` share (``--name``'s help is ``name_help``)."""
+    sp.add_argument("--model", default=None, help="checkpoint (.pt), window or streaming")
+    sp.add_argument("--config", default=None, help="TOML file with a [ros] table")
+    sp.add_argument(
+        "--backend",
+        choices=("torch", "onnx"),
+        default=None,
+        help="inference backend (default: the [ros] table's, else torch)",
+    )
+    sp.add_argument("--alpha", type=float, default=None, help="assistance level to publish")
+    sp.add_argument("--name", default="phri_intent", help=name_help)
+    add_view(sp)
+
+
 def add_ros_parser(sub: Any) -> None:
     """Register ``ros`` (ROS 1) and ``ros2``."""
     r = sub.add_parser(
@@ -236,17 +251,7 @@ def add_ros_parser(sub: Any) -> None:
             "(name:=new) are passed through."
         ),
     )
-    r.add_argument("--model", default=None, help="checkpoint (.pt), window or streaming")
-    r.add_argument("--config", default=None, help="TOML file with a [ros] table")
-    r.add_argument(
-        "--backend",
-        choices=("torch", "onnx"),
-        default=None,
-        help="inference backend (default: the [ros] table's, else torch)",
-    )
-    r.add_argument("--alpha", type=float, default=None, help="assistance level to publish")
-    r.add_argument("--name", default="phri_intent", help="ROS node name")
-    add_view(r)
+    _add_node_args(r, "ROS node name")
     r.add_argument("remap", nargs="*", help="ROS remappings name:=new (passed to rospy)")
     r.set_defaults(func=cmd_ros)
 
@@ -259,17 +264,7 @@ def add_ros_parser(sub: Any) -> None:
             "of --config. Everything after --ros-args goes to rclpy (-p, -r, --params-file)."
         ),
     )
-    r2.add_argument("--model", default=None, help="checkpoint (.pt), window or streaming")
-    r2.add_argument("--config", default=None, help="TOML file with a [ros] table")
-    r2.add_argument(
-        "--backend",
-        choices=("torch", "onnx"),
-        default=None,
-        help="inference backend (default: the [ros] table's, else torch)",
-    )
-    r2.add_argument("--alpha", type=float, default=None, help="assistance level to publish")
-    r2.add_argument("--name", default="phri_intent", help="ROS 2 node name")
-    add_view(r2)
+    _add_node_args(r2, "ROS 2 node name")
     r2.add_argument(
         "--ros-args",
         dest="ros_args",
