@@ -10,7 +10,7 @@ same held-out repetitions (recorded with M_K in the loop), so the comparison is 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -78,31 +78,19 @@ def record_transfer_data(
     """
     h = hooks_from(None, hooks)
     with h.part("simulate", f"D_TL, {len(subjects)} subject(s)", 1, "step") as tick:
-        pooled = _collect_tl(base, config, subjects, trajectories, obj, seed, tick)
+        pooled = collect(
+            progress=tick,
+            trajectories=trajectories,
+            subject=list(subjects),
+            controller="cgt",
+            n_train=config.transfer_episodes_per_trajectory,
+            n_val=1,
+            n_test=config.transfer_test_episodes_per_trajectory,
+            seed=seed,
+            predictor=base,
+            obj=obj,
+        )
     return split_by_subject(pooled, subjects)
-
-
-def _collect_tl(
-    base: Predictor,
-    config: ExperimentConfig,
-    subjects: Sequence[str],
-    trajectories: Sequence[str],
-    obj: str | None,
-    seed: int,
-    tick: Callable[[int, int], None],
-) -> Collection:
-    return collect(
-        progress=tick,
-        trajectories=trajectories,
-        subject=list(subjects),
-        controller="cgt",
-        n_train=config.transfer_episodes_per_trajectory,
-        n_val=1,
-        n_test=config.transfer_test_episodes_per_trajectory,
-        seed=seed,
-        predictor=base,
-        obj=obj,
-    )
 
 
 def transfer(
