@@ -32,7 +32,8 @@ class _Msg:
 
 class _Pub:
     def __init__(self, topic: str, subscribers: int) -> None:
-        self.topic, self.subscribers, self.sent = topic, subscribers, []
+        self.topic, self.subscribers = topic, subscribers
+        self.sent: list[Any] = []
 
     def publish(self, msg: Any) -> None:
         self.sent.append(msg)
