@@ -7,6 +7,7 @@ real logs is left in the data (the velocity channel carries the true rate of mot
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -239,12 +240,4 @@ def select_target(windows: Windows, target: str, episodes: Sequence[Episode]) ->
     if target == "path":
         return windows
     check_intention(episodes)
-    return Windows(
-        features=windows.features,
-        target=windows.intent_future,
-        ref_future=windows.ref_future,
-        intent_future=windows.intent_future,
-        episode=windows.episode,
-        step=windows.step,
-        layout=windows.layout,
-    )
+    return replace(windows, target=windows.intent_future)
