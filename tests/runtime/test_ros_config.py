@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from phri_intent.runtime.ros_config import (
+    config_from_parameters,
     forget_after_run,
     forget_private_params,
     preflight,
@@ -72,3 +73,17 @@ def test_forget_removes_what_the_command_line_set() -> None:
     assert forget_private_params(argv, delete) == ["~reference_index"]
     assert deleted == ["~reference_index"]
     assert forget_after_run(argv) == []  # no rospy initialised in this process: nothing set
+
+
+def test_config_from_parameters_flags_win_over_parameters_over_the_toml(tmp_path: Path) -> None:
+    toml = tmp_path / "ros.toml"
+    toml.write_text('[ros]\nmodel = "a.pt"\nalpha = 0.5\ngap_factor = 3.0\n')
+    params = {"config": str(toml), "alpha": 0.6, "wrench": {"cutoff_hz": 5.0}}
+    cfg = config_from_parameters(params, {"alpha": 0.7, "backend": None})
+    assert (cfg.model, cfg.alpha, cfg.gap_factor) == ("a.pt", 0.7, 3.0)
+    assert cfg.wrench.cutoff_hz == 5.0
+    assert "config" in params  # the caller's parameters are left as they were
+    plain = config_from_parameters({"model": "b.pt"}, None)
+    assert (plain.model, plain.alpha) == ("b.pt", None)
+    with pytest.raises(ValueError, match="no_such_key"):
+        config_from_parameters({"model": "b.pt", "no_such_key": 1})

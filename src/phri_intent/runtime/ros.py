@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from phri_intent.runtime.ros_config import NodeConfig
+from phri_intent.runtime.ros_config import NodeConfig, config_from_parameters
 from phri_intent.runtime.ros_core import NodeCore, build_core
 from phri_intent.runtime.ros_output import NodeOutput, output_poses
 from phri_intent.runtime.ros_replay import (
@@ -113,12 +113,7 @@ def config_from_params(ros: _Ros, overrides: dict[str, Any] | None = None) -> No
     Raises:
         ValueError: A bad or unknown parameter, named in the message.
     """
-    params = dict(ros.rospy.get_param("~", {}) or {})
-    params.update({k: v for k, v in (overrides or {}).items() if v is not None})
-    path = params.pop("config", None)
-    if path:
-        return NodeConfig.from_toml(path, params)
-    return NodeConfig.from_dict(params, where="ros parameters")
+    return config_from_parameters(dict(ros.rospy.get_param("~", {}) or {}), overrides)
 
 
 class RosNode:

@@ -54,7 +54,7 @@ from typing import Any
 
 from phri_intent.runtime import ros2_cdr as cdr
 from phri_intent.runtime import ros2_loop
-from phri_intent.runtime.ros_config import NodeConfig
+from phri_intent.runtime.ros_config import NodeConfig, config_from_parameters
 from phri_intent.runtime.ros_core import NodeCore, build_core, freeze_heap
 from phri_intent.runtime.ros_output import NodeOutput, output_poses
 from phri_intent.runtime.view import ForecastView
@@ -177,12 +177,7 @@ def config_from_node(node: Any, overrides: dict[str, Any] | None = None) -> Node
         for name, p in node.get_parameters_by_prefix("").items()
         if name not in _ROS_OWN and not name.startswith("qos_overrides.")
     }
-    params = nest_parameters(flat)
-    params.update({k: v for k, v in (overrides or {}).items() if v is not None})
-    path = params.pop("config", None)
-    if path:
-        return NodeConfig.from_toml(path, params)
-    return NodeConfig.from_dict(params, where="ros parameters")
+    return config_from_parameters(nest_parameters(flat), overrides)
 
 
 class Ros2Node:

@@ -234,6 +234,28 @@ def private_params(argv: Sequence[str]) -> dict[str, Any]:
     return out
 
 
+def config_from_parameters(
+    params: Mapping[str, Any], overrides: Mapping[str, Any] | None = None
+) -> NodeConfig:
+    """A node's config: TOML ``config`` < its ROS parameters ``params`` < ``overrides``.
+
+    Both nodes read their parameters with their client library's own calls, then come here.
+
+    Args:
+        params: The node's parameters, nested (``wrench.frame``: ``{"wrench": {...}}``).
+        overrides: The command-line flags (None meaning unset).
+
+    Raises:
+        ValueError: A bad or unknown parameter, named in the message.
+    """
+    merged = dict(params)
+    merged.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    path = merged.pop("config", None)
+    if path:
+        return NodeConfig.from_toml(path, merged)
+    return NodeConfig.from_dict(merged, where="ros parameters")
+
+
 def preflight(overrides: Mapping[str, Any], argv: Sequence[str] = ()) -> NodeConfig | None:
     """Check what is known before the ROS master is contacted; nothing is set anywhere.
 
