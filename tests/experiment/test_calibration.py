@@ -97,3 +97,15 @@ def test_distribution_gaps_and_page_from_simulated_groups():
     assert results["gap"]["sim laggard, paper CGT"]["speed"]["p95"] == 1.0
     page = markdown(results, "python bench/calibration.py")
     assert "| sim base, fitted robot | 2 |" in page and "| davide | 9.0 | 95.0 | 300 |" in page
+
+
+def test_ratio_gap_divides_each_simulated_row_by_each_person() -> None:
+    rows = {
+        "real a": {"ratio": {"imp": {"10": 2.0, "50": 4.0}}},
+        "sim": {"ratio": {"imp": {"10": 2.0, "50": 2.0}}},
+        "real b": {"ratio": {"imp": {"10": 1.0, "50": 2.0}}},
+    }
+    gap = cal.ratio_gap(rows, ("a", "b"))
+    assert gap == {
+        "sim": {"a": {"imp": {"10": 1.0, "50": 0.5}}, "b": {"imp": {"10": 2.0, "50": 1.0}}}
+    }

@@ -262,6 +262,30 @@ ROLLOUT_TRAJECTORIES = ("linear", "curved", "sine")
 ROLLOUT_TOLERANCE = 0.10
 
 
+def ratio_gap(rows: dict[str, dict[str, Any]], people: Sequence[str]) -> dict[str, Any]:
+    """Each simulated row's rollout ratios over each real person's (1: the same).
+
+    Args:
+        rows: Name -> :func:`rollout_errors` (its ``ratio``: baseline -> horizon -> ratio),
+            the real people's as ``real <person>``.
+        people: The people to compare with.
+
+    Returns:
+        Simulated row name -> person -> baseline -> horizon -> ratio / the person's.
+    """
+    return {
+        name: {
+            p: {
+                b: {h: v / rows[f"real {p}"]["ratio"][b][h] for h, v in row["ratio"][b].items()}
+                for b in row["ratio"]
+            }
+            for p in people
+        }
+        for name, row in rows.items()
+        if not name.startswith("real")
+    }
+
+
 def rollout_errors(episodes: Sequence[Episode], stride: int) -> dict[str, Any]:
     """Pooled e_RMS (mm) of the physical baselines and their ratios to constant velocity.
 
@@ -370,26 +394,13 @@ def rollout_comparison(
             f"motor_noise_hz_scale={cfg.sim.motor_noise_hz_scale:g}",
             "sim_s": sim_s,
         }
-    gap: dict[str, Any] = {}
-    matches: dict[str, bool] = {}
-    for name, row in rows.items():
-        if name.startswith("real"):
-            continue
-        gap[name] = {
-            p: {
-                b: {
-                    h: row["ratio"][b][h] / rows[f"real {p}"]["ratio"][b][h]
-                    for h in row["ratio"][b]
-                }
-                for b in row["ratio"]
-            }
-            for p in people
-        }
-        matches[name] = all(
-            abs(v - 1.0) <= ROLLOUT_TOLERANCE
-            for p in people
-            for v in gap[name][p]["impedance"].values()
+    gap = ratio_gap(rows, people)
+    matches = {
+        name: all(
+            abs(v - 1.0) <= ROLLOUT_TOLERANCE for p in people for v in g[p]["impedance"].values()
         )
+        for name, g in gap.items()
+    }
     return {
         "settings": {
             "episodes": episodes,

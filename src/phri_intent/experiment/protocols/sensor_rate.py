@@ -120,7 +120,7 @@ def sensor_hold_calibration(
     Raises:
         FileNotFoundError: No recordings under ``data_dir / "real"``.
     """
-    from phri_intent.experiment.protocols.calibration import rollout_errors
+    from phri_intent.experiment.protocols.calibration import ratio_gap, rollout_errors
     from phri_intent.experiment.protocols.sim_to_real.base import simulate_base
     from phri_intent.experiment.protocols.sim_to_real.config import SimDataConfig, SimToRealConfig
     from phri_intent.experiment.protocols.sim_to_real.robot_sets import RANDOM_ROBOTS
@@ -140,17 +140,7 @@ def sensor_hold_calibration(
         eps = simulate_base(cfg)
         rows[name] = rollout_errors(eps, stride) | _contact(eps)
         rows[name]["sim_s"] = time.perf_counter() - t0
-    gap: dict[str, Any] = {}
-    for name, row in rows.items():
-        if name.startswith("real"):
-            continue
-        gap[name] = {
-            p: {
-                b: {h: v / rows[f"real {p}"]["ratio"][b][h] for h, v in row["ratio"][b].items()}
-                for b in row["ratio"]
-            }
-            for p in people
-        }
+    gap = ratio_gap(rows, people)
 
     def dist(g: dict[str, Any], only: str | None = None) -> float:
         return float(
