@@ -13,10 +13,10 @@ import time
 from typing import Any
 
 from phri_intent.cli.common import (
+    MAX_EPOCHS,
     MAX_ITERATIONS,
     SEED,
     CLIError,
-    add_epochs,
     add_threads,
     check_out_file,
     check_out_folder,
@@ -167,7 +167,12 @@ def add_sim_base_parser(sub: Any) -> None:
         "fine-tuning to a real person",
     )
     sb.add_argument("--out", required=True, help="checkpoint file to write (.pt; required)")
-    add_epochs(sb, "pre-training", "default 40")
+    sb.add_argument(
+        "--epochs",
+        type=int_in(1, MAX_EPOCHS),
+        default=None,
+        help=f"pre-training epochs, 1 to {MAX_EPOCHS:,} (default 40)",
+    )
     sb.add_argument("--preset", default="quick", help="model / training preset: quick or paper")
     sb.add_argument(
         "--wide-fraction",
