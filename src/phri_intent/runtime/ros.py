@@ -46,10 +46,15 @@ from typing import Any
 
 import numpy as np
 
-from phri_intent.runtime.ros_config import NodeConfig
+from phri_intent.runtime.ros_config import NodeConfig, config_from_parameters
 from phri_intent.runtime.ros_core import NodeCore, build_core
 from phri_intent.runtime.ros_output import NodeOutput, output_poses
-from phri_intent.runtime.ros_replay import ReplayMessage, publish_at_stamps
+from phri_intent.runtime.ros_replay import (
+    ReplayMessage,
+    publish_at_stamps,
+    set_field,
+    wait_for_subscribers,
+)
 from phri_intent.runtime.view import ForecastView
 
 
@@ -94,14 +99,6 @@ def import_ros() -> _Ros:
     return _Ros(rospy, geo, std, diag, srv)
 
 
-def _set(msg: Any, dotted: str, value: float) -> None:
-    *path, last = dotted.split(".")
-    obj = msg
-    for part in path:
-        obj = getattr(obj, part)
-    setattr(obj, last, value)
-
-
 _TYPES = {
     "x": "PoseStamped",
     "xd": "TwistStamped",
@@ -116,12 +113,7 @@ def config_from_params(ros: _Ros, overrides: dict[str, Any] | None = None) -> No
     Raises:
         ValueError: A bad or unknown parameter, named in the message.
     """
-    params = dict(ros.rospy.get_param("~", {}) or {})
-    params.update({k: v for k, v in (overrides or {}).items() if v is not None})
-    path = params.pop("config", None)
-    if path:
-        return NodeConfig.from_toml(path, params)
-    return NodeConfig.from_dict(params, where="ros parameters")
+    return config_from_parameters(dict(ros.rospy.get_param("~", {}) or {}), overrides)
 
 
 class RosNode:
@@ -326,7 +318,7 @@ def replay_message(ros: _Ros, m: ReplayMessage) -> Any:
     msg.header.stamp = ros.rospy.Time(*m.stamp)
     msg.header.frame_id = m.frame_id
     for name, value in m.fields.items():
-        _set(msg, name, value)
+        set_field(msg, name, value)
     return msg
 
 
@@ -364,24 +356,18 @@ def publish_trial(
         )
         for c in _TYPES
     }
-    deadline = time.monotonic() + 30.0
-    while any(p.get_num_connections() < min_subscribers for p in pubs.values()):
-        if time.monotonic() > deadline:
-            raise TimeoutError(
-                f"fewer than {min_subscribers} subscriber(s) on {list(topics.values())} after 30 s"
-            )
-        time.sleep(0.05)
+    wait_for_subscribers(
+        pubs, lambda p: p.get_num_connections(), min_subscribers, "subscriber", topics
+    )
     # A subscriber is counted when its TCP connection is accepted, a little before its
     # handshake completes; messages sent in between are lost. Let them settle.
     time.sleep(settle_s)
-    built = [(m, replay_message(ros, m)) for m in messages]
-    publish_at_stamps(
-        built,
+    return publish_at_stamps(
+        [(m, replay_message(ros, m)) for m in messages],
         lambda channel, msg: pubs[channel].publish(msg),
         rate_scale=rate_scale,
         on_publish=on_publish,
     )
-    return len(built)
 
 
 def pose_array_positions(msg: Any, dof: int) -> np.ndarray:
