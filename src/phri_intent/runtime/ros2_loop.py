@@ -126,6 +126,12 @@ def spin(
                 executor.spin_once(timeout_sec=0)
             except ExternalShutdownException:
                 break
+            except Exception:
+                # Ctrl-C between the check above and this call: rclpy's signal handler has
+                # shut the context down, and the executor cannot build its wait set.
+                if not context.ok():
+                    break
+                raise
             next_tick = max(next_tick + period_s, now + 0.5 * period_s)
 
 
