@@ -248,14 +248,6 @@ class ForecastGuard:
         self._u_past = np.roll(self._u_past, -1, axis=0)
         self._u_past[-1] = u_h
         self._u_seen += 1
-        if cfg.fallback == "intention" and self._u_seen > INTENTION.diff_samples:
-            feats = np.zeros((b, INTENTION.diff_samples + 1, 4 * d))
-            feats[:, :, lay.group("x")] = x[:, None, :]
-            feats[:, :, lay.group("xd")] = xd[:, None, :]
-            feats[:, :, lay.group("u_h")] = self._u_past.transpose(1, 0, 2)
-            fallback = intention_forecast(feats, lay, INTENTION, t)
-        else:
-            fallback = cv
         bad = ~np.all(np.isfinite(forecast), axis=(1, 2))
         # Score the forecasts made check_index + 1 steps ago at the point meant for now.
         old = self._past[self._pos]  # (B, 2, d)
@@ -323,5 +315,23 @@ class ForecastGuard:
         self.stats["trips"] += int(new.sum())
         self.stats["nan"] += int(bad.sum())
         self.stats["episodes_tripped"] = int(self._ever.sum())
+        if not np.any(self._w > 0):
+            return forecast.copy()  # nobody on the fallback: it need not be computed
         w = self._w[:, None, None]
+        fallback = self._fallback(x, xd, cv, t)
         return np.where(w > 0, (1.0 - w) * np.nan_to_num(forecast) + w * fallback, forecast)
+
+    def _fallback(self, x: np.ndarray, xd: np.ndarray, cv: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """(B, N, d) the reference a replaced forecast gets.
+
+        The intention estimate from the last forces (constant velocity until they span the
+        estimate's backward difference), or constant velocity.
+        """
+        lay, lag = self.layout, INTENTION.diff_samples
+        if self.config.fallback != "intention" or self._u_seen <= lag:
+            return cv
+        feats = np.zeros((self._b, lag + 1, 4 * lay.dof))
+        feats[:, :, lay.group("x")] = x[:, None, :]
+        feats[:, :, lay.group("xd")] = xd[:, None, :]
+        feats[:, :, lay.group("u_h")] = self._u_past.transpose(1, 0, 2)
+        return intention_forecast(feats, lay, INTENTION, t)
